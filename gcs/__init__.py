@@ -1,0 +1,1 @@
+"""mfswarm gcs package."""

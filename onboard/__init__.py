@@ -1,0 +1,1 @@
+"""mfswarm onboard package."""

@@ -1,0 +1,1 @@
+"""mfswarm sim package."""
