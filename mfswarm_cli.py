@@ -1,13 +1,54 @@
-"""The `mfswarm` command: one entry point, subcommands dispatched to the packages that own them."""
+"""The ``mfswarm`` command: one entry point whose subcommands live in the packages that own them.
+
+Each module in ``_COMMAND_MODULES`` exposes ``register(subparsers)``, which adds its subcommands
+and sets ``func`` (called with the parsed namespace, returning an exit code). Bad input raises
+:class:`onboard.errors.MfswarmError`; it is printed as one line and the exit code is 2.
+"""
+
 from __future__ import annotations
 
+import argparse
+import importlib
 import sys
+
+from onboard.errors import MfswarmError
+
+# Order is the order of --help. A module that is not there yet is skipped.
+_COMMAND_MODULES = ("gcs.cli", "sim.cli", "onboard.cli", "repertoires.cli")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="mfswarm",
+        description="Multi-function drone swarms: evolve behaviour repertoires, simulate them, "
+        "fly them over MAVLink and pick them from a terminal ground station.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in _COMMAND_MODULES:
+        try:
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as exc:
+            if exc.name == name:
+                continue
+            raise
+        module.register(sub)
+    return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    from sim.cli import main as _main  # placeholder until the full dispatcher lands
-
-    return _main(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except MfswarmError as exc:
+        print(f"mfswarm {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"mfswarm {args.command}: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":
