@@ -1,0 +1,247 @@
+"""The Sigmoid-Well controller of Engebraaten et al. (2020) (MODEL 5): genome decoding, the force
+law and the velocity setpoint over the 8 inputs.
+
+This is the one implementation of the controller: the batch simulator's kernel calls these
+numba functions for every agent, and the onboard node calls them for its own drone, so a genome
+flies over MAVLink exactly as evolution evaluated it.
+
+Genome: (32,) float64, ``k[0:8], t[8:16], c[16:24], sigma[24:32]``; input ``i`` (0-based) uses
+``k[i], t[i], c[i], sigma[i]``. Inputs: 0-5 the six nearest neighbours (nearest first), 6 the
+least-visited neighbouring cell (direction only, weight ``k[6]``), 7 the mean of the agent's own
+emitter predictions. Distances in metres, setpoints in m/s. Directions are exact unit vectors
+(MODEL 5.2 shows the original's quantised bearing differs by at most 0.62 degrees); a zero
+offset points along +y (north), as the original's atan2(0, 0) does.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+N_INPUTS = 8
+GENOME_LENGTH = 32
+#: Indices of the controller-constants vector built by :func:`controller_constants`.
+(CTRL_GAIN, CTRL_DIVISOR, CTRL_CLIP, CTRL_MIN_SPREAD, CTRL_K7_MIN, CTRL_NEIGHBOURS, CTRL_SAT,
+ CTRL_TAIL, CTRL_LEN) = range(9)
+INPUT_NAMES = ("neighbour 1", "neighbour 2", "neighbour 3", "neighbour 4", "neighbour 5",
+               "neighbour 6", "least-visited cell", "emitter estimate")
+
+
+def controller_constants(setpoint_gain_mps: float = 10.0, input_divisor: float = 8.0,
+                         exponent_clip: float = 8.0, min_spread_m: float = 1e-5,
+                         least_visited_min_weight: float = 0.01, neighbours: int = 6) -> np.ndarray:
+    """The controller's constants as the (CTRL_LEN,) float64 vector the kernels take.
+
+    Defaults are MODEL 5's: v_sp = 10 * sum(F) / 8, exponents clipped to [-8, 8], spreads floored
+    at 1e-5 m, the least-visited input skipped when k7 < 0.01, six neighbour inputs. The last two
+    slots cache the saturated sigmoid 2 / (1 + e^-clip) - 1 and the well tail e^-clip.
+    """
+    sat = 2.0 / (1.0 + math.exp(-exponent_clip)) - 1.0
+    return np.array([setpoint_gain_mps, input_divisor, exponent_clip, min_spread_m,
+                     least_visited_min_weight, float(neighbours), sat, math.exp(-exponent_clip)],
+                    dtype=np.float64)
+
+
+def enabled_mask(disabled_inputs: tuple[int, ...] | list[int] = ()) -> np.ndarray:
+    """(8,) bool mask of enabled inputs; ``disabled_inputs`` are 0-based input indices."""
+    mask = np.ones(N_INPUTS, dtype=np.bool_)
+    for i in disabled_inputs:
+        if not 0 <= int(i) < N_INPUTS:
+            raise ValueError(f"disabled input {i} out of range 0..7")
+        mask[int(i)] = False
+    return mask
+
+
+@njit(cache=True)
+def decode_genome(genome: np.ndarray) -> np.ndarray:
+    """Controller parameters of one genome (MODEL 5.1).
+
+    Args:
+        genome: (32,) float64, k, t, c, sigma blocks of 8.
+    Returns:
+        (4, 8) float64, rows k, t, c, sigma per input. The six neighbour (c, sigma) pairs are
+        sorted ascending by c, ties by sigma; k and t keep genome order (the original's quirk:
+        the nearest neighbour uses k[0], t[0] with the smallest centre).
+    """
+    p = np.empty((4, 8), dtype=np.float64)
+    for i in range(8):
+        p[0, i] = genome[i]
+        p[1, i] = genome[8 + i]
+        p[2, i] = genome[16 + i]
+        p[3, i] = genome[24 + i]
+    # stable insertion sort of (c, sigma) over inputs 0..5
+    for i in range(1, 6):
+        c = p[2, i]
+        s = p[3, i]
+        j = i - 1
+        while j >= 0 and (p[2, j] > c or (p[2, j] == c and p[3, j] > s)):
+            p[2, j + 1] = p[2, j]
+            p[3, j + 1] = p[3, j]
+            j -= 1
+        p[2, j + 1] = c
+        p[3, j + 1] = s
+    return p
+
+
+@njit(cache=True, inline="always")
+def sigmoid_well(r: float, k: float, t: float, c: float, sigma: float, ctrl: np.ndarray) -> float:
+    """Signed magnitude of the Sigmoid-Well force for an input at range ``r`` [m] (MODEL 5.3).
+
+    S = k (2 / (1 + exp(clip(-(r - c) / s, -clip, clip))) - 1) and
+    W = -2 (r - c) t exp(clip(-(r - c)^2 / s^2, -clip, clip)), with s = max(min_spread, sigma)
+    and clip, min_spread from ``ctrl`` ((CTRL_LEN,), :func:`controller_constants`). Positive pulls
+    toward the input. The exponent floor leaves W a linear far-field tail -2 (r - c) t e^-clip,
+    which is part of the model.
+    """
+    clip = ctrl[CTRL_CLIP]
+    s = max(ctrl[CTRL_MIN_SPREAD], sigma)
+    d = r - c
+    z = d / s
+    # Saturated branches use the cached values of the clipped formula, without exp calls.
+    if z >= clip:
+        sig = ctrl[CTRL_SAT]
+    elif z <= -clip:
+        sig = -ctrl[CTRL_SAT]
+    else:
+        sig = 2.0 / (1.0 + math.exp(-z)) - 1.0
+    z2 = z * z
+    well = ctrl[CTRL_TAIL] if z2 >= clip else math.exp(-z2)
+    return k * sig - 2.0 * d * t * well
+
+
+@njit(cache=True, inline="always")
+def unit(dx: float, dy: float) -> tuple[float, float, float]:
+    """(ux, uy, r): unit vector along (dx, dy) and its length; (0, 1, 0) for a zero vector."""
+    r = math.sqrt(dx * dx + dy * dy)
+    if r > 0.0:
+        return dx / r, dy / r, r
+    return 0.0, 1.0, 0.0
+
+
+@njit(cache=True)
+def neighbour_force(pos: np.ndarray, me: int, params: np.ndarray, enabled: np.ndarray,
+                    ctrl: np.ndarray, best_d2: np.ndarray,
+                    best_i: np.ndarray) -> tuple[float, float]:
+    """Sum of the neighbour inputs' forces on agent ``me`` (inputs 0..5, nearest first).
+
+    Args:
+        pos: (n, 2) float64 positions [m] of every agent including ``me``.
+        me: row of the agent itself.
+        params: (4, 8) from :func:`decode_genome`.
+        enabled: (8,) bool.
+        ctrl: (CTRL_LEN,) from :func:`controller_constants`.
+        best_d2, best_i: (6,) float64 / int64 scratch (no allocation in the hot loop).
+    Returns:
+        (fx, fy), the summed force (dimensionless, before the gain and divisor).
+    Nearest by Euclidean distance; equal distances keep list order (a stable sort).
+    """
+    n_nb = min(int(ctrl[CTRL_NEIGHBOURS]), 6)
+    m = 0
+    x0 = pos[me, 0]
+    y0 = pos[me, 1]
+    for b in range(pos.shape[0]):
+        if b == me:
+            continue
+        dx = pos[b, 0] - x0
+        dy = pos[b, 1] - y0
+        d2 = dx * dx + dy * dy
+        if m < n_nb:
+            j = m
+            m += 1
+        elif n_nb > 0 and d2 < best_d2[n_nb - 1]:
+            j = n_nb - 1
+        else:
+            continue
+        while j > 0 and best_d2[j - 1] > d2:
+            best_d2[j] = best_d2[j - 1]
+            best_i[j] = best_i[j - 1]
+            j -= 1
+        best_d2[j] = d2
+        best_i[j] = b
+    fx = 0.0
+    fy = 0.0
+    for rank in range(m):
+        if not enabled[rank]:
+            continue
+        b = best_i[rank]
+        ux, uy, r = unit(pos[b, 0] - x0, pos[b, 1] - y0)
+        f = sigmoid_well(r, params[0, rank], params[1, rank], params[2, rank], params[3, rank],
+                         ctrl)
+        fx += f * ux
+        fy += f * uy
+    return fx, fy
+
+
+@njit(cache=True, inline="always")
+def least_visited_force(ux: float, uy: float, valid: bool, params: np.ndarray,
+                        enabled: np.ndarray, ctrl: np.ndarray) -> tuple[float, float]:
+    """Force of input 6, the least-visited neighbouring cell: k[6] along the stored unit
+    direction (ux, uy); nothing if the direction is not ``valid``, the input is disabled, or
+    k[6] < the minimum weight (0.01: every negative k[6] is inert, MODEL 5.3)."""
+    k = params[0, 6]
+    if not valid or not enabled[6] or k < ctrl[CTRL_K7_MIN]:
+        return 0.0, 0.0
+    return k * ux, k * uy
+
+
+@njit(cache=True, inline="always")
+def emitter_force(x: float, y: float, ex: float, ey: float, valid: bool, params: np.ndarray,
+                  enabled: np.ndarray, ctrl: np.ndarray) -> tuple[float, float]:
+    """Force of input 7 toward the emitter estimate (ex, ey) [m] from the agent at (x, y)."""
+    if not valid or not enabled[7]:
+        return 0.0, 0.0
+    ux, uy, r = unit(ex - x, ey - y)
+    f = sigmoid_well(r, params[0, 7], params[1, 7], params[2, 7], params[3, 7], ctrl)
+    return f * ux, f * uy
+
+
+@njit(cache=True, inline="always")
+def setpoint_from_force(fx: float, fy: float, ctrl: np.ndarray) -> tuple[float, float]:
+    """v_sp = gain * F / divisor [m/s] (10 * sum(F) / 8); not limited here."""
+    g = ctrl[CTRL_GAIN] / ctrl[CTRL_DIVISOR]
+    return g * fx, g * fy
+
+
+@njit(cache=True)
+def velocity_setpoint(pos: np.ndarray, me: int, lv_dir: np.ndarray, lv_valid: bool,
+                      emitter: np.ndarray, emitter_valid: bool, params: np.ndarray,
+                      enabled: np.ndarray, ctrl: np.ndarray) -> np.ndarray:
+    """Velocity setpoint of one agent from its 8 inputs (MODEL 5).
+
+    Args:
+        pos: (n, 2) float64 positions [m], area frame (x east, y north), row ``me`` is the agent.
+        lv_dir: (2,) unit direction to the least-visited neighbouring cell, as stored at its last
+            refresh (it is not re-aimed as the agent moves; MODEL 5.2).
+        emitter: (2,) mean of the agent's own emitter predictions [m].
+        params: (4, 8) decoded genome; enabled: (8,) bool; ctrl: (CTRL_LEN,) constants.
+    Returns:
+        (2,) float64 setpoint [m/s], east and north.
+    """
+    fx, fy = neighbour_force(pos, me, params, enabled, ctrl, np.empty(6),
+                             np.empty(6, dtype=np.int64))
+    gx, gy = least_visited_force(lv_dir[0], lv_dir[1], lv_valid, params, enabled, ctrl)
+    hx, hy = emitter_force(pos[me, 0], pos[me, 1], emitter[0], emitter[1], emitter_valid, params,
+                           enabled, ctrl)
+    out = np.empty(2, dtype=np.float64)
+    out[0], out[1] = setpoint_from_force(fx + gx + hx, fy + gy + hy, ctrl)
+    return out
+
+
+def validate_genomes(genomes: np.ndarray) -> np.ndarray:
+    """Check and convert genomes at the boundary: returns a C-contiguous (B, 32) float64 array.
+
+    Raises ValueError naming the problem for a wrong shape or a non-finite gene.
+    """
+    g = np.asarray(genomes, dtype=np.float64)
+    if g.ndim == 1:
+        g = g[None, :]
+    if g.ndim != 2 or g.shape[1] != GENOME_LENGTH:
+        raise ValueError(f"genome must have {GENOME_LENGTH} numbers (k1..k8, t1..t8, c1..c8, "
+                         f"s1..s8); got shape {tuple(np.shape(genomes))}")
+    bad = ~np.isfinite(g)
+    if bad.any():
+        b, i = np.argwhere(bad)[0]
+        raise ValueError(f"genome {b} gene {i} is not finite ({g[b, i]})")
+    return np.ascontiguousarray(g)

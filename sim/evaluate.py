@@ -1,0 +1,83 @@
+"""``sim.evaluate``: behaviour descriptors and fitness of genomes by batch simulation."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from onboard.controller import enabled_mask, validate_genomes
+from onboard.errors import MfswarmError
+from sim.descriptors import fitness as _fitness
+from sim.kernel import kernel_params, simulate_batch
+from sim.scenario import Scenario
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """Result of :func:`evaluate` for B genomes and ``evals`` simulations each.
+
+    Attributes:
+        descriptors: (B, 3) float64, mean over evaluations of (exploration, network,
+            localization), each in [0, 1] (exploration is uncapped but in practice < 1).
+        descriptor_std: (B, 3) float64, population std (ddof = 0) over evaluations.
+        per_eval: (B, evals, 3) float64, every simulation's descriptors.
+        fitness: (B,) float64, 2 / (1 + |k| + |t|).
+        snapshots: (B, evals) int64, snapshots each simulation reached (fewer than the
+            scenario's means the stall rule halted it).
+        seed: the seed used.
+    """
+
+    descriptors: np.ndarray
+    descriptor_std: np.ndarray
+    per_eval: np.ndarray
+    fitness: np.ndarray
+    snapshots: np.ndarray
+    seed: int
+
+
+def _scenario(scenario: Scenario | str) -> Scenario:
+    return scenario if isinstance(scenario, Scenario) else Scenario.load(scenario)
+
+
+def evaluate(genomes: np.ndarray, scenario: Scenario | str = "default", evals: int = 5,
+             seed: int = 0, disabled_inputs: tuple[int, ...] | list[int] = ()) -> Evaluation:
+    """Simulate every genome ``evals`` times and return descriptors and fitness.
+
+    Args:
+        genomes: (B, 32) or (32,) float64, k1..k8, t1..t8, c1..c8, s1..s8.
+        scenario: a :class:`Scenario` or a preset name / YAML path.
+        evals: simulations per genome; evaluation e flies emitter case e mod (number of
+            emitters), each from its own random stream.
+        seed: any non-negative integer. Simulation (b, e) draws from stream (seed, b, e) only, so
+            the result is bit-identical for any number of threads.
+        disabled_inputs: controller inputs (0-based, 0-5 neighbours, 6 least-visited cell,
+            7 emitter estimate) switched off, for the ablation study.
+    Returns:
+        An :class:`Evaluation`. Descriptor means are accumulated in evaluation order and then
+        divided by ``evals`` (MODEL 6.5).
+    """
+    scn = _scenario(scenario)
+    try:
+        g = validate_genomes(genomes)
+        mask = enabled_mask(disabled_inputs)
+    except ValueError as exc:
+        raise MfswarmError(str(exc)) from None
+    if not isinstance(evals, int | np.integer) or evals < 1:
+        raise MfswarmError(f"evals must be a positive integer, got {evals!r}")
+    if not isinstance(seed, int | np.integer) or seed < 0:
+        raise MfswarmError(f"seed must be a non-negative integer, got {seed!r}")
+    P, ctrl = kernel_params(scn)
+    emitters = np.asarray(scn.emitters, dtype=np.float64)
+    B = g.shape[0]
+    out = np.zeros((B, int(evals), 3))
+    snaps = np.zeros((B, int(evals)), dtype=np.int64)
+    if B:
+        simulate_batch(g, int(evals), mask, emitters, np.uint64(int(seed) % 2**64), P, ctrl, out,
+                       snaps)
+    total = np.zeros((B, 3))
+    for e in range(int(evals)):
+        total += out[:, e, :]
+    mean = total / evals
+    return Evaluation(descriptors=mean, descriptor_std=out.std(axis=1), per_eval=out,
+                      fitness=_fitness(g) if B else np.zeros(0), snapshots=snaps, seed=int(seed))

@@ -1,0 +1,347 @@
+"""The batch swarm simulator: one numba kernel that runs whole simulations (MODEL 1-6, 10).
+
+A simulation follows MODEL 10's synchronous reference algorithm with MODEL 1.4's recommended
+convention: controllers run on the complete post-step state; at each integer time the controller
+ticks (history appends) come first, then the stall check, then the snapshot ("after step t-1"),
+then all agents move; relay links and RSS samples use the post-move positions of all agents.
+Start-up at t = 0 is strictly sequential over agents (MODEL 1.2).
+
+The controller, coverage and PDOA functions are the ``onboard`` ones; the kernel only owns the
+world (dynamics, RSS, schedule, snapshots) and the descriptors. Scenario constants arrive as a
+float64 vector whose slots are the ``P_*`` constants below (see :func:`kernel_params`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from onboard.controller import (
+    decode_genome,
+    emitter_force,
+    least_visited_force,
+    neighbour_force,
+    setpoint_from_force,
+)
+from onboard.coverage import coverage_cell, least_visited_direction
+from onboard.pdoa import pdoa_choose, pdoa_search
+from onboard.rng import rng_new, rng_normal, rng_uniform
+from sim.descriptors import exploration_value, localization_value, network_percent
+from sim.dynamics import step_agent
+
+# Slots of the scenario parameter vector.
+(P_AGENTS, P_WIDTH, P_HEIGHT, P_START_INTEGER, P_STEPS, P_DT, P_TICKS, P_SNAP_EVERY, P_N_SNAPS,
+ P_STOP_AFTER_LAST, P_VMAX, P_AMAX, P_CELL, P_COMM_R, P_TX_DB, P_ALPHA, P_NOISE_DB, P_PRED_EVERY,
+ P_PRED_USE, P_PRED_CAND, P_HIST, P_STALL_EVERY, P_STALL_MIN, P_STALL_ALIASED, P_EXPL_NORM,
+ P_GROUPING_FFI, P_DISC_POLY, P_NET_PI, P_LOC_NORM, P_LEN) = range(30)
+
+
+def kernel_params(scn) -> tuple[np.ndarray, np.ndarray]:
+    """The scenario as (params (P_LEN,) float64, ctrl (CTRL_LEN,) float64) for the kernels."""
+    from onboard.controller import controller_constants
+
+    p = np.zeros(P_LEN, dtype=np.float64)
+    t = scn.time
+    p[P_AGENTS] = scn.agents
+    p[P_WIDTH] = scn.area.width_m
+    p[P_HEIGHT] = scn.area.height_m
+    p[P_START_INTEGER] = 1.0 if scn.start_positions == "integer_uniform" else 0.0
+    p[P_STEPS] = t.steps
+    p[P_DT] = t.physics_dt_s
+    p[P_TICKS] = t.ticks_per_step
+    p[P_SNAP_EVERY] = t.snapshot_every
+    p[P_N_SNAPS] = t.n_snapshots
+    p[P_STOP_AFTER_LAST] = 1.0 if t.stop_after_last_snapshot else 0.0
+    p[P_VMAX] = scn.vehicle.max_speed_mps
+    p[P_AMAX] = scn.vehicle.max_accel_mps2
+    p[P_CELL] = scn.cell_size_m
+    p[P_COMM_R] = scn.comm_radius_m
+    p[P_TX_DB] = scn.rf.tx_power_db
+    p[P_ALPHA] = scn.rf.path_loss_exponent
+    p[P_NOISE_DB] = scn.rf.noise_std_db
+    loc = scn.localization
+    p[P_PRED_EVERY] = loc.prediction_period_steps
+    p[P_PRED_USE] = loc.samples_per_prediction
+    p[P_PRED_CAND] = loc.candidates
+    p[P_HIST] = loc.history
+    p[P_STALL_EVERY] = round(scn.stall.period_s / t.physics_dt_s)
+    p[P_STALL_MIN] = scn.stall.min_displacement_m
+    p[P_STALL_ALIASED] = 1.0 if scn.stall.reference == "ffi2020_aliased" else 0.0
+    d = scn.descriptors
+    p[P_EXPL_NORM] = d.exploration_normaliser
+    p[P_GROUPING_FFI] = 1.0 if d.network_grouping == "ffi2020" else 0.0
+    p[P_DISC_POLY] = 1.0 if d.network_disc == "polygon64" else 0.0
+    p[P_NET_PI] = d.network_pi
+    p[P_LOC_NORM] = d.localization_normaliser_m
+    c = scn.controller
+    ctrl = controller_constants(c.setpoint_gain_mps, c.input_divisor, c.exponent_clip,
+                                c.min_spread_m, c.least_visited_min_weight, c.neighbours)
+    return p, ctrl
+
+
+@njit(cache=True)
+def rss_db(x: float, y: float, ex: float, ey: float, tx_db: float, alpha: float) -> float:
+    """Noise-free RSS [dB] at (x, y) of an emitter at (ex, ey): tx - 10 alpha log10(d);
+    tx at d = 0."""
+    dx = x - ex
+    dy = y - ey
+    d2 = dx * dx + dy * dy
+    if d2 == 0.0:
+        return tx_db
+    return tx_db - 5.0 * alpha * math.log10(d2)
+
+
+@njit(cache=True)
+def _predict(pos: np.ndarray, ex: float, ey: float, P: np.ndarray, rng: np.ndarray,
+             idx: np.ndarray, ux: np.ndarray, uy: np.ndarray,
+             up: np.ndarray) -> tuple[float, float]:
+    """One agent's prediction (MODEL 4.3): every agent offers a noisy RSS sample at its current
+    position; ``samples_per_prediction`` of them are chosen and fed to the PDOA search.
+
+    Only the chosen samples' noise is drawn: the others' noise is independent of them and unused,
+    so the prediction's distribution is the model's. idx: (n,) int64, ux/uy/up: (n_use,) scratch.
+    """
+    n_use = ux.shape[0]
+    pdoa_choose(pos.shape[0], n_use, rng, idx)
+    for j in range(n_use):
+        b = idx[j]
+        ux[j] = pos[b, 0]
+        uy[j] = pos[b, 1]
+        up[j] = rss_db(pos[b, 0], pos[b, 1], ex, ey, P[P_TX_DB], P[P_ALPHA]) \
+            + P[P_NOISE_DB] * rng_normal(rng)
+    return pdoa_search(ux, uy, up, int(P[P_PRED_CAND]), P[P_WIDTH], P[P_HEIGHT], P[P_ALPHA],
+                       rng)
+
+
+@njit(cache=True)
+def simulate_one(genome: np.ndarray, genome_after: np.ndarray, switch_step: int,
+                 enabled: np.ndarray, ex: float, ey: float, P: np.ndarray, ctrl: np.ndarray,
+                 rng: np.ndarray, trace: bool, run_to_end: bool, tr_pos: np.ndarray,
+                 tr_pred: np.ndarray, tr_counts: np.ndarray) -> tuple[float, float, float, int]:
+    """One simulation of a swarm flying ``genome``.
+
+    Args:
+        genome: (32,) float64. genome_after: (32,) flown from physics step ``switch_step`` on
+            (pass the same genome and switch_step = -1 for none; the transitions experiment).
+        enabled: (8,) bool controller inputs. ex, ey: emitter position [m].
+        P: (P_LEN,) scenario vector. ctrl: (CTRL_LEN,) controller constants. rng: (1,) uint64 state.
+        trace: record per-step positions (tr_pos (steps, n, 2)), latest predictions
+            (tr_pred (steps, n, 2)) and cell counts (tr_counts (steps, nx, ny)) at t = 0..steps-1.
+        run_to_end: keep simulating after the last snapshot (for traces).
+    Returns:
+        (exploration, network, localization, snapshots taken). Fewer than the scenario's
+        snapshots means the stall rule halted the run (MODEL 6.1).
+    """
+    n = int(P[P_AGENTS])
+    width = P[P_WIDTH]
+    height = P[P_HEIGHT]
+    cell = P[P_CELL]
+    nx = int(round(width / cell))
+    ny = int(round(height / cell))
+    steps = int(P[P_STEPS])
+    dt = P[P_DT]
+    ticks = int(P[P_TICKS])
+    snap_every = int(P[P_SNAP_EVERY])
+    n_snaps = int(P[P_N_SNAPS])
+    pred_every = int(P[P_PRED_EVERY])
+    hist_len = int(P[P_HIST])
+    stall_every = int(P[P_STALL_EVERY])
+    aliased = P[P_STALL_ALIASED] > 0.5
+    vmax = P[P_VMAX]
+    amax = P[P_AMAX]
+
+    params = decode_genome(genome)
+    pos = np.empty((n, 2))
+    vel = np.zeros((n, 2))
+    vsp = np.zeros((n, 2))
+    counts = np.zeros((nx, ny), dtype=np.int64)
+    prev_i = np.full(n, -1, dtype=np.int64)
+    prev_j = np.full(n, -1, dtype=np.int64)
+    newcell = np.zeros(n, dtype=np.bool_)
+    lv = np.zeros((n, 2))
+    lv_ok = np.zeros(n, dtype=np.bool_)
+    pred = np.zeros((n, 2))
+    hist = np.zeros((n, hist_len, 2))
+    h_count = np.zeros(n, dtype=np.int64)
+    h_next = np.zeros(n, dtype=np.int64)
+    emit_sum = np.zeros((n, 2))
+    emit_n = np.zeros(n, dtype=np.int64)
+    nbf = np.zeros((n, 2))
+    stall_ref = np.empty((n, 2))
+    snap_pos = np.zeros((n_snaps, n, 2))
+    snap_expl = np.zeros(n_snaps)
+    snap_loc = np.zeros(n_snaps)
+    nb_d2 = np.empty(6)
+    nb_i = np.empty(6, dtype=np.int64)
+    n_use = int(P[P_PRED_USE])
+    idx = np.empty(n, dtype=np.int64)
+    ux_ = np.empty(n_use)
+    uy_ = np.empty(n_use)
+    up_ = np.empty(n_use)
+
+    # start positions (MODEL 2.2): each coordinate uniform
+    for a in range(n):
+        if P[P_START_INTEGER] > 0.5:
+            pos[a, 0] = float(min(int(rng_uniform(rng) * (width + 1.0)), int(width)))
+            pos[a, 1] = float(min(int(rng_uniform(rng) * (height + 1.0)), int(height)))
+        else:
+            pos[a, 0] = rng_uniform(rng) * width
+            pos[a, 1] = rng_uniform(rng) * height
+
+    # ---- start-up at t = 0, strictly sequential (MODEL 1.2)
+    for a in range(n):
+        i, j = coverage_cell(pos[a, 0], pos[a, 1], cell, nx, ny)
+        counts[i, j] += 1
+        prev_i[a] = i
+        prev_j[a] = j
+        px, py = _predict(pos, ex, ey, P, rng, idx, ux_, uy_, up_)
+        pred[a, 0] = px
+        pred[a, 1] = py
+        hist[a, 0, 0] = px
+        hist[a, 0, 1] = py
+        h_count[a] = 1
+        h_next[a] = 1 % hist_len
+        emit_sum[a, 0] += px
+        emit_sum[a, 1] += py
+        emit_n[a] += 1
+        ux, uy, ok = least_visited_direction(pos[a, 0], pos[a, 1], counts, cell, rng)
+        lv[a, 0] = ux
+        lv[a, 1] = uy
+        lv_ok[a] = ok
+        fx, fy = neighbour_force(pos, a, params, enabled, ctrl, nb_d2, nb_i)
+        gx, gy = least_visited_force(lv[a, 0], lv[a, 1], lv_ok[a], params, enabled, ctrl)
+        nbf[a, 0] = fx + gx
+        nbf[a, 1] = fy + gy
+        hx, hy = emitter_force(pos[a, 0], pos[a, 1], emit_sum[a, 0] / emit_n[a],
+                               emit_sum[a, 1] / emit_n[a], True, params, enabled, ctrl)
+        vsp[a, 0], vsp[a, 1] = setpoint_from_force(nbf[a, 0] + hx, nbf[a, 1] + hy, ctrl)
+    n_taken = 0
+    snap_pos[0, :, :] = pos
+    snap_expl[0] = exploration_value(counts, P[P_EXPL_NORM])
+    snap_loc[0] = localization_value(hist, h_count, P[P_LOC_NORM])
+    n_taken = 1
+    stall_ref[:, :] = pos
+    if trace:
+        tr_pos[0] = pos
+        tr_pred[0] = pred
+        tr_counts[0] = counts
+
+    for step in range(1, steps):
+        if step == switch_step:
+            params = decode_genome(genome_after)
+        # ---- controller ticks after step-1, up to and including the integer tick at `step`.
+        # Only the emitter mean changes between them; the first one also refreshes the
+        # least-visited direction of agents that entered a new cell and the neighbour forces.
+        for a in range(n):
+            if newcell[a]:
+                ux, uy, ok = least_visited_direction(pos[a, 0], pos[a, 1], counts, cell, rng)
+                lv[a, 0] = ux
+                lv[a, 1] = uy
+                lv_ok[a] = ok
+                newcell[a] = False
+            fx, fy = neighbour_force(pos, a, params, enabled, ctrl, nb_d2, nb_i)
+            gx, gy = least_visited_force(lv[a, 0], lv[a, 1], lv_ok[a], params, enabled, ctrl)
+            nbf[a, 0] = fx + gx
+            nbf[a, 1] = fy + gy
+            emit_sum[a, 0] += ticks * pred[a, 0]
+            emit_sum[a, 1] += ticks * pred[a, 1]
+            emit_n[a] += ticks
+            hx, hy = emitter_force(pos[a, 0], pos[a, 1], emit_sum[a, 0] / emit_n[a],
+                                   emit_sum[a, 1] / emit_n[a], True, params, enabled, ctrl)
+            vsp[a, 0], vsp[a, 1] = setpoint_from_force(nbf[a, 0] + hx, nbf[a, 1] + hy, ctrl)
+
+        # ---- stall check (MODEL 1.5), then snapshot, both "after step-1"
+        if step % stall_every == 0:
+            moved = 0.0
+            for a in range(n):
+                dx = pos[a, 0] - stall_ref[a, 0]
+                dy = pos[a, 1] - stall_ref[a, 1]
+                moved += math.sqrt(dx * dx + dy * dy)
+            if moved < P[P_STALL_MIN]:
+                break
+            stall_ref[:, :] = pos
+        if step % snap_every == 0 and n_taken < n_snaps:
+            snap_pos[n_taken, :, :] = pos
+            snap_expl[n_taken] = exploration_value(counts, P[P_EXPL_NORM])
+            snap_loc[n_taken] = localization_value(hist, h_count, P[P_LOC_NORM])
+            n_taken += 1
+            if n_taken == n_snaps and P[P_STOP_AFTER_LAST] > 0.5 and not run_to_end:
+                break
+
+        # ---- step block: move every agent, then its sensors
+        set_ref = aliased and (step == 1 or step % stall_every == 0)
+        for a in range(n):
+            x, y, vx, vy, rx, ry = step_agent(pos[a, 0], pos[a, 1], vel[a, 0], vel[a, 1],
+                                              vsp[a, 0], vsp[a, 1], dt, amax, vmax, width,
+                                              height)
+            pos[a, 0] = x
+            pos[a, 1] = y
+            vel[a, 0] = vx
+            vel[a, 1] = vy
+            if set_ref:  # the stored reference aliases the array the step updates in place
+                stall_ref[a, 0] = rx
+                stall_ref[a, 1] = ry
+        for a in range(n):
+            i, j = coverage_cell(pos[a, 0], pos[a, 1], cell, nx, ny)
+            if i != prev_i[a] or j != prev_j[a]:
+                counts[i, j] += 1
+                prev_i[a] = i
+                prev_j[a] = j
+                newcell[a] = True
+        if step % pred_every == 0:
+            for a in range(n):
+                px, py = _predict(pos, ex, ey, P, rng, idx, ux_, uy_, up_)
+                pred[a, 0] = px
+                pred[a, 1] = py
+                k = h_next[a]
+                hist[a, k, 0] = px
+                hist[a, k, 1] = py
+                h_next[a] = (k + 1) % hist_len
+                h_count[a] = min(h_count[a] + 1, hist_len)
+        if trace:
+            tr_pos[step] = pos
+            tr_pred[step] = pred
+            tr_counts[step] = counts
+
+    end = n_taken - 1
+    mid = (n_taken - 1) // 2
+    R = P[P_COMM_R]
+    grouping = P[P_GROUPING_FFI] > 0.5
+    poly = P[P_DISC_POLY] > 0.5
+    pct_mid = network_percent(snap_pos[mid], R, grouping, poly, P[P_NET_PI])
+    pct_end = network_percent(snap_pos[end], R, grouping, poly, P[P_NET_PI])
+    network = min(1.0, 0.5 * (pct_mid + pct_end))
+    return snap_expl[end], network, snap_loc[end], n_taken
+
+
+@njit(cache=True, parallel=True)
+def simulate_batch(genomes: np.ndarray, evals: int, enabled: np.ndarray, emitters: np.ndarray,
+                   seed: np.uint64, P: np.ndarray, ctrl: np.ndarray, out: np.ndarray,
+                   snaps: np.ndarray) -> None:
+    """Run ``B x evals`` independent simulations in parallel (numba prange).
+
+    Args:
+        genomes: (B, 32) float64. evals: simulations per genome; evaluation e uses emitter
+            ``emitters[e % len(emitters)]`` ((E, 2) float64 [m]).
+        enabled: (8,) bool. seed: run seed; simulation (b, e) draws from its own stream
+            (seed, b, e), so results do not depend on the thread count.
+        out: (B, evals, 3) float64, written. snaps: (B, evals) int64, snapshots taken.
+    """
+    B = genomes.shape[0]
+    n = int(P[P_AGENTS])
+    dummy = np.zeros((1, n, 2))
+    dummy_c = np.zeros((1, 1, 1), dtype=np.int64)
+    for job in prange(B * evals):
+        b = job // evals
+        e = job % evals
+        rng = rng_new(seed, np.uint64(b), np.uint64(e))
+        em = e % emitters.shape[0]
+        g = genomes[b]
+        x, y, z, k = simulate_one(g, g, -1, enabled, emitters[em, 0], emitters[em, 1], P, ctrl,
+                                  rng, False, False, dummy, dummy, dummy_c)
+        out[b, e, 0] = x
+        out[b, e, 1] = y
+        out[b, e, 2] = z
+        snaps[b, e] = k
