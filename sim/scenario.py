@@ -50,6 +50,10 @@ def _nonneg(v: float) -> str | None:
     return None if v >= 0 else f"must be >= 0, got {v}"
 
 
+def _within(v: float, lo: float, hi: float) -> str | None:
+    return None if lo <= v <= hi else f"must be in [{lo}, {hi}], got {v}"
+
+
 def _choice(*options: str):
     def check(v: str) -> str | None:
         return None if v in options else f"must be one of {', '.join(options)}; got {v!r}"
@@ -74,8 +78,8 @@ _SCHEMA: dict[str, Any] = {
     "area": {
         "width_m": (_NUM, _pos),
         "height_m": (_NUM, _pos),
-        "origin_lat_deg": (_NUM, lambda v: None if -90 <= v <= 90 else f"must be in [-90, 90], got {v}"),
-        "origin_lon_deg": (_NUM, lambda v: None if -180 <= v <= 180 else f"must be in [-180, 180], got {v}"),
+        "origin_lat_deg": (_NUM, lambda v: _within(v, -90, 90)),
+        "origin_lon_deg": (_NUM, lambda v: _within(v, -180, 180)),
         "origin_alt_m": (_NUM, None),
     },
     "start": {"positions": (str, _choice("integer_uniform", "uniform"))},
@@ -148,10 +152,11 @@ def _type_name(t: Any) -> str:
 
 def _check_value(key: str, value: Any, spec: tuple) -> None:
     typ, check = spec
-    ok = isinstance(value, typ) and not (isinstance(value, bool) and typ is not bool
-                                         and bool not in (typ if isinstance(typ, tuple) else (typ,)))
+    allowed = typ if isinstance(typ, tuple) else (typ,)
+    ok = isinstance(value, allowed) and not (isinstance(value, bool) and bool not in allowed)
     if not ok:
-        raise ScenarioError(f"{key}: expected {_type_name(typ)}, got {type(value).__name__} {value!r}")
+        raise ScenarioError(f"{key}: expected {_type_name(typ)}, "
+                            f"got {type(value).__name__} {value!r}")
     if isinstance(value, float) and not math.isfinite(value):
         raise ScenarioError(f"{key}: must be finite, got {value}")
     if check is not None:
@@ -242,7 +247,7 @@ class Vehicle:
 
 @dataclass(frozen=True)
 class RF:
-    """Log-distance path loss: P = tx_power_db - 10 * alpha * log10(d) + N(0, noise_std_db^2) [dB]."""
+    """Log-distance path loss [dB]: P = tx_power_db - 10 alpha log10(d) + N(0, noise_std_db^2)."""
 
     tx_power_db: float
     path_loss_exponent: float
@@ -501,8 +506,9 @@ class Scenario:
 
     def bounds_arrays(self) -> tuple[np.ndarray, np.ndarray]:
         """Genome lower and upper bounds, each (32,) float64 in genome order k, t, c, sigma."""
-        lo = np.concatenate([np.full(8, self.genome_bounds[g][0]) for g in ("k", "t", "c", "sigma")])
-        hi = np.concatenate([np.full(8, self.genome_bounds[g][1]) for g in ("k", "t", "c", "sigma")])
+        blocks = ("k", "t", "c", "sigma")
+        lo = np.concatenate([np.full(8, self.genome_bounds[g][0]) for g in blocks])
+        hi = np.concatenate([np.full(8, self.genome_bounds[g][1]) for g in blocks])
         return lo, hi
 
 
