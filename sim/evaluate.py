@@ -41,7 +41,8 @@ def _scenario(scenario: Scenario | str) -> Scenario:
 
 
 def evaluate(genomes: np.ndarray, scenario: Scenario | str = "default", evals: int = 5,
-             seed: int = 0, disabled_inputs: tuple[int, ...] | list[int] = ()) -> Evaluation:
+             seed: int = 0, disabled_inputs: tuple[int, ...] | list[int] = (), *,
+             first_index: int = 0) -> Evaluation:
     """Simulate every genome ``evals`` times and return descriptors and fitness.
 
     Args:
@@ -53,6 +54,9 @@ def evaluate(genomes: np.ndarray, scenario: Scenario | str = "default", evals: i
             the result is bit-identical for any number of threads.
         disabled_inputs: controller inputs (0-based, 0-5 neighbours, 6 least-visited cell,
             7 emitter estimate) switched off, for the ablation study.
+        first_index: stream index of ``genomes[0]``: genome b draws from stream
+            (seed, first_index + b, e). Evaluating a batch in chunks with matching
+            ``first_index`` gives exactly the whole batch's result (for worker pools, Dask).
     Returns:
         An :class:`Evaluation`. Descriptor means are accumulated in evaluation order and then
         divided by ``evals`` (MODEL 6.5).
@@ -67,14 +71,16 @@ def evaluate(genomes: np.ndarray, scenario: Scenario | str = "default", evals: i
         raise MfswarmError(f"evals must be a positive integer, got {evals!r}")
     if not isinstance(seed, int | np.integer) or seed < 0:
         raise MfswarmError(f"seed must be a non-negative integer, got {seed!r}")
+    if not isinstance(first_index, int | np.integer) or first_index < 0:
+        raise MfswarmError(f"first_index must be a non-negative integer, got {first_index!r}")
     P, ctrl = kernel_params(scn)
     emitters = np.asarray(scn.emitters, dtype=np.float64)
     B = g.shape[0]
     out = np.zeros((B, int(evals), 3))
     snaps = np.zeros((B, int(evals)), dtype=np.int64)
     if B:
-        simulate_batch(g, int(evals), mask, emitters, np.uint64(int(seed) % 2**64), P, ctrl, out,
-                       snaps)
+        simulate_batch(g, int(evals), mask, emitters, np.uint64(int(seed) % 2**64),
+                       np.uint64(int(first_index)), P, ctrl, out, snaps)
     total = np.zeros((B, 3))
     for e in range(int(evals)):
         total += out[:, e, :]

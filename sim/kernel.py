@@ -318,15 +318,16 @@ def simulate_one(genome: np.ndarray, genome_after: np.ndarray, switch_step: int,
 
 @njit(cache=True, parallel=True)
 def simulate_batch(genomes: np.ndarray, evals: int, enabled: np.ndarray, emitters: np.ndarray,
-                   seed: np.uint64, P: np.ndarray, ctrl: np.ndarray, out: np.ndarray,
-                   snaps: np.ndarray) -> None:
+                   seed: np.uint64, first_index: np.uint64, P: np.ndarray, ctrl: np.ndarray,
+                   out: np.ndarray, snaps: np.ndarray) -> None:
     """Run ``B x evals`` independent simulations in parallel (numba prange).
 
     Args:
         genomes: (B, 32) float64. evals: simulations per genome; evaluation e uses emitter
             ``emitters[e % len(emitters)]`` ((E, 2) float64 [m]).
         enabled: (8,) bool. seed: run seed; simulation (b, e) draws from its own stream
-            (seed, b, e), so results do not depend on the thread count.
+            (seed, first_index + b, e), so results do not depend on the thread count or on how
+            a batch is split into chunks.
         out: (B, evals, 3) float64, written. snaps: (B, evals) int64, snapshots taken.
     """
     B = genomes.shape[0]
@@ -336,7 +337,7 @@ def simulate_batch(genomes: np.ndarray, evals: int, enabled: np.ndarray, emitter
     for job in prange(B * evals):
         b = job // evals
         e = job % evals
-        rng = rng_new(seed, np.uint64(b), np.uint64(e))
+        rng = rng_new(seed, first_index + np.uint64(b), np.uint64(e))
         em = e % emitters.shape[0]
         g = genomes[b]
         x, y, z, k = simulate_one(g, g, -1, enabled, emitters[em, 0], emitters[em, 1], P, ctrl,
