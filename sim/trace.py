@@ -1,0 +1,115 @@
+"""Full traces of single simulations, for figures, the GCS replay and the transitions study."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from onboard.controller import enabled_mask, validate_genomes
+from onboard.errors import MfswarmError
+from onboard.rng import rng_from_seed
+from sim.kernel import kernel_params, simulate_one
+from sim.scenario import Scenario
+
+
+@dataclass(frozen=True)
+class Trace:
+    """One simulation, step by step, t = 0 .. steps-1 [s] (one physics step apart).
+
+    Attributes:
+        positions: (T, n, 2) float64 [m], area frame (x east, y north).
+        predictions: (T, n, 2) float64 [m], each agent's latest emitter prediction.
+        counts: (T, nx, ny) int64, coverage entry counts.
+        emitter: (2,) float64 [m], the true emitter position.
+        descriptors: (3,) float64, exploration, network, localization of this run (computed at
+            the scenario's snapshots, as ``evaluate`` does).
+        snapshots: snapshots reached (fewer than the scenario's: stalled).
+        dt_s: physics step [s]; comm_radius_m and cell_size_m for drawing.
+    """
+
+    positions: np.ndarray
+    predictions: np.ndarray
+    counts: np.ndarray
+    emitter: np.ndarray
+    descriptors: np.ndarray
+    snapshots: int
+    dt_s: float
+    comm_radius_m: float
+    cell_size_m: float
+    area_m: tuple[float, float]
+
+    def save(self, path: str | Path) -> None:
+        """Write an ``.npz`` (numpy only, no pickle) atomically."""
+        path = Path(path)
+        fd, tmp = tempfile.mkstemp(dir=path.parent or ".", prefix=f".{path.name}.",
+                                   suffix=".npz")
+        try:
+            with os.fdopen(fd, "wb") as f:
+                np.savez_compressed(
+                    f, positions=self.positions, predictions=self.predictions,
+                    counts=self.counts, emitter=self.emitter, descriptors=self.descriptors,
+                    snapshots=np.int64(self.snapshots), dt_s=np.float64(self.dt_s),
+                    comm_radius_m=np.float64(self.comm_radius_m),
+                    cell_size_m=np.float64(self.cell_size_m),
+                    area_m=np.asarray(self.area_m, dtype=np.float64))
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, path)
+        except BaseException:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+            raise
+
+    @classmethod
+    def load(cls, path: str | Path) -> Trace:
+        """Read a trace written by :meth:`save`."""
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                return cls(z["positions"], z["predictions"], z["counts"], z["emitter"],
+                           z["descriptors"], int(z["snapshots"]), float(z["dt_s"]),
+                           float(z["comm_radius_m"]), float(z["cell_size_m"]),
+                           tuple(z["area_m"].tolist()))
+        except (OSError, KeyError, ValueError) as exc:
+            raise MfswarmError(f"{path}: not a readable mfswarm trace ({exc})") from None
+
+
+def simulate_trace(genome: np.ndarray, scenario: Scenario | str = "default", *, seed: int = 0,
+                   emitter_index: int = 0, genome_after: np.ndarray | None = None,
+                   switch_s: float | None = None,
+                   disabled_inputs: tuple[int, ...] = ()) -> Trace:
+    """Simulate one run of ``genome`` for the scenario's whole duration and record everything.
+
+    Args:
+        genome: (32,) float64. emitter_index: which of the scenario's emitters (mod count).
+        seed: random stream (seed, 0, emitter_index), the one ``evaluate(..., seed)`` gives the
+            first genome's evaluation ``emitter_index`` — so the trace reproduces that run.
+        genome_after, switch_s: fly ``genome_after`` from time ``switch_s`` [s] on (a behaviour
+            transition, as in the paper's Figure 9).
+    """
+    scn = scenario if isinstance(scenario, Scenario) else Scenario.load(scenario)
+    try:
+        g = validate_genomes(genome)[0]
+        g2 = g if genome_after is None else validate_genomes(genome_after)[0]
+        mask = enabled_mask(disabled_inputs)
+    except ValueError as exc:
+        raise MfswarmError(str(exc)) from None
+    P, ctrl = kernel_params(scn)
+    switch_step = -1 if switch_s is None else int(round(switch_s / scn.time.physics_dt_s))
+    steps = scn.time.steps
+    n = scn.agents
+    nx, ny = scn.grid_shape
+    pos = np.zeros((steps, n, 2))
+    pred = np.zeros((steps, n, 2))
+    counts = np.zeros((steps, nx, ny), dtype=np.int64)
+    e = int(emitter_index)
+    ex, ey = scn.emitters[e % len(scn.emitters)]
+    rng = rng_from_seed(seed, 0, e)
+    x, y, z, k = simulate_one(g, g2, switch_step, mask, ex, ey, P, ctrl, rng, True, True, pos,
+                              pred, counts)
+    return Trace(pos, pred, counts, np.array([ex, ey]), np.array([x, y, z]), int(k),
+                 scn.time.physics_dt_s, scn.comm_radius_m, scn.cell_size_m,
+                 (scn.area.width_m, scn.area.height_m))
