@@ -116,10 +116,30 @@ def _predict(pos: np.ndarray, ex: float, ey: float, P: np.ndarray, rng: np.ndarr
 
 
 @njit(cache=True)
+def agent_setpoint(pos: np.ndarray, a: int, lv: np.ndarray, lv_ok: np.ndarray,
+                   emit_mean: np.ndarray, params: np.ndarray, enabled: np.ndarray,
+                   ctrl: np.ndarray, nb_d2: np.ndarray,
+                   nb_i: np.ndarray) -> tuple[float, float]:
+    """The kernel's controller update of agent ``a``: its setpoint [m/s] from the same onboard
+    functions as :func:`onboard.controller.velocity_setpoint`, called in the same order, with
+    scratch arrays instead of allocations.
+
+    pos: (n, 2); lv: (n, 2) stored least-visited directions; lv_ok: (n,) bool; emit_mean: (2,);
+    nb_d2, nb_i: (6,) scratch.
+    """
+    fx, fy = neighbour_force(pos, a, params, enabled, ctrl, nb_d2, nb_i)
+    gx, gy = least_visited_force(lv[a, 0], lv[a, 1], lv_ok[a], params, enabled, ctrl)
+    hx, hy = emitter_force(pos[a, 0], pos[a, 1], emit_mean[0], emit_mean[1], True, params,
+                           enabled, ctrl)
+    return setpoint_from_force(fx + gx + hx, fy + gy + hy, ctrl)
+
+
+@njit(cache=True)
 def simulate_one(genome: np.ndarray, genome_after: np.ndarray, switch_step: int,
                  enabled: np.ndarray, ex: float, ey: float, P: np.ndarray, ctrl: np.ndarray,
                  rng: np.ndarray, trace: bool, run_to_end: bool, tr_pos: np.ndarray,
-                 tr_pred: np.ndarray, tr_counts: np.ndarray) -> tuple[float, float, float, int]:
+                 tr_pred: np.ndarray,
+                 tr_counts: np.ndarray) -> tuple[float, float, float, int, int]:
     """One simulation of a swarm flying ``genome``.
 
     Args:
@@ -131,8 +151,9 @@ def simulate_one(genome: np.ndarray, genome_after: np.ndarray, switch_step: int,
             (tr_pred (steps, n, 2)) and cell counts (tr_counts (steps, nx, ny)) at t = 0..steps-1.
         run_to_end: keep simulating after the last snapshot (for traces).
     Returns:
-        (exploration, network, localization, snapshots taken). Fewer than the scenario's
-        snapshots means the stall rule halted the run (MODEL 6.1).
+        (exploration, network, localization, snapshots taken, steps recorded). Fewer than the
+        scenario's snapshots means the stall rule halted the run (MODEL 6.1); the trace holds
+        t = 0 .. steps recorded - 1.
     """
     n = int(P[P_AGENTS])
     width = P[P_WIDTH]
@@ -168,11 +189,11 @@ def simulate_one(genome: np.ndarray, genome_after: np.ndarray, switch_step: int,
     h_next = np.zeros(n, dtype=np.int64)
     emit_sum = np.zeros((n, 2))
     emit_n = np.zeros(n, dtype=np.int64)
-    nbf = np.zeros((n, 2))
     stall_ref = np.empty((n, 2))
     snap_pos = np.zeros((n_snaps, n, 2))
     snap_expl = np.zeros(n_snaps)
     snap_loc = np.zeros(n_snaps)
+    em = np.empty(2)
     nb_d2 = np.empty(6)
     nb_i = np.empty(6, dtype=np.int64)
     n_use = int(P[P_PRED_USE])
@@ -210,13 +231,10 @@ def simulate_one(genome: np.ndarray, genome_after: np.ndarray, switch_step: int,
         lv[a, 0] = ux
         lv[a, 1] = uy
         lv_ok[a] = ok
-        fx, fy = neighbour_force(pos, a, params, enabled, ctrl, nb_d2, nb_i)
-        gx, gy = least_visited_force(lv[a, 0], lv[a, 1], lv_ok[a], params, enabled, ctrl)
-        nbf[a, 0] = fx + gx
-        nbf[a, 1] = fy + gy
-        hx, hy = emitter_force(pos[a, 0], pos[a, 1], emit_sum[a, 0] / emit_n[a],
-                               emit_sum[a, 1] / emit_n[a], True, params, enabled, ctrl)
-        vsp[a, 0], vsp[a, 1] = setpoint_from_force(nbf[a, 0] + hx, nbf[a, 1] + hy, ctrl)
+        em[0] = emit_sum[a, 0] / emit_n[a]
+        em[1] = emit_sum[a, 1] / emit_n[a]
+        vsp[a, 0], vsp[a, 1] = agent_setpoint(pos, a, lv, lv_ok, em, params, enabled, ctrl,
+                                              nb_d2, nb_i)
     n_taken = 0
     snap_pos[0, :, :] = pos
     snap_expl[0] = exploration_value(counts, P[P_EXPL_NORM])
@@ -228,12 +246,14 @@ def simulate_one(genome: np.ndarray, genome_after: np.ndarray, switch_step: int,
         tr_pred[0] = pred
         tr_counts[0] = counts
 
+    recorded = 1
     for step in range(1, steps):
         if step == switch_step:
             params = decode_genome(genome_after)
         # ---- controller ticks after step-1, up to and including the integer tick at `step`.
-        # Only the emitter mean changes between them; the first one also refreshes the
-        # least-visited direction of agents that entered a new cell and the neighbour forces.
+        # Nothing moves between them: the first refreshes the least-visited direction of agents
+        # that entered a new cell; each appends the latest prediction to the emitter history;
+        # the setpoint of the last one (with all appends) is the one the step uses.
         for a in range(n):
             if newcell[a]:
                 ux, uy, ok = least_visited_direction(pos[a, 0], pos[a, 1], counts, cell, rng)
@@ -241,16 +261,13 @@ def simulate_one(genome: np.ndarray, genome_after: np.ndarray, switch_step: int,
                 lv[a, 1] = uy
                 lv_ok[a] = ok
                 newcell[a] = False
-            fx, fy = neighbour_force(pos, a, params, enabled, ctrl, nb_d2, nb_i)
-            gx, gy = least_visited_force(lv[a, 0], lv[a, 1], lv_ok[a], params, enabled, ctrl)
-            nbf[a, 0] = fx + gx
-            nbf[a, 1] = fy + gy
             emit_sum[a, 0] += ticks * pred[a, 0]
             emit_sum[a, 1] += ticks * pred[a, 1]
             emit_n[a] += ticks
-            hx, hy = emitter_force(pos[a, 0], pos[a, 1], emit_sum[a, 0] / emit_n[a],
-                                   emit_sum[a, 1] / emit_n[a], True, params, enabled, ctrl)
-            vsp[a, 0], vsp[a, 1] = setpoint_from_force(nbf[a, 0] + hx, nbf[a, 1] + hy, ctrl)
+            em[0] = emit_sum[a, 0] / emit_n[a]
+            em[1] = emit_sum[a, 1] / emit_n[a]
+            vsp[a, 0], vsp[a, 1] = agent_setpoint(pos, a, lv, lv_ok, em, params, enabled, ctrl,
+                                                  nb_d2, nb_i)
 
         # ---- stall check (MODEL 1.5), then snapshot, both "after step-1"
         if step % stall_every == 0:
@@ -304,6 +321,7 @@ def simulate_one(genome: np.ndarray, genome_after: np.ndarray, switch_step: int,
             tr_pos[step] = pos
             tr_pred[step] = pred
             tr_counts[step] = counts
+        recorded = step + 1
 
     end = n_taken - 1
     mid = (n_taken - 1) // 2
@@ -313,7 +331,7 @@ def simulate_one(genome: np.ndarray, genome_after: np.ndarray, switch_step: int,
     pct_mid = network_percent(snap_pos[mid], R, grouping, poly, P[P_NET_PI])
     pct_end = network_percent(snap_pos[end], R, grouping, poly, P[P_NET_PI])
     network = min(1.0, 0.5 * (pct_mid + pct_end))
-    return snap_expl[end], network, snap_loc[end], n_taken
+    return snap_expl[end], network, snap_loc[end], n_taken, recorded
 
 
 @njit(cache=True, parallel=True)
@@ -340,7 +358,7 @@ def simulate_batch(genomes: np.ndarray, evals: int, enabled: np.ndarray, emitter
         rng = rng_new(seed, first_index + np.uint64(b), np.uint64(e))
         em = e % emitters.shape[0]
         g = genomes[b]
-        x, y, z, k = simulate_one(g, g, -1, enabled, emitters[em, 0], emitters[em, 1], P, ctrl,
+        x, y, z, k, _ = simulate_one(g, g, -1, enabled, emitters[em, 0], emitters[em, 1], P, ctrl,
                                   rng, False, False, dummy, dummy, dummy_c)
         out[b, e, 0] = x
         out[b, e, 1] = y

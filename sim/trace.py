@@ -18,7 +18,8 @@ from sim.scenario import Scenario
 
 @dataclass(frozen=True)
 class Trace:
-    """One simulation, step by step, t = 0 .. steps-1 [s] (one physics step apart).
+    """One simulation, step by step, t = 0 .. T-1 [s] (one physics step apart); T is the
+    scenario's steps, or fewer if the stall rule halted the run.
 
     Attributes:
         positions: (T, n, 2) float64 [m], area frame (x east, y north).
@@ -108,8 +109,9 @@ def simulate_trace(genome: np.ndarray, scenario: Scenario | str = "default", *, 
     e = int(emitter_index)
     ex, ey = scn.emitters[e % len(scn.emitters)]
     rng = rng_from_seed(seed, 0, e)
-    x, y, z, k = simulate_one(g, g2, switch_step, mask, ex, ey, P, ctrl, rng, True, True, pos,
-                              pred, counts)
-    return Trace(pos, pred, counts, np.array([ex, ey]), np.array([x, y, z]), int(k),
-                 scn.time.physics_dt_s, scn.comm_radius_m, scn.cell_size_m,
+    x, y, z, k, recorded = simulate_one(g, g2, switch_step, mask, ex, ey, P, ctrl, rng, True,
+                                        True, pos, pred, counts)
+    return Trace(pos[:recorded], pred[:recorded], counts[:recorded], np.array([ex, ey]),
+                 np.array([x, y, z]), int(k), scn.time.physics_dt_s, scn.comm_radius_m,
+                 scn.cell_size_m,
                  (scn.area.width_m, scn.area.height_m))
