@@ -166,6 +166,8 @@ def _check_value(key: str, value: Any, spec: tuple) -> None:
 
 
 def _validate_tree(data: Any, schema: dict, prefix: str = "") -> None:
+    if data is None and prefix:  # an empty section: report its first missing key
+        data = {}
     if not isinstance(data, dict):
         raise ScenarioError(f"{prefix.rstrip('.') or 'scenario'}: expected a mapping, got "
                             f"{type(data).__name__}")
