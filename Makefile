@@ -17,8 +17,13 @@ $(STAMP): pyproject.toml
 
 venv: $(STAMP)
 
+# Until the ground station lands: simulate the published primitive in cell (4,7,60) (an HM7-type
+# behaviour: high exploration, medium network, mid-high localization spread) ten times and draw
+# the trace figure of one run.
 demo: $(STAMP)
-	$(BIN)/mfswarm demo
+	mkdir -p out
+	NUMBA_CACHE_DIR=$(CURDIR)/.numba_cache $(BIN)/mfswarm simulate --published 4,7,60 --runs 10 \
+		--trace out/demo-trace.npz --plot out/demo-trace.png
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
