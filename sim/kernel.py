@@ -40,8 +40,6 @@ from sim.dynamics import step_agent
 
 def kernel_params(scn) -> tuple[np.ndarray, np.ndarray]:
     """The scenario as (params (P_LEN,) float64, ctrl (CTRL_LEN,) float64) for the kernels."""
-    from onboard.controller import controller_constants
-
     p = np.zeros(P_LEN, dtype=np.float64)
     t = scn.time
     p[P_AGENTS] = scn.agents
@@ -75,10 +73,7 @@ def kernel_params(scn) -> tuple[np.ndarray, np.ndarray]:
     p[P_DISC_POLY] = 1.0 if d.network_disc == "polygon64" else 0.0
     p[P_NET_PI] = d.network_pi
     p[P_LOC_NORM] = d.localization_normaliser_m
-    c = scn.controller
-    ctrl = controller_constants(c.setpoint_gain_mps, c.input_divisor, c.exponent_clip,
-                                c.min_spread_m, c.least_visited_min_weight, c.neighbours)
-    return p, ctrl
+    return p, scn.controller_constants()
 
 
 @njit(cache=True)

@@ -1,0 +1,576 @@
+"""Scenarios: every constant of the multi-function swarm model, loaded from YAML and validated.
+
+The schema lives in ``onboard`` because a drone needs the same constants the simulator uses (the
+controller's, the coverage grid, the localisation schedule, the area and its geodetic origin) and
+must validate them the same way; ``sim.scenario`` re-exports it, and the preset files stay in
+``sim/scenarios/`` as data (read, not imported).
+
+A scenario is a YAML file (see ``sim/scenarios/*.yaml``). Two presets ship:
+
+* ``frontiers2020`` reproduces the published model of Engebraaten et al. (2020) faithfully, quirks
+  included (network grouping bug, 64-gon discs, 3.14, stall-check aliasing, 11 x 101 x 11 archive
+  with the original binning, the mutation gene-index bug).
+* ``default`` is the same world and controller with the evaluation bugs fixed.
+
+Every difference between the two is a named key, never a code path chosen by the preset's name.
+Unknown or missing keys, wrong types and impossible values raise :class:`ScenarioError` with the
+dotted name of the key, e.g. ``time.duration_s: must be > 0, got -5``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from onboard.errors import MfswarmError
+
+SCHEMA_VERSION = 1
+PRESET_DIR = Path(__file__).resolve().parents[1] / "sim" / "scenarios"
+
+#: Genome bounds as the authors' code (and every published elite) uses them.
+BOUNDS_CODE = {"k": (-5.0, 5.0), "t": (-0.5, 0.5), "c": (0.0, 1000.0), "sigma": (0.0, 100.0)}
+#: Genome bounds as the paper's text gives them (k in [-2, 2]).
+BOUNDS_PAPER_TEXT = {"k": (-2.0, 2.0), "t": (-0.5, 0.5), "c": (0.0, 1000.0), "sigma": (0.0, 100.0)}
+NAMED_BOUNDS = {"code": BOUNDS_CODE, "paper_text": BOUNDS_PAPER_TEXT}
+
+
+class ScenarioError(MfswarmError, ValueError):
+    """A scenario file is unreadable or invalid. The message names the offending key."""
+
+
+# --------------------------------------------------------------------------------------------
+# The schema: section -> key -> (type, check). A check returns an error string or None.
+
+
+def _pos(v: float) -> str | None:
+    return None if v > 0 else f"must be > 0, got {v}"
+
+
+def _nonneg(v: float) -> str | None:
+    return None if v >= 0 else f"must be >= 0, got {v}"
+
+
+def _within(v: float, lo: float, hi: float) -> str | None:
+    return None if lo <= v <= hi else f"must be in [{lo}, {hi}], got {v}"
+
+
+def _choice(*options: str):
+    def check(v: str) -> str | None:
+        return None if v in options else f"must be one of {', '.join(options)}; got {v!r}"
+
+    return check
+
+
+def _int_range(lo: int, hi: int):
+    def check(v: int) -> str | None:
+        return None if lo <= v <= hi else f"must be in {lo}..{hi}, got {v}"
+
+    return check
+
+
+_NUM = (int, float)
+
+_SCHEMA: dict[str, Any] = {
+    "schema": (int, lambda v: None if v == SCHEMA_VERSION else f"unsupported version {v}"),
+    "name": (str, None),
+    "description": (str, None),
+    "agents": (int, _int_range(1, 250)),
+    "area": {
+        "width_m": (_NUM, _pos),
+        "height_m": (_NUM, _pos),
+        "origin_lat_deg": (_NUM, lambda v: _within(v, -90, 90)),
+        "origin_lon_deg": (_NUM, lambda v: _within(v, -180, 180)),
+        "origin_alt_m": (_NUM, None),
+    },
+    "start": {"positions": (str, _choice("integer_uniform", "uniform"))},
+    "time": {
+        "duration_s": (_NUM, _pos),
+        "physics_dt_s": (_NUM, _pos),
+        "controller_period_s": (_NUM, _pos),
+        "snapshot_period_s": (_NUM, _pos),
+        "stop_after_last_snapshot": (bool, None),
+    },
+    "vehicle": {"max_speed_mps": (_NUM, _pos), "max_accel_mps2": (_NUM, _pos)},
+    "coverage": {"cell_size_m": (_NUM, _pos)},
+    "comm": {"radius_m": (_NUM, _pos)},
+    "rf": {
+        "tx_power_db": (_NUM, None),
+        "path_loss_exponent": (_NUM, _pos),
+        "noise_std_db": (_NUM, _nonneg),
+    },
+    "emitters": (list, None),
+    "localization": {
+        "prediction_period_steps": (int, _int_range(1, 10**6)),
+        "samples_per_prediction": (int, _int_range(2, 250)),
+        "candidates": (int, _int_range(1, 10**6)),
+        "history": (int, _int_range(1, 10**6)),
+    },
+    "controller": {
+        "neighbours": (int, _int_range(0, 6)),
+        "setpoint_gain_mps": (_NUM, _pos),
+        "input_divisor": (_NUM, _pos),
+        "exponent_clip": (_NUM, _pos),
+        "min_spread_m": (_NUM, _pos),
+        "least_visited_min_weight": (_NUM, None),
+    },
+    "stall": {
+        "period_s": (_NUM, _pos),
+        "min_displacement_m": (_NUM, _nonneg),
+        "reference": (str, _choice("ffi2020_aliased", "position")),
+    },
+    "descriptors": {
+        "exploration_normaliser": ((str, int, float), None),
+        "network_grouping": (str, _choice("ffi2020", "components")),
+        "network_disc": (str, _choice("polygon64", "exact")),
+        "network_pi": (_NUM, _pos),
+        "localization_normaliser_m": (_NUM, _pos),
+    },
+    "genome": {"bounds": ((str, dict), None)},
+    "archive": {
+        "dims": (list, None),
+        "ranges": (list, None),
+        "binning": (str, _choice("ffi2020", "uniform")),
+    },
+    "evolution": {
+        "mutation": (str, _choice("ffi2020", "uniform")),
+        "mutation_sigma": (dict, None),
+        "init": (int, _int_range(1, 10**7)),
+        "batch": (int, _int_range(1, 10**7)),
+        "generations": (int, _int_range(0, 10**7)),
+        "evals": (int, _int_range(1, 10**5)),
+    },
+}
+
+
+def _type_name(t: Any) -> str:
+    if isinstance(t, tuple):
+        names = sorted({"number" if x in (int, float) else x.__name__ for x in t})
+        return " or ".join(names)
+    return {int: "integer", float: "number", str: "string", bool: "true/false", list: "list",
+            dict: "mapping"}.get(t, t.__name__)
+
+
+def _check_value(key: str, value: Any, spec: tuple) -> None:
+    typ, check = spec
+    allowed = typ if isinstance(typ, tuple) else (typ,)
+    ok = isinstance(value, allowed) and not (isinstance(value, bool) and bool not in allowed)
+    if not ok:
+        raise ScenarioError(f"{key}: expected {_type_name(typ)}, "
+                            f"got {type(value).__name__} {value!r}")
+    if isinstance(value, float) and not math.isfinite(value):
+        raise ScenarioError(f"{key}: must be finite, got {value}")
+    if check is not None:
+        msg = check(value)
+        if msg:
+            raise ScenarioError(f"{key}: {msg}")
+
+
+def _validate_tree(data: Any, schema: dict, prefix: str = "") -> None:
+    if data is None and prefix:  # an empty section: report its first missing key
+        data = {}
+    if not isinstance(data, dict):
+        raise ScenarioError(f"{prefix.rstrip('.') or 'scenario'}: expected a mapping, got "
+                            f"{type(data).__name__}")
+    unknown = sorted(set(data) - set(schema))
+    if unknown:
+        import difflib
+
+        key = unknown[0]
+        near = difflib.get_close_matches(str(key), list(schema), n=1)
+        hint = f" (did you mean {prefix}{near[0]}?)" if near else ""
+        raise ScenarioError(f"{prefix}{key}: unknown key{hint}")
+    missing = [k for k in schema if k not in data and k != "description"]
+    if missing:
+        raise ScenarioError(f"{prefix}{missing[0]}: missing key")
+    for key, spec in schema.items():
+        if key not in data:
+            continue
+        if isinstance(spec, dict):
+            _validate_tree(data[key], spec, f"{prefix}{key}.")
+        else:
+            _check_value(f"{prefix}{key}", data[key], spec)
+
+
+# --------------------------------------------------------------------------------------------
+# Typed sections
+
+
+@dataclass(frozen=True)
+class Area:
+    """The flight area: x east in [0, width_m], y north in [0, height_m], metres from the
+    south-west corner, which sits at (origin_lat_deg, origin_lon_deg, origin_alt_m AMSL)."""
+
+    width_m: float
+    height_m: float
+    origin_lat_deg: float
+    origin_lon_deg: float
+    origin_alt_m: float
+
+
+@dataclass(frozen=True)
+class Time:
+    """Simulation timing, seconds. Controller updates run ``physics_dt_s / controller_period_s``
+    times per physics step (an integer); snapshots every ``snapshot_period_s``."""
+
+    duration_s: float
+    physics_dt_s: float
+    controller_period_s: float
+    snapshot_period_s: float
+    stop_after_last_snapshot: bool
+
+    @property
+    def steps(self) -> int:
+        """Number of physics steps in ``duration_s``."""
+        return int(round(self.duration_s / self.physics_dt_s))
+
+    @property
+    def ticks_per_step(self) -> int:
+        """Controller updates per physics step."""
+        return int(round(self.physics_dt_s / self.controller_period_s))
+
+    @property
+    def snapshot_every(self) -> int:
+        """Physics steps between snapshots."""
+        return int(round(self.snapshot_period_s / self.physics_dt_s))
+
+    @property
+    def n_snapshots(self) -> int:
+        """Snapshots taken at t = 0, P, 2P, ... strictly before ``duration_s`` (MODEL 1.3)."""
+        return (self.steps - 1) // self.snapshot_every + 1
+
+
+@dataclass(frozen=True)
+class Vehicle:
+    """Point-mass limits: speed in m/s, horizontal acceleration in m/s^2."""
+
+    max_speed_mps: float
+    max_accel_mps2: float
+
+
+@dataclass(frozen=True)
+class RF:
+    """Log-distance path loss [dB]: P = tx_power_db - 10 alpha log10(d) + N(0, noise_std_db^2)."""
+
+    tx_power_db: float
+    path_loss_exponent: float
+    noise_std_db: float
+
+
+@dataclass(frozen=True)
+class Localization:
+    """PDOA geolocation: every ``prediction_period_steps`` physics steps each agent takes the RSS
+    of every agent, uses ``samples_per_prediction`` of them, keeps the best of ``candidates``
+    uniform points; the last ``history`` predictions form the localization descriptor."""
+
+    prediction_period_steps: int
+    samples_per_prediction: int
+    candidates: int
+    history: int
+
+
+@dataclass(frozen=True)
+class Controller:
+    """Constants of the Sigmoid-Well controller (MODEL 5); identical in every shipped preset."""
+
+    neighbours: int
+    setpoint_gain_mps: float
+    input_divisor: float
+    exponent_clip: float
+    min_spread_m: float
+    least_visited_min_weight: float
+
+
+@dataclass(frozen=True)
+class Stall:
+    """Early stop: every ``period_s`` the summed displacement is compared to
+    ``min_displacement_m``; ``reference`` is ``ffi2020_aliased`` (MODEL 1.5 quirk) or
+    ``position`` (the real displacement since the previous check)."""
+
+    period_s: float
+    min_displacement_m: float
+    reference: str
+
+
+@dataclass(frozen=True)
+class Descriptors:
+    """How the three behaviour descriptors are computed (MODEL 6)."""
+
+    exploration_normaliser: float
+    network_grouping: str
+    network_disc: str
+    network_pi: float
+    localization_normaliser_m: float
+
+
+@dataclass(frozen=True)
+class Archive:
+    """The MAP-Elites grid: ``dims`` cells per descriptor in the order (exploration, network,
+    localization), over ``ranges``; ``binning`` is ``uniform`` (width = range / dims) or
+    ``ffi2020`` (idx = trunc(v / (1 / (D - 1)) + 1e-5), clipped; MODEL 8)."""
+
+    dims: tuple[int, int, int]
+    ranges: tuple[tuple[float, float], ...]
+    binning: str
+
+    def index_of(self, descriptors: np.ndarray) -> np.ndarray:
+        """Cell indices of descriptor vectors.
+
+        Args:
+            descriptors: (B, 3) float64, or (3,).
+        Returns:
+            (B, 3) int64 (or (3,)) cell index per dimension.
+        """
+        d = np.asarray(descriptors, dtype=np.float64)
+        single = d.ndim == 1
+        d = np.atleast_2d(d)
+        dims = np.asarray(self.dims)
+        if self.binning == "ffi2020":
+            width = np.array([1.0 / (n - 1) for n in self.dims])
+            idx = np.trunc(d / width + 1e-5)
+        else:
+            lo = np.array([r[0] for r in self.ranges])
+            hi = np.array([r[1] for r in self.ranges])
+            idx = np.floor(dims * (d - lo) / (hi - lo) + 1e-6)
+        idx = np.clip(idx, 0, dims - 1).astype(np.int64)
+        return idx[0] if single else idx
+
+    def flat_index(self, cells: np.ndarray) -> np.ndarray:
+        """Row-major flat index of (..., 3) cell indices (``numpy.ravel_multi_index``)."""
+        c = np.asarray(cells, dtype=np.int64)
+        return np.ravel_multi_index(tuple(np.moveaxis(c, -1, 0)), self.dims)
+
+    @property
+    def n_cells(self) -> int:
+        return int(np.prod(self.dims))
+
+
+@dataclass(frozen=True)
+class Evolution:
+    """MAP-Elites defaults (MODEL 7-8): budget and the mutation operator."""
+
+    mutation: str
+    mutation_sigma: dict[str, float]
+    init: int
+    batch: int
+    generations: int
+    evals: int
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A validated scenario. Build with :meth:`load` or :meth:`from_yaml`; never mutate.
+
+    ``yaml_text`` is the exact source text, kept so a repertoire can record the world it was
+    evolved in.
+    """
+
+    name: str
+    description: str
+    agents: int
+    area: Area
+    start_positions: str
+    time: Time
+    vehicle: Vehicle
+    cell_size_m: float
+    comm_radius_m: float
+    rf: RF
+    emitters: tuple[tuple[float, float], ...]
+    localization: Localization
+    controller: Controller
+    stall: Stall
+    descriptors: Descriptors
+    genome_bounds: dict[str, tuple[float, float]]
+    archive: Archive
+    evolution: Evolution
+    yaml_text: str = field(repr=False, compare=False)
+    source: str = field(default="<string>", compare=False)
+
+    # ----------------------------------------------------------------------------- loading
+    @classmethod
+    def load(cls, name_or_path: str | Path) -> Scenario:
+        """Load a preset by name (``frontiers2020``, ``default``) or a YAML file by path."""
+        p = Path(name_or_path)
+        if not p.suffix and not p.exists():
+            preset = PRESET_DIR / f"{name_or_path}.yaml"
+            if not preset.exists():
+                names = ", ".join(sorted(x.stem for x in PRESET_DIR.glob("*.yaml")))
+                raise ScenarioError(f"unknown scenario {str(name_or_path)!r}: give a preset "
+                                    f"name ({names}) or the path of a YAML file")
+            p = preset
+        try:
+            text = p.read_text(encoding="utf-8")
+        except OSError as exc:
+            raise ScenarioError(f"cannot read scenario file {p}: {exc.strerror}") from None
+        return cls.from_yaml(text, source=str(p))
+
+    @classmethod
+    def presets(cls) -> list[str]:
+        """Names of the shipped presets."""
+        return sorted(x.stem for x in PRESET_DIR.glob("*.yaml"))
+
+    @classmethod
+    def from_yaml(cls, text: str, source: str = "<string>") -> Scenario:
+        """Parse and validate YAML text. Raises :class:`ScenarioError` naming the bad key."""
+        try:
+            data = yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            raise ScenarioError(f"{source}: not valid YAML: {exc}") from None
+        try:
+            return cls._from_dict(data, text, source)
+        except ScenarioError as exc:
+            raise ScenarioError(f"{source}: {exc}") from None
+
+    @classmethod
+    def _from_dict(cls, d: Any, text: str, source: str) -> Scenario:
+        _validate_tree(d, _SCHEMA)
+        t = d["time"]
+        time = Time(float(t["duration_s"]), float(t["physics_dt_s"]),
+                    float(t["controller_period_s"]), float(t["snapshot_period_s"]),
+                    bool(t["stop_after_last_snapshot"]))
+        ratio = time.physics_dt_s / time.controller_period_s
+        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+            raise ScenarioError("time.controller_period_s: must divide time.physics_dt_s "
+                                f"(got {time.controller_period_s} and {time.physics_dt_s})")
+        for key in ("duration_s", "snapshot_period_s"):
+            v = getattr(time, key) / time.physics_dt_s
+            if abs(v - round(v)) > 1e-9:
+                raise ScenarioError(f"time.{key}: must be a multiple of time.physics_dt_s")
+        a = d["area"]
+        area = Area(*(float(a[k]) for k in ("width_m", "height_m", "origin_lat_deg",
+                                              "origin_lon_deg", "origin_alt_m")))
+        emitters = _parse_points("emitters", d["emitters"], area)
+        if not emitters:
+            raise ScenarioError("emitters: needs at least one emitter position")
+        agents = d["agents"]
+        loc = Localization(**d["localization"])
+        if loc.samples_per_prediction > agents:
+            raise ScenarioError(f"localization.samples_per_prediction: must be <= agents "
+                                f"({agents}), got {loc.samples_per_prediction}")
+        c = d["controller"]
+        controller = Controller(c["neighbours"], *(float(c[k]) for k in (
+            "setpoint_gain_mps", "input_divisor", "exponent_clip", "min_spread_m",
+            "least_visited_min_weight")))
+        s = d["stall"]
+        stall = Stall(float(s["period_s"]), float(s["min_displacement_m"]), s["reference"])
+        v = s["period_s"] / time.physics_dt_s
+        if abs(v - round(v)) > 1e-9:
+            raise ScenarioError("stall.period_s: must be a multiple of time.physics_dt_s")
+        vehicle = Vehicle(float(d["vehicle"]["max_speed_mps"]),
+                          float(d["vehicle"]["max_accel_mps2"]))
+        cell = float(d["coverage"]["cell_size_m"])
+        for axis, size in (("width_m", area.width_m), ("height_m", area.height_m)):
+            n = size / cell
+            if abs(n - round(n)) > 1e-9:
+                raise ScenarioError(f"coverage.cell_size_m: must divide area.{axis} ({size})")
+        de = d["descriptors"]
+        norm = de["exploration_normaliser"]
+        if isinstance(norm, str):
+            if norm != "auto":
+                raise ScenarioError("descriptors.exploration_normaliser: must be 'auto' or a "
+                                    f"positive number, got {norm!r}")
+            # Expected entries per cell: agents * v_max * duration / cell size / cells (MODEL 6.2).
+            n_cells = round(area.width_m / cell) * round(area.height_m / cell)
+            norm = agents * vehicle.max_speed_mps * time.duration_s / cell / n_cells
+        elif not norm > 0:
+            raise ScenarioError(f"descriptors.exploration_normaliser: must be > 0, got {norm}")
+        descriptors = Descriptors(float(norm), de["network_grouping"], de["network_disc"],
+                                  float(de["network_pi"]), float(de["localization_normaliser_m"]))
+        bounds = _parse_bounds(d["genome"]["bounds"])
+        archive = _parse_archive(d["archive"])
+        ev = d["evolution"]
+        sig = ev["mutation_sigma"]
+        for key in ("k", "t", "c", "sigma"):
+            if key not in sig:
+                raise ScenarioError(f"evolution.mutation_sigma.{key}: missing key")
+            _check_value(f"evolution.mutation_sigma.{key}", sig[key], (_NUM, _pos))
+        extra = sorted(set(sig) - {"k", "t", "c", "sigma"})
+        if extra:
+            raise ScenarioError(f"evolution.mutation_sigma.{extra[0]}: unknown key")
+        evolution = Evolution(ev["mutation"], {k: float(sig[k]) for k in ("k", "t", "c", "sigma")},
+                              ev["init"], ev["batch"], ev["generations"], ev["evals"])
+        return cls(
+            name=d["name"], description=d.get("description", ""), agents=agents, area=area,
+            start_positions=d["start"]["positions"], time=time, vehicle=vehicle,
+            cell_size_m=cell, comm_radius_m=float(d["comm"]["radius_m"]),
+            rf=RF(*(float(d["rf"][k]) for k in ("tx_power_db", "path_loss_exponent",
+                                                 "noise_std_db"))),
+            emitters=emitters, localization=loc, controller=controller, stall=stall,
+            descriptors=descriptors, genome_bounds=bounds, archive=archive, evolution=evolution,
+            yaml_text=text, source=source,
+        )
+
+    # ----------------------------------------------------------------------------- derived
+    @property
+    def grid_shape(self) -> tuple[int, int]:
+        """Coverage grid (nx, ny) = (columns east, rows north)."""
+        return (round(self.area.width_m / self.cell_size_m),
+                round(self.area.height_m / self.cell_size_m))
+
+    def controller_constants(self) -> np.ndarray:
+        """The controller section as the (CTRL_LEN,) vector of :mod:`onboard.controller`."""
+        from onboard.controller import controller_constants
+
+        c = self.controller
+        return controller_constants(c.setpoint_gain_mps, c.input_divisor, c.exponent_clip,
+                                    c.min_spread_m, c.least_visited_min_weight, c.neighbours)
+
+    def bounds_arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """Genome lower and upper bounds, each (32,) float64 in genome order k, t, c, sigma."""
+        blocks = ("k", "t", "c", "sigma")
+        lo = np.concatenate([np.full(8, self.genome_bounds[g][0]) for g in blocks])
+        hi = np.concatenate([np.full(8, self.genome_bounds[g][1]) for g in blocks])
+        return lo, hi
+
+
+def _parse_points(key: str, value: Any, area: Area) -> tuple[tuple[float, float], ...]:
+    out = []
+    for i, p in enumerate(value):
+        if (not isinstance(p, list) or len(p) != 2
+                or not all(isinstance(x, _NUM) and not isinstance(x, bool) for x in p)):
+            raise ScenarioError(f"{key}[{i}]: expected [x_m, y_m], got {p!r}")
+        x, y = float(p[0]), float(p[1])
+        if not (0 <= x <= area.width_m and 0 <= y <= area.height_m):
+            raise ScenarioError(f"{key}[{i}]: ({x}, {y}) lies outside the area "
+                                f"[0, {area.width_m}] x [0, {area.height_m}]")
+        out.append((x, y))
+    return tuple(out)
+
+
+def _parse_bounds(value: Any) -> dict[str, tuple[float, float]]:
+    if isinstance(value, str):
+        if value not in NAMED_BOUNDS:
+            raise ScenarioError(f"genome.bounds: must be one of {', '.join(NAMED_BOUNDS)} or a "
+                                f"mapping k/t/c/sigma -> [lo, hi]; got {value!r}")
+        return dict(NAMED_BOUNDS[value])
+    out = {}
+    for g in ("k", "t", "c", "sigma"):
+        if g not in value:
+            raise ScenarioError(f"genome.bounds.{g}: missing key")
+        b = value[g]
+        if (not isinstance(b, list) or len(b) != 2
+                or not all(isinstance(x, _NUM) and not isinstance(x, bool) for x in b)
+                or not b[0] < b[1]):
+            raise ScenarioError(f"genome.bounds.{g}: expected [lo, hi] with lo < hi, got {b!r}")
+        out[g] = (float(b[0]), float(b[1]))
+    extra = sorted(set(value) - set(out))
+    if extra:
+        raise ScenarioError(f"genome.bounds.{extra[0]}: unknown key")
+    return out
+
+
+def _parse_archive(a: dict) -> Archive:
+    dims = a["dims"]
+    if (len(dims) != 3 or not all(isinstance(x, int) and not isinstance(x, bool) and x >= 2
+                                  for x in dims)):
+        raise ScenarioError(f"archive.dims: expected three integers >= 2, got {dims!r}")
+    ranges = a["ranges"]
+    if len(ranges) != 3 or not all(
+            isinstance(r, list) and len(r) == 2 and all(isinstance(x, _NUM) for x in r)
+            and r[0] < r[1] for r in ranges):
+        raise ScenarioError(f"archive.ranges: expected three [lo, hi] pairs, got {ranges!r}")
+    return Archive(tuple(dims), tuple((float(r[0]), float(r[1])) for r in ranges), a["binning"])
