@@ -1,0 +1,132 @@
+"""``mfswarm onboard``: the onboard node, one per drone, or ``--sim N`` nodes for the simulator."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import signal
+from pathlib import Path
+
+from onboard.errors import MfswarmError
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "onboard", help="the onboard node: fly the selected primitive over MAVLink",
+        description="Run the onboard node of one drone (between its autopilot and the swarm "
+        "network), or --sim N nodes wired to 'mfswarm sim''s port plan. Connection strings are "
+        "pymavlink style: udpout:HOST:PORT, udpin:HOST:PORT, serial:DEVICE:BAUD.")
+    p.add_argument("--autopilot", metavar="URL",
+                   help="link to this drone's autopilot (e.g. serial:/dev/ttyAMA0:921600 or "
+                   "udpout:127.0.0.1:14601)")
+    p.add_argument("--swarm", metavar="URL",
+                   help="link to the swarm network (e.g. udpout:127.0.0.1:14600)")
+    p.add_argument("--sim", type=int, metavar="N",
+                   help="host N nodes (sysid 1..N) in this process, wired to the simulator's "
+                   "port plan (autopilot base+sysid, swarm base)")
+    p.add_argument("--port-base", type=int, default=None,
+                   help="with --sim: the simulator's --port-base (default 14600)")
+    p.add_argument("--host", default="127.0.0.1", help="with --sim: simulator host")
+    p.add_argument("--repertoire", type=Path, metavar="FILE",
+                   help="repertoire file (default: repertoires/default.npz, else the published "
+                   "one)")
+    p.add_argument("--primitive", metavar="LABEL|CELL",
+                   help="start with this primitive selected (label, 'I,J,K' or flat index); "
+                   "it flies once engaged (MAV_CMD_USER_2)")
+    p.add_argument("--engage", action="store_true",
+                   help="engage by itself as soon as the vehicle is armed and airborne")
+    p.add_argument("--scenario", metavar="NAME",
+                   help="scenario preset or YAML path (default: the repertoire's own)")
+    p.add_argument("--sysid", type=int, help="this drone's system id (default: the autopilot's)")
+    p.add_argument("--altitude", type=float, default=20.0, help="flight altitude [m] (20)")
+    p.add_argument("--setpoint-hz", type=float, default=10.0,
+                   help="setpoint stream rate [Hz] (10; PX4 needs >= 2, the contract >= 4)")
+    p.add_argument("--speed", type=float, default=1.0,
+                   help="simulated seconds per wall second (match 'mfswarm sim --speed')")
+    p.add_argument("--hold-on-gcs-loss", action="store_true",
+                   help="hold position when the ground station is lost (default: fly on)")
+    p.add_argument("--fence-margin", type=float, default=20.0,
+                   help="geofence margin outside the area [m] (20)")
+    p.add_argument("--seed", type=int, default=0, help="random seed of the node's draws")
+    p.add_argument("--duration", type=float, default=None,
+                   help="stop after this many simulated seconds (default: run until Ctrl-C)")
+    p.set_defaults(func=run)
+
+
+def default_repertoire() -> Path:
+    """repertoires/default.npz if shipped, else the published repertoire."""
+    base = Path(__file__).resolve().parents[1] / "repertoires"
+    for name in ("default.npz", "frontiers2020-published.npz"):
+        if (base / name).exists():
+            return base / name
+    raise MfswarmError("no repertoire file: give --repertoire FILE")
+
+
+def build_nodes(args: argparse.Namespace) -> list:
+    from onboard.node import NodeConfig, OnboardNode
+    from onboard.ports import DEFAULT_PORT_BASE, autopilot_port, swarm_port
+    from onboard.repfile import read_flight_repertoire
+    from onboard.scenario import Scenario
+
+    rep = read_flight_repertoire(args.repertoire or default_repertoire())
+    scn = (Scenario.load(args.scenario) if args.scenario
+           else Scenario.from_yaml(rep.scenario_yaml, source=f"{rep.path}:scenario"))
+    primitive = rep.resolve(args.primitive) if args.primitive else None
+    if args.speed <= 0:
+        raise MfswarmError(f"--speed must be > 0, got {args.speed}")
+    if args.setpoint_hz < 2:
+        raise MfswarmError(f"--setpoint-hz must be >= 2 (PX4 leaves OFFBOARD otherwise), got "
+                           f"{args.setpoint_hz}")
+
+    def config(sysid: int | None) -> NodeConfig:
+        return NodeConfig(sysid=sysid, altitude_m=args.altitude, setpoint_hz=args.setpoint_hz,
+                          speed=args.speed, hold_on_gcs_loss=args.hold_on_gcs_loss,
+                          fence_margin_m=args.fence_margin, seed=args.seed)
+
+    if args.sim:
+        if args.autopilot or args.swarm:
+            raise MfswarmError("--sim wires the links itself: drop --autopilot/--swarm")
+        if not 1 <= args.sim <= 250:
+            raise MfswarmError(f"--sim must be in 1..250, got {args.sim}")
+        base = args.port_base or DEFAULT_PORT_BASE
+        return [OnboardNode(scn, rep, f"udpout:{args.host}:{autopilot_port(i, base)}",
+                            f"udpout:{args.host}:{swarm_port(base)}", config(i), primitive)
+                for i in range(1, args.sim + 1)]
+    if not (args.autopilot and args.swarm):
+        raise MfswarmError("give --autopilot URL and --swarm URL (or --sim N)")
+    return [OnboardNode(scn, rep, args.autopilot, args.swarm, config(args.sysid), primitive)]
+
+
+async def _auto_engage(nodes: list, stop: asyncio.Event) -> None:
+    pending = set(range(len(nodes)))
+    while pending and not stop.is_set():
+        for i in list(pending):
+            n = nodes[i]
+            st = n.status
+            if st.armed and st.airborne and st.position_ok and n.params is not None:
+                n._engage(True)
+                pending.discard(i)
+        await asyncio.sleep(0.2)
+
+
+async def _main(args: argparse.Namespace) -> int:
+    from onboard.node import run_nodes
+
+    nodes = build_nodes(args)
+    stop = asyncio.Event()
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        try:
+            loop.add_signal_handler(sig, stop.set)
+        except (NotImplementedError, RuntimeError):
+            pass
+    if args.duration is not None:
+        loop.call_later(args.duration / args.speed, stop.set)
+    if args.engage:
+        loop.create_task(_auto_engage(nodes, stop))
+    await run_nodes(nodes, stop)
+    return 0
+
+
+def run(args: argparse.Namespace) -> int:
+    return asyncio.run(_main(args))

@@ -1,0 +1,227 @@
+"""MAVLink links for the onboard node: UDP (asyncio datagram endpoints) and serial (a reader
+thread feeding the event loop), addressed by pymavlink-style connection strings.
+
+* ``udpout:HOST:PORT``: send to HOST:PORT from an ephemeral port; replies come back to it.
+* ``udpin:HOST:PORT`` / ``udp:HOST:PORT``: listen on HOST:PORT; send to whoever spoke last
+  (pymavlink's meaning of ``udp:``).
+* ``serial:DEVICE[:BAUD]`` or ``/dev/tty...[,BAUD]`` / ``COM3[,BAUD]``: a serial port (default
+  57600 baud), read by a thread so the event loop never blocks.
+
+Every datagram or serial chunk is decoded by :class:`onboard.mavcodec.FrameDecoder`; garbage is
+dropped and counted in ``link.stats``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import socket
+import threading
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from onboard.errors import MfswarmError
+from onboard.mavcodec import FrameDecoder, RxStats, valid
+
+Handler = Callable[[object, bytes], None]
+
+
+@dataclass(frozen=True)
+class Endpoint:
+    """A parsed connection string."""
+
+    kind: str  # "udpout" | "udpin" | "serial"
+    host: str
+    port: int
+    baud: int = 57600
+
+    def __str__(self) -> str:
+        if self.kind == "serial":
+            return f"serial:{self.host}:{self.baud}"
+        return f"{self.kind}:{self.host}:{self.port}"
+
+
+def parse_url(url: str, what: str = "connection") -> Endpoint:
+    """Parse a pymavlink-style connection string; MfswarmError naming ``what`` if malformed."""
+    u = url.strip()
+    help_ = (f"{what} {url!r}: expected udpout:HOST:PORT, udpin:HOST:PORT, udp:HOST:PORT "
+             "(listen) or serial:DEVICE[:BAUD]")
+    if u.startswith("/dev/") or (u.upper().startswith("COM") and u[3:4].isdigit()):
+        dev, _, baud = u.partition(",")
+        return Endpoint("serial", dev, 0, int(baud) if baud.isdigit() else 57600)
+    scheme, sep, rest = u.partition(":")
+    if not sep:
+        raise MfswarmError(help_)
+    scheme = scheme.lower()
+    if scheme == "serial":
+        dev, _, baud = rest.rpartition(":") if rest.count(":") else (rest, "", "")
+        if not dev:
+            dev, baud = rest, ""
+        if baud and not baud.isdigit():
+            raise MfswarmError(help_)
+        return Endpoint("serial", dev, 0, int(baud) if baud else 57600)
+    if scheme not in ("udp", "udpin", "udpout"):
+        raise MfswarmError(help_)
+    host, sep, port = rest.rpartition(":")
+    if not sep or not port.isdigit() or not 0 < int(port) < 65536:
+        raise MfswarmError(help_)
+    host = host.strip("[]") or "0.0.0.0"
+    return Endpoint("udpin" if scheme == "udp" else scheme, host, int(port))
+
+
+class _UdpProtocol(asyncio.DatagramProtocol):
+    def __init__(self, link: UdpLink) -> None:
+        self.link = link
+
+    def datagram_received(self, data: bytes, addr) -> None:  # noqa: ANN001
+        self.link._received(data, addr)
+
+    def error_received(self, exc: Exception) -> None:
+        self.link.send_errors += 1
+
+
+class Link(ABC):
+    """Base class: decode incoming bytes, hand each message to ``handler(msg, raw)``."""
+
+    def __init__(self, endpoint: Endpoint, handler: Handler, name: str) -> None:
+        self.endpoint = endpoint
+        self.handler = handler
+        self.name = name
+        self.stats = RxStats()
+        self.decoder = FrameDecoder(None, self.stats)
+        self.send_errors = 0
+        self.sent = 0
+
+    def _feed(self, data: bytes) -> None:
+        for msg, raw in valid(self.decoder.decode(data)):
+            try:
+                self.handler(msg, raw)
+            except Exception:  # noqa: BLE001 - one bad message must not kill the node
+                self.stats.bad_frames += 1
+
+    @abstractmethod
+    async def open(self) -> None:
+        """Open the link (bind or connect); MfswarmError if impossible."""
+
+    @abstractmethod
+    def send(self, data: bytes) -> None:
+        """Send one packet (never blocks; failures are counted in ``send_errors``)."""
+
+    def close(self) -> None:  # noqa: B027 - optional hook, most links have nothing to free
+        """Release the link."""
+
+
+class UdpLink(Link):
+    """A UDP endpoint (see the module docstring for udpin vs udpout)."""
+
+    def __init__(self, endpoint: Endpoint, handler: Handler, name: str) -> None:
+        super().__init__(endpoint, handler, name)
+        self.transport: asyncio.DatagramTransport | None = None
+        self.peer: tuple[str, int] | None = (
+            (endpoint.host, endpoint.port) if endpoint.kind == "udpout" else None)
+
+    async def open(self) -> None:
+        loop = asyncio.get_running_loop()
+        ep = self.endpoint
+        try:
+            if ep.kind == "udpout":
+                socket.getaddrinfo(ep.host, ep.port, type=socket.SOCK_DGRAM)
+                self.transport, _ = await loop.create_datagram_endpoint(
+                    lambda: _UdpProtocol(self), local_addr=("0.0.0.0", 0))
+            else:
+                self.transport, _ = await loop.create_datagram_endpoint(
+                    lambda: _UdpProtocol(self), local_addr=(ep.host, ep.port))
+        except OSError as exc:
+            raise MfswarmError(f"{self.name} link {ep}: cannot open ({exc.strerror or exc}); "
+                               "check the address, or whether another program uses the port"
+                               ) from None
+
+    def _received(self, data: bytes, addr) -> None:  # noqa: ANN001
+        if self.endpoint.kind == "udpin":
+            self.peer = addr
+        self._feed(data)
+
+    def send(self, data: bytes) -> None:
+        if self.transport is None or self.peer is None:
+            return
+        try:
+            self.transport.sendto(data, self.peer)
+            self.sent += 1
+        except OSError:
+            self.send_errors += 1
+
+    def close(self) -> None:
+        if self.transport is not None:
+            self.transport.close()
+
+
+class SerialLink(Link):
+    """A serial port via pyserial (through pymavlink), read in a daemon thread."""
+
+    def __init__(self, endpoint: Endpoint, handler: Handler, name: str) -> None:
+        super().__init__(endpoint, handler, name)
+        self._port = None
+        self._stop = threading.Event()
+        from pymavlink.dialects.v20 import common as mavlink
+
+        # a serial stream has no packet boundaries: pymavlink's streaming parser keeps partial
+        # frames between chunks
+        self._parser = mavlink.MAVLink(None, 0, 0)
+        self._parser.robust_parsing = True
+
+    def _feed(self, data: bytes) -> None:
+        try:
+            msgs = self._parser.parse_buffer(data) or []
+        except Exception:  # noqa: BLE001 - hostile bytes
+            self.stats.bad_frames += 1
+            return
+        for msg in msgs:
+            if msg.get_type() == "BAD_DATA":
+                self.stats.garbage_bytes += len(msg.get_msgbuf() or b"")
+                continue
+            self.stats.packets += 1
+            try:
+                self.handler(msg, bytes(msg.get_msgbuf()))
+            except Exception:  # noqa: BLE001
+                self.stats.bad_frames += 1
+
+    async def open(self) -> None:
+        try:
+            import serial  # pyserial, a pymavlink dependency for serial links
+        except ImportError:
+            raise MfswarmError(f"{self.name} link {self.endpoint}: serial links need pyserial "
+                               "(pip install pyserial)") from None
+        try:
+            self._port = serial.Serial(self.endpoint.host, self.endpoint.baud, timeout=0.1)
+        except (OSError, serial.SerialException) as exc:
+            raise MfswarmError(f"{self.name} link {self.endpoint}: cannot open ({exc})") from None
+        loop = asyncio.get_running_loop()
+
+        def reader() -> None:
+            while not self._stop.is_set():
+                try:
+                    data = self._port.read(512)
+                except (OSError, serial.SerialException):
+                    break
+                if data:
+                    loop.call_soon_threadsafe(self._feed, data)
+
+        threading.Thread(target=reader, name=f"{self.name}-serial", daemon=True).start()
+
+    def send(self, data: bytes) -> None:
+        try:
+            self._port.write(data)
+            self.sent += 1
+        except Exception:  # noqa: BLE001
+            self.send_errors += 1
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._port is not None:
+            self._port.close()
+
+
+def make_link(url: str, handler: Handler, name: str) -> Link:
+    """A link for connection string ``url`` (not yet open: ``await link.open()``)."""
+    ep = parse_url(url, f"--{name}")
+    return SerialLink(ep, handler, name) if ep.kind == "serial" else UdpLink(ep, handler, name)

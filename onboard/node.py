@@ -1,0 +1,517 @@
+"""The onboard node: flies the selected behaviour primitive on one drone over MAVLink.
+
+It runs on the drone's companion computer between the autopilot (PX4) and the swarm network:
+
+* **knows** its own state from the autopilot (HEARTBEAT, GLOBAL_POSITION_INT, GPS_RAW_INT,
+  EXTENDED_SYS_STATE, DEBUG_VECT ``RSS``), every other vehicle's position from swarm
+  GLOBAL_POSITION_INT (neighbours unheard for ``neighbour_timeout_s`` are dropped), the shared
+  coverage map rebuilt from all observed positions, and the swarm's RSS readings (DEBUG_VECT
+  ``RSS``) from which it makes PDOA predictions on the scenario's schedule;
+* **does** the controller at the scenario's controller rate with the same ``onboard.controller``
+  code the batch simulator evaluates, streams ``SET_POSITION_TARGET_LOCAL_NED`` velocity
+  setpoints (type mask 3527, altitude held at ``altitude_m``) at ``setpoint_hz`` while engaged,
+  answers the DESIGN.md commands (MAV_CMD_USER_1 select, MAV_CMD_USER_2 engage/disengage) with
+  COMMAND_ACK, and sends a HEARTBEAT (MAV_TYPE_ONBOARD_CONTROLLER, custom_mode = the active flat
+  cell index or 0xFFFFFFFF);
+* **routes** like a companion computer: its autopilot's traffic to the swarm network, swarm
+  traffic addressed to its vehicle (or to all) back to the autopilot;
+* **guards**: geofence, speed limit and NaN guard on every setpoint; on loss of the autopilot
+  link or of its own position it stops commanding (PX4 then holds) and says so; on loss of the
+  ground station it keeps flying (the swarm is autonomous) unless told to hold; switching
+  primitives in flight swaps the controller parameters without a stop.
+
+Time: the node's clock is the event loop's monotonic clock times ``speed`` (seconds of simulated
+time per wall second; 1 on a real drone), so it keeps pace with ``mfswarm sim --speed X``.
+Emitter predictions are shared on the swarm as DEBUG_VECT ``EMIT`` (x = north, y = east [m]).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from onboard.controller import decode_genome, enabled_mask, velocity_setpoint
+from onboard.coverage import coverage_cell, least_visited_direction
+from onboard.errors import MfswarmError
+from onboard.geo import latlon_to_area
+from onboard.links import Link, make_link
+from onboard.mavcodec import Encoder
+from onboard.pdoa import pdoa_predict
+from onboard.repfile import NO_PRIMITIVE, FlightRepertoire
+from onboard.rng import rng_from_seed
+from onboard.safety import safe_velocity
+from onboard.scenario import Scenario
+
+M = mavlink
+ONBOARD_COMPID = 191
+GCS_SYSID = 255
+CMD_SELECT = 31010  # MAV_CMD_USER_1
+CMD_ENGAGE = 31011  # MAV_CMD_USER_2
+TYPE_MASK_VELOCITY = 3527  # ignore position, acceleration, yaw, yaw rate
+PX4_MAIN_OFFBOARD = 6
+PX4_MAIN_AUTO = 4
+PX4_SUB_LOITER = 3
+
+
+def px4_mode(custom_mode: int) -> tuple[int, int]:
+    """(main, sub) of a PX4 custom mode (main << 16 | sub << 24)."""
+    return (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
+
+
+@dataclass
+class NodeConfig:
+    """Tunables of a node (units in the names; times are simulated seconds)."""
+
+    sysid: int | None = None  # None: adopt the autopilot's
+    altitude_m: float = 20.0
+    altitude_gain: float = 0.8  # vz = gain * altitude error, clipped to max_climb_mps
+    max_climb_mps: float = 2.0
+    setpoint_hz: float = 10.0
+    heartbeat_hz: float = 1.0
+    neighbour_timeout_s: float = 3.0
+    autopilot_timeout_s: float = 2.0
+    position_timeout_s: float = 2.0
+    gcs_timeout_s: float = 5.0
+    hold_on_gcs_loss: bool = False
+    fence_margin_m: float = 20.0
+    fence_lookahead_s: float = 3.0
+    rss_max_age_s: float = 3.0
+    speed: float = 1.0
+    seed: int = 0
+
+
+@dataclass
+class Track:
+    """A vehicle as this node knows it: area position [m], altitude [m], when heard [s]."""
+
+    x: float
+    y: float
+    alt: float
+    heard: float
+    cell: tuple[int, int] = (-1, -1)
+
+
+@dataclass
+class NodeStatus:
+    """Health flags and counters, for the heartbeat, STATUSTEXT and tests."""
+
+    autopilot_ok: bool = False
+    position_ok: bool = False
+    gcs_ok: bool = False
+    armed: bool = False
+    airborne: bool = False
+    offboard: bool = False
+    setpoints_sent: int = 0
+    predictions: int = 0
+    acks: dict[str, int] = field(default_factory=dict)
+    messages: list[str] = field(default_factory=list)
+
+
+class OnboardNode:
+    """One drone's onboard node. ``await node.start()``, then it runs until ``node.stop()``.
+
+    Args:
+        scenario: the world's constants (controller, coverage grid, localisation, area).
+        repertoire: the primitives this node may fly (None: it refuses every selection).
+        autopilot_url, swarm_url: connection strings (see :mod:`onboard.links`).
+        config: :class:`NodeConfig`. primitive: flat cell index to start with (not engaged).
+    """
+
+    def __init__(self, scenario: Scenario, repertoire: FlightRepertoire | None,
+                 autopilot_url: str, swarm_url: str, config: NodeConfig | None = None,
+                 primitive: int | None = None) -> None:
+        self.scn = scenario
+        self.rep = repertoire
+        self.cfg = config or NodeConfig()
+        self.ctrl = scenario.controller_constants()
+        self.mask = enabled_mask(())
+        self.autopilot: Link = make_link(autopilot_url, self._on_autopilot, "autopilot")
+        self.swarm: Link = make_link(swarm_url, self._on_swarm, "swarm")
+        self.sysid: int | None = self.cfg.sysid
+        self.enc: Encoder | None = Encoder(self.sysid, ONBOARD_COMPID) if self.sysid else None
+        self.status = NodeStatus()
+        nx, ny = scenario.grid_shape
+        self.counts = np.zeros((nx, ny), dtype=np.int64)
+        self.tracks: dict[int, Track] = {}
+        self.own: Track | None = None
+        self.samples: dict[int, tuple[float, float, float, float]] = {}  # sysid -> x, y, dBm, t
+        self.lv = np.zeros(2)
+        self.lv_ok = False
+        self.new_cell = True
+        self.prediction: tuple[float, float] | None = None
+        self.emit_sum = np.zeros(2)
+        self.emit_n = 0
+        self.active = NO_PRIMITIVE
+        self.params: np.ndarray | None = None
+        self.engaged = False
+        self.vsp = (0.0, 0.0)
+        self.rng = rng_from_seed(self.cfg.seed, self.sysid or 0, 191)
+        self._tasks: list[asyncio.Task] = []
+        self._stopped = asyncio.Event()
+        self._t0 = 0.0
+        self._heard_autopilot = -1e9
+        self._heard_position = -1e9
+        self._heard_gcs = -1e9
+        self._gps_fix = 3
+        self._mode_request_at = -1e9
+        self._mode_requests = 0
+        self._engaged_setpoints = 0
+        self._offboard_seen = False
+        if primitive is not None:
+            self._select(primitive, None)
+
+    # ----------------------------------------------------------------------------- clock
+    def now(self) -> float:
+        """Simulated seconds since the node started."""
+        return (asyncio.get_running_loop().time() - self._t0) * self.cfg.speed
+
+    async def _sleep(self, sim_s: float) -> None:
+        await asyncio.sleep(sim_s / self.cfg.speed)
+
+    # ----------------------------------------------------------------------------- lifecycle
+    async def start(self) -> None:
+        """Open both links and start the node's periodic jobs."""
+        self._t0 = asyncio.get_running_loop().time()
+        await self.autopilot.open()
+        await self.swarm.open()
+        self._tasks = [asyncio.create_task(self._periodic(1.0 / self.cfg.heartbeat_hz,
+                                                          self._heartbeat)),
+                       asyncio.create_task(self._periodic(self.scn.time.controller_period_s,
+                                                          self._controller_tick)),
+                       asyncio.create_task(self._periodic(
+                           self.scn.localization.prediction_period_steps
+                           * self.scn.time.physics_dt_s, self._predict)),
+                       asyncio.create_task(self._periodic(1.0 / self.cfg.setpoint_hz,
+                                                          self._stream)),
+                       asyncio.create_task(self._periodic(0.5, self._health))]
+        self._heartbeat()
+
+    async def stop(self) -> None:
+        """Stop the jobs and close the links."""
+        for t in self._tasks:
+            t.cancel()
+        await asyncio.gather(*self._tasks, return_exceptions=True)
+        self.autopilot.close()
+        self.swarm.close()
+        self._stopped.set()
+
+    async def _periodic(self, period_s: float, job) -> None:  # noqa: ANN001
+        loop = asyncio.get_running_loop()
+        wall = period_s / self.cfg.speed
+        nxt = loop.time() + wall
+        while True:
+            await asyncio.sleep(max(0.0, nxt - loop.time()))
+            nxt += wall
+            if nxt < loop.time():  # fell behind: skip, do not burst
+                nxt = loop.time() + wall
+            try:
+                job()
+            except Exception as exc:  # noqa: BLE001 - a node must keep running
+                self._say(f"internal error in {job.__name__}: {exc!r}", M.MAV_SEVERITY_ERROR)
+
+    # ----------------------------------------------------------------------------- sending
+    def _send(self, link: Link, msg: mavlink.MAVLink_message) -> None:
+        if self.enc is not None:
+            link.send(self.enc.pack(msg))
+
+    def _say(self, text: str, severity: int = M.MAV_SEVERITY_INFO) -> None:
+        self.status.messages.append(text)
+        del self.status.messages[:-50]
+        msg = M.MAVLink_statustext_message(severity, text.encode()[:50], 0, 0)
+        self._send(self.swarm, msg)
+
+    def _heartbeat(self) -> None:
+        st = self.status
+        if self.engaged and not (st.autopilot_ok and st.position_ok):
+            state = M.MAV_STATE_CRITICAL
+        elif self.engaged:
+            state = M.MAV_STATE_ACTIVE
+        else:
+            state = M.MAV_STATE_STANDBY
+        hb = M.MAVLink_heartbeat_message(M.MAV_TYPE_ONBOARD_CONTROLLER, M.MAV_AUTOPILOT_INVALID,
+                                         M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                                         int(self.active), state, 3)
+        self._send(self.swarm, hb)
+        self._send(self.autopilot, hb)
+
+    # ----------------------------------------------------------------------------- receiving
+    def _adopt_sysid(self, sysid: int) -> None:
+        if self.sysid is None and 1 <= sysid <= 250:
+            self.sysid = sysid
+            self.enc = Encoder(sysid, ONBOARD_COMPID)
+            self.rng = rng_from_seed(self.cfg.seed, sysid, 191)
+
+    def _position(self, msg) -> tuple[float, float, float]:  # noqa: ANN001
+        a = self.scn.area
+        x, y = latlon_to_area(msg.lat * 1e-7, msg.lon * 1e-7, a.origin_lat_deg, a.origin_lon_deg)
+        return x, y, msg.relative_alt * 1e-3
+
+    def _update_track(self, sysid: int, x: float, y: float, alt: float, t: float) -> Track:
+        tr = self.tracks.get(sysid)
+        if tr is None:
+            tr = self.tracks[sysid] = Track(x, y, alt, t)
+        tr.x, tr.y, tr.alt, tr.heard = x, y, alt, t
+        nx, ny = self.counts.shape
+        cell = coverage_cell(x, y, self.scn.cell_size_m, nx, ny)
+        if cell != tr.cell:  # an entry into a cell (MODEL 4.1), for every vehicle seen
+            self.counts[cell] += 1
+            tr.cell = cell
+            if sysid == self.sysid:
+                self.new_cell = True
+        return tr
+
+    def _on_autopilot(self, msg, raw: bytes) -> None:  # noqa: ANN001
+        src, comp = msg.get_srcSystem(), msg.get_srcComponent()
+        if comp != 1:
+            return
+        if self.sysid is None and msg.get_type() == "HEARTBEAT":
+            self._adopt_sysid(src)
+        if src != self.sysid:
+            return
+        t = self.now()
+        self._heard_autopilot = t
+        self.swarm.send(raw)  # router: the autopilot's traffic goes to the swarm
+        kind = msg.get_type()
+        if kind == "HEARTBEAT":
+            self.status.armed = bool(msg.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
+            self.status.offboard = px4_mode(msg.custom_mode)[0] == PX4_MAIN_OFFBOARD
+        elif kind == "GLOBAL_POSITION_INT":
+            x, y, alt = self._position(msg)
+            self.own = self._update_track(src, x, y, alt, t)
+            self._heard_position = t
+        elif kind == "GPS_RAW_INT":
+            self._gps_fix = msg.fix_type
+        elif kind == "EXTENDED_SYS_STATE":
+            self.status.airborne = msg.landed_state == M.MAV_LANDED_STATE_IN_AIR
+        elif kind == "DEBUG_VECT" and _name(msg) == "RSS":
+            self.samples[src] = (msg.y, msg.x, msg.z, t)  # x = north, y = east
+        elif kind == "COMMAND_LONG":
+            self._on_command(msg, self.autopilot)
+
+    def _on_swarm(self, msg, raw: bytes) -> None:  # noqa: ANN001
+        src, comp = msg.get_srcSystem(), msg.get_srcComponent()
+        if src == self.sysid and comp in (1, ONBOARD_COMPID):
+            return  # our own traffic coming back
+        t = self.now()
+        kind = msg.get_type()
+        if src == GCS_SYSID and kind == "HEARTBEAT":
+            self._heard_gcs = t
+        if comp == 1 and 1 <= src <= 250:
+            if kind == "GLOBAL_POSITION_INT":
+                x, y, alt = self._position(msg)
+                self._update_track(src, x, y, alt, t)
+            elif kind == "DEBUG_VECT" and _name(msg) == "RSS":
+                self.samples[src] = (msg.y, msg.x, msg.z, t)
+        if kind in ("COMMAND_LONG", "COMMAND_INT"):
+            if self._on_command(msg, self.swarm):
+                return
+        target = getattr(msg, "target_system", None)
+        if target is not None and target in (0, self.sysid):
+            tcomp = getattr(msg, "target_component", 0)
+            if tcomp in (0, 1):
+                self.autopilot.send(raw)  # relay what is addressed to our vehicle (or all)
+
+    # ----------------------------------------------------------------------------- commands
+    def _on_command(self, msg, link: Link) -> bool:  # noqa: ANN001
+        """Handle a command addressed to this node; True if it was ours."""
+        if msg.command not in (CMD_SELECT, CMD_ENGAGE):
+            return False
+        if msg.target_system not in (0, self.sysid) or msg.target_component not in (
+                0, ONBOARD_COMPID):
+            return False
+        if self.sysid is None:
+            return True  # cannot answer before knowing who we are
+        if msg.command == CMD_SELECT:
+            result = self._select(int(round(msg.param1)), int(round(msg.param2)))
+        else:
+            result = self._engage(msg.param1 >= 0.5)
+        ack = M.MAVLink_command_ack_message(msg.command, result, 0, 0, msg.get_srcSystem(),
+                                            msg.get_srcComponent())
+        self._send(link, ack)
+        key = f"{msg.command}:{result}"
+        self.status.acks[key] = self.status.acks.get(key, 0) + 1
+        return True
+
+    def _select(self, flat: int, rep_id: int | None) -> int:
+        if self.rep is None:
+            self._say("select refused: no repertoire loaded", M.MAV_SEVERITY_WARNING)
+            return M.MAV_RESULT_DENIED
+        if rep_id is not None and rep_id != self.rep.repertoire_id:
+            self._say(f"select refused: repertoire {rep_id:#08x} is not ours "
+                      f"({self.rep.repertoire_id:#08x})", M.MAV_SEVERITY_WARNING)
+            return M.MAV_RESULT_DENIED
+        genome = self.rep.genome_of(flat)
+        if genome is None:
+            self._say(f"select refused: cell {flat} is empty", M.MAV_SEVERITY_WARNING)
+            return M.MAV_RESULT_DENIED
+        # Seamless: only the parameters change; emitter history, coverage, least-visited state
+        # and the setpoint stream carry on.
+        self.params = decode_genome(np.ascontiguousarray(genome, dtype=np.float64))
+        self.active = flat
+        self._say(f"primitive {flat} active")
+        return M.MAV_RESULT_ACCEPTED
+
+    def _engage(self, on: bool) -> int:
+        st = self.status
+        if not on:
+            was = self.engaged
+            self.engaged = False
+            self.vsp = (0.0, 0.0)
+            if was or st.offboard:
+                self._set_mode(PX4_MAIN_AUTO, PX4_SUB_LOITER)
+            self._say("disengaged: holding")
+            return M.MAV_RESULT_ACCEPTED
+        reason = None
+        if self.params is None:
+            reason = "no primitive selected"
+        elif not st.autopilot_ok:
+            reason = "no autopilot link"
+        elif not st.position_ok:
+            reason = "no position"
+        elif not st.armed:
+            reason = "not armed"
+        elif not st.airborne:
+            reason = "not airborne"
+        if reason:
+            self._say(f"engage refused: {reason}", M.MAV_SEVERITY_WARNING)
+            return M.MAV_RESULT_DENIED
+        self.engaged = True
+        self._controller_tick()
+        # the stream job asks for OFFBOARD once setpoints flow (PX4 refuses it before)
+        self._mode_request_at = -1e9
+        self._mode_requests = 0
+        self._engaged_setpoints = 0
+        self._offboard_seen = st.offboard
+        self._say("engaged")
+        return M.MAV_RESULT_ACCEPTED
+
+    def _set_mode(self, main: int, sub: int = 0) -> None:
+        if self.sysid is None:
+            return
+        cmd = M.MAVLink_command_long_message(self.sysid, 1, M.MAV_CMD_DO_SET_MODE, 0,
+                                             M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub,
+                                             0, 0, 0, 0)
+        self._send(self.autopilot, cmd)
+
+    # ----------------------------------------------------------------------------- jobs
+    def _health(self) -> None:
+        t = self.now()
+        st = self.status
+        ap = t - self._heard_autopilot < self.cfg.autopilot_timeout_s
+        pos = (ap and t - self._heard_position < self.cfg.position_timeout_s
+               and self._gps_fix >= 3)
+        gcs = t - self._heard_gcs < self.cfg.gcs_timeout_s
+        if ap != st.autopilot_ok:
+            self._say("autopilot link " + ("up" if ap else "LOST: not commanding"),
+                      M.MAV_SEVERITY_INFO if ap else M.MAV_SEVERITY_CRITICAL)
+        if pos != st.position_ok:
+            self._say("own position " + ("ok" if pos else "LOST: not commanding"),
+                      M.MAV_SEVERITY_INFO if pos else M.MAV_SEVERITY_CRITICAL)
+        if gcs != st.gcs_ok and st.gcs_ok:
+            if self.cfg.hold_on_gcs_loss and self.engaged:
+                self._say("ground station lost: holding", M.MAV_SEVERITY_WARNING)
+                self._engage(False)
+            elif self.engaged:
+                self._say("ground station lost: flying on", M.MAV_SEVERITY_WARNING)
+        st.autopilot_ok, st.position_ok, st.gcs_ok = ap, pos, gcs
+        for sysid in [s for s, tr in self.tracks.items() if t - tr.heard > self.cfg.
+                      neighbour_timeout_s and s != self.sysid]:
+            del self.tracks[sysid]  # dropped from the neighbour inputs (coverage stays)
+        for sysid in [s for s, smp in self.samples.items() if t - smp[3] > self.cfg.rss_max_age_s]:
+            del self.samples[sysid]
+
+    def _predict(self) -> None:
+        loc = self.scn.localization
+        if len(self.samples) < loc.samples_per_prediction:
+            return
+        smp = np.array(list(self.samples.values()))
+        a = self.scn.area
+        px, py = pdoa_predict(np.ascontiguousarray(smp[:, 0]), np.ascontiguousarray(smp[:, 1]),
+                              np.ascontiguousarray(smp[:, 2]), loc.samples_per_prediction,
+                              loc.candidates, a.width_m, a.height_m,
+                              self.scn.rf.path_loss_exponent, self.rng)
+        self.prediction = (px, py)
+        self.status.predictions += 1
+        self._send(self.swarm, M.MAVLink_debug_vect_message(
+            b"EMIT", int(self.now() * 1e6), py, px, 0.0))
+
+    def _controller_tick(self) -> None:
+        if self.prediction is not None:  # the unbounded mean of own predictions (MODEL 5.2)
+            self.emit_sum += self.prediction
+            self.emit_n += 1
+        own = self.own
+        if own is None or self.params is None or self.sysid is None:
+            return
+        if self.new_cell:
+            ux, uy, ok = least_visited_direction(own.x, own.y, self.counts,
+                                                 self.scn.cell_size_m, self.rng)
+            self.lv[:] = (ux, uy)
+            self.lv_ok = ok
+            self.new_cell = False
+        others = [(tr.x, tr.y) for s, tr in self.tracks.items() if s != self.sysid]
+        pos = np.array([(own.x, own.y), *others], dtype=np.float64).reshape(-1, 2)
+        em = self.emit_sum / max(self.emit_n, 1)
+        v = velocity_setpoint(pos, 0, self.lv, self.lv_ok, em, self.emit_n > 0, self.params,
+                              self.mask, self.ctrl)
+        a = self.scn.area
+        self.vsp = safe_velocity(own.x, own.y, float(v[0]), float(v[1]), width=a.width_m,
+                                 height=a.height_m, margin=self.cfg.fence_margin_m,
+                                 lookahead_s=self.cfg.fence_lookahead_s,
+                                 max_speed=self.scn.vehicle.max_speed_mps)
+
+    def _stream(self) -> None:
+        st = self.status
+        if not self.engaged or not (st.autopilot_ok and st.position_ok) or self.own is None:
+            return  # PX4 leaves OFFBOARD by itself after COM_OF_LOSS_T without setpoints
+        vx, vy = self.vsp
+        err = self.own.alt - self.cfg.altitude_m
+        vz = max(-self.cfg.max_climb_mps, min(self.cfg.max_climb_mps,
+                                              self.cfg.altitude_gain * err))  # NED: + is down
+        if not all(map(math.isfinite, (vx, vy, vz))):
+            vx = vy = vz = 0.0
+        msg = M.MAVLink_set_position_target_local_ned_message(
+            int(self.now() * 1000) & 0xFFFFFFFF, self.sysid, 1, M.MAV_FRAME_LOCAL_NED,
+            TYPE_MASK_VELOCITY, 0.0, 0.0, 0.0, vy, vx, vz, 0.0, 0.0, 0.0, 0.0, 0.0)
+        self._send(self.autopilot, msg)
+        st.setpoints_sent += 1
+        self._engaged_setpoints += 1
+        t = self.now()
+        if st.offboard:
+            self._offboard_seen = True
+        elif self._offboard_seen:
+            # the vehicle left OFFBOARD after we had it: the pilot or a failsafe took over
+            self._say("vehicle left OFFBOARD: disengaged", M.MAV_SEVERITY_WARNING)
+            self.engaged = False
+        elif self._engaged_setpoints > 2 and t - self._mode_request_at > 1.0:
+            if self._mode_requests >= 5:
+                self._say("autopilot refuses OFFBOARD: disengaged", M.MAV_SEVERITY_ERROR)
+                self.engaged = False
+                return
+            self._mode_request_at = t
+            self._mode_requests += 1
+            self._set_mode(PX4_MAIN_OFFBOARD)
+
+
+def _name(msg) -> str:  # noqa: ANN001
+    n = msg.name
+    return (n.decode(errors="replace") if isinstance(n, bytes) else str(n)).rstrip("\x00")
+
+
+async def run_nodes(nodes: list[OnboardNode], until: asyncio.Event | None = None) -> None:
+    """Start ``nodes`` and run them until ``until`` is set (forever if None)."""
+    try:
+        for n in nodes:
+            await n.start()
+    except MfswarmError:
+        for n in nodes:
+            await n.stop()
+        raise
+    try:
+        await (until.wait() if until is not None else asyncio.Event().wait())
+    finally:
+        for n in nodes:
+            await n.stop()

@@ -1,0 +1,158 @@
+"""Reading a repertoire file on the drone, with numpy alone.
+
+The file format and the repertoire id are defined by :mod:`repertoires.repertoire` (which builds
+on this module): a ``.npz`` with, among others, ``format``, ``schema_version``,
+``repertoire_id``, ``scenario_yaml``, ``dims``, ``ranges``, ``index`` (E,) flat cell indices,
+``genome`` (E, 32) and ``label`` (E,). The drone needs only the genomes by cell, the labels, the
+scenario and the id, and checks the id against the content so that a corrupt copy is refused
+before it flies.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import zipfile
+import zlib
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from onboard.errors import MfswarmError
+
+FORMAT_TAG = "mfswarm-repertoire"
+SCHEMA_VERSION = 1
+ID_DOMAIN = b"mfswarm-repertoire-id/1\x00"
+ARRAY_FIELDS = ("index", "genome", "descriptor_mean", "descriptor_std", "fitness", "n_evals")
+#: Flat-index value meaning "no primitive" (HEARTBEAT custom_mode of an idle node).
+NO_PRIMITIVE = 0xFFFFFFFF
+
+
+def _canonical_bytes(a: np.ndarray) -> bytes:
+    a = np.ascontiguousarray(a)
+    if a.dtype.kind == "f":
+        a = np.where(np.isnan(a), np.float64(np.nan), a).astype("<f8")
+    elif a.dtype.kind in "iu":
+        a = a.astype("<i8")
+    return a.tobytes()
+
+
+def canonical_scenario(yaml_text: str) -> str:
+    """The scenario's values as canonical JSON (sorted keys, floats by repr): comments and
+    formatting of the YAML do not change a repertoire's id, every value does."""
+    try:
+        data = yaml.safe_load(yaml_text)
+        return json.dumps(data, sort_keys=True, separators=(",", ":"), allow_nan=True)
+    except (yaml.YAMLError, TypeError, ValueError):
+        return "raw:" + yaml_text
+
+
+def content_digest(scenario_yaml: str, dims: np.ndarray, ranges: np.ndarray,
+                   arrays: Mapping[str, np.ndarray]) -> bytes:
+    """SHA-256 over the flight-relevant content of a repertoire: the scenario's values, dims
+    (3,), ranges (3, 2) and the per-elite arrays named in :data:`ARRAY_FIELDS`, sorted by flat
+    index (dtype-normalised little-endian bytes, NaN canonicalised). Labels and provenance are
+    metadata and do not count."""
+    h = hashlib.sha256(ID_DOMAIN)
+
+    def put(name: str, payload: bytes) -> None:
+        h.update(name.encode() + b"\x00" + len(payload).to_bytes(8, "little") + payload)
+
+    put("scenario", canonical_scenario(scenario_yaml).encode("utf-8"))
+    for name, a in (("dims", np.asarray(dims)), ("ranges", np.asarray(ranges)),
+                    *((n, np.asarray(arrays[n])) for n in ARRAY_FIELDS)):
+        put(name, repr(a.shape).encode() + _canonical_bytes(a))
+    return h.digest()
+
+
+def repertoire_id_of(digest: bytes) -> int:
+    """The repertoire id: the first 24 bits (big-endian) of the digest; exact in a float32."""
+    return int.from_bytes(digest[:3], "big")
+
+
+@dataclass(frozen=True)
+class FlightRepertoire:
+    """What a drone needs of a repertoire.
+
+    Attributes:
+        repertoire_id: int < 2**24. dims: (3,) archive dims.
+        index: (E,) int64 flat cell indices. genome: (E, 32) float64. label: (E,) str.
+        scenario_yaml: the scenario the repertoire was evolved under.
+    """
+
+    path: str
+    repertoire_id: int
+    dims: tuple[int, int, int]
+    index: np.ndarray
+    genome: np.ndarray
+    label: np.ndarray
+    scenario_yaml: str
+
+    def genome_of(self, flat_index: int) -> np.ndarray | None:
+        """The (32,) genome of cell ``flat_index``, or None if that cell is empty."""
+        i = int(np.searchsorted(self.index, flat_index))
+        if i < len(self.index) and self.index[i] == flat_index:
+            return self.genome[i]
+        return None
+
+    def resolve(self, primitive: str) -> int:
+        """Flat index of a primitive given as a label, 'I,J,K' or a flat index number."""
+        p = primitive.strip()
+        hits = np.flatnonzero(self.label == p)
+        if len(hits):
+            return int(self.index[hits[0]])
+        parts = p.replace(" ", "").split(",")
+        try:
+            if len(parts) == 3:
+                flat = int(np.ravel_multi_index(tuple(int(x) for x in parts), self.dims))
+            elif len(parts) == 1:
+                flat = int(parts[0])
+            else:
+                raise ValueError
+        except ValueError:
+            raise MfswarmError(f"--primitive {primitive!r}: not a label of {self.path} nor a "
+                               "cell 'I,J,K' or flat index") from None
+        if self.genome_of(flat) is None:
+            raise MfswarmError(f"--primitive {primitive!r}: cell {flat} of {self.path} is empty")
+        return flat
+
+
+def read_flight_repertoire(path: str | Path) -> FlightRepertoire:
+    """Load and verify a repertoire file; MfswarmError naming the file and the problem."""
+    where = f"repertoire file {path}"
+    redo = "; copy the file again from the ground station or re-export it"
+    try:
+        raw = Path(path).read_bytes()
+    except OSError as exc:
+        raise MfswarmError(f"{where}: cannot read it ({exc.strerror})") from None
+    try:
+        with np.load(io.BytesIO(raw), allow_pickle=False) as z:
+            if "format" not in z.files or str(z["format"][()]) != FORMAT_TAG:
+                raise MfswarmError(f"{where}: not an mfswarm repertoire file")
+            version = int(z["schema_version"])
+            if version > SCHEMA_VERSION:
+                raise MfswarmError(f"{where}: schema version {version} is newer than this "
+                                   f"mfswarm reads ({SCHEMA_VERSION}); upgrade mfswarm")
+            m = {k: z[k] for k in ("repertoire_id", "scenario_yaml", "dims", "ranges", "label",
+                                   *ARRAY_FIELDS)}
+    except MfswarmError:
+        raise
+    except (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError, KeyError) as exc:
+        raise MfswarmError(f"{where}: cannot be read ({type(exc).__name__}: {exc}){redo}"
+                           ) from None
+    text = str(m["scenario_yaml"][()])
+    rid = repertoire_id_of(content_digest(text, m["dims"], m["ranges"], m))
+    if rid != int(m["repertoire_id"]):
+        raise MfswarmError(f"{where}: content does not match its id (stored "
+                           f"0x{int(m['repertoire_id']):06x}, computed 0x{rid:06x}){redo}")
+    index = np.asarray(m["index"], dtype=np.int64)
+    genome = np.asarray(m["genome"], dtype=np.float64)
+    if genome.ndim != 2 or genome.shape != (len(index), 32) or not np.isfinite(genome).all():
+        raise MfswarmError(f"{where}: genomes are malformed{redo}")
+    order = np.argsort(index, kind="stable")
+    return FlightRepertoire(str(path), rid, tuple(int(d) for d in m["dims"]), index[order],
+                            genome[order], np.asarray(m["label"]).astype(str)[order], text)
