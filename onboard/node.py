@@ -14,7 +14,10 @@ It runs on the drone's companion computer between the autopilot (PX4) and the sw
   COMMAND_ACK, and sends a HEARTBEAT (MAV_TYPE_ONBOARD_CONTROLLER, custom_mode = the active flat
   cell index or 0xFFFFFFFF);
 * **routes** like a companion computer: its autopilot's traffic to the swarm network, swarm
-  traffic addressed to its vehicle (or to all) back to the autopilot;
+  traffic addressed to its vehicle (or to all) back to the autopilot. A swarm radio is a shared,
+  narrow channel, so telemetry goes out under per-message rate caps (:data:`FORWARD_HZ`, like a
+  router's filters); replies and events (acks, parameters, missions, status text) always pass;
+  what a GCS needs at full rate it gets on the autopilot's own telemetry link;
 * **guards**: geofence, speed limit and NaN guard on every setpoint; on loss of the autopilot
   link or of its own position it stops commanding (PX4 then holds) and says so; on loss of the
   ground station it keeps flying (the swarm is autonomous) unless told to hold; switching
@@ -57,6 +60,18 @@ PX4_MAIN_AUTO = 4
 PX4_SUB_LOITER = 3
 
 
+#: Autopilot messages forwarded to the swarm, with their rate caps [Hz of simulated time]
+#: (inf: every one). Messages not listed are not forwarded.
+FORWARD_HZ: dict[str, float] = {
+    "HEARTBEAT": 1.0, "GLOBAL_POSITION_INT": 2.0, "SYS_STATUS": 0.5, "BATTERY_STATUS": 0.2,
+    "GPS_RAW_INT": 0.5, "EXTENDED_SYS_STATE": 1.0, "HOME_POSITION": 0.2, "DEBUG_VECT": math.inf,
+    "COMMAND_ACK": math.inf, "STATUSTEXT": math.inf, "PARAM_VALUE": math.inf,
+    "AUTOPILOT_VERSION": math.inf, "MISSION_COUNT": math.inf, "MISSION_ITEM_INT": math.inf,
+    "MISSION_REQUEST_INT": math.inf, "MISSION_ACK": math.inf, "MISSION_CURRENT": 0.2,
+    "MESSAGE_INTERVAL": math.inf, "PROTOCOL_VERSION": math.inf,
+}
+
+
 def px4_mode(custom_mode: int) -> tuple[int, int]:
     """(main, sub) of a PX4 custom mode (main << 16 | sub << 24)."""
     return (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
@@ -82,6 +97,7 @@ class NodeConfig:
     rss_max_age_s: float = 3.0
     speed: float = 1.0
     seed: int = 0
+    forward_hz: dict[str, float] = field(default_factory=lambda: dict(FORWARD_HZ))
 
 
 @dataclass
@@ -161,6 +177,7 @@ class OnboardNode:
         self._mode_requests = 0
         self._engaged_setpoints = 0
         self._offboard_seen = False
+        self._forwarded: dict[str, float] = {}
         if primitive is not None:
             self._select(primitive, None)
 
@@ -274,8 +291,11 @@ class OnboardNode:
             return
         t = self.now()
         self._heard_autopilot = t
-        self.swarm.send(raw)  # router: the autopilot's traffic goes to the swarm
         kind = msg.get_type()
+        cap = self.cfg.forward_hz.get(kind, 0.0)
+        if cap > 0 and t - self._forwarded.get(kind, -1e9) >= 1.0 / cap - 1e-9:
+            self._forwarded[kind] = t
+            self.swarm.send(raw)  # router: the autopilot's traffic goes to the swarm
         if kind == "HEARTBEAT":
             self.status.armed = bool(msg.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
             self.status.offboard = px4_mode(msg.custom_mode)[0] == PX4_MAIN_OFFBOARD
@@ -398,13 +418,18 @@ class OnboardNode:
         self._send(self.autopilot, cmd)
 
     # ----------------------------------------------------------------------------- jobs
+    def _timeout(self, sim_s: float) -> float:
+        """A link timeout in simulated seconds, never shorter than 0.5 wall seconds: under time
+        acceleration a busy host's scheduling jitter is magnified ``speed`` times."""
+        return max(sim_s, 0.5 * self.cfg.speed)
+
     def _health(self) -> None:
         t = self.now()
         st = self.status
-        ap = t - self._heard_autopilot < self.cfg.autopilot_timeout_s
-        pos = (ap and t - self._heard_position < self.cfg.position_timeout_s
+        ap = t - self._heard_autopilot < self._timeout(self.cfg.autopilot_timeout_s)
+        pos = (ap and t - self._heard_position < self._timeout(self.cfg.position_timeout_s)
                and self._gps_fix >= 3)
-        gcs = t - self._heard_gcs < self.cfg.gcs_timeout_s
+        gcs = t - self._heard_gcs < self._timeout(self.cfg.gcs_timeout_s)
         if ap != st.autopilot_ok:
             self._say("autopilot link " + ("up" if ap else "LOST: not commanding"),
                       M.MAV_SEVERITY_INFO if ap else M.MAV_SEVERITY_CRITICAL)

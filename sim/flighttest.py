@@ -1,0 +1,291 @@
+"""Scripted flight tests: start ``mfswarm sim`` and ``mfswarm onboard --sim N`` as real processes,
+talk to them over loopback UDP as a ground station would (sysid 255, compid 190), fly a
+primitive and record the flight. Used by the integration tests and by ``bench/closed_loop.py``.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+import time
+from contextlib import contextmanager
+from pathlib import Path
+
+from pymavlink.dialects.v20 import common as mavlink
+
+ROOT = Path(__file__).resolve().parents[1]
+M = mavlink
+
+
+def free_port_block(n: int) -> int:
+    """A base port such that base..base+n are free UDP ports (best effort)."""
+    for _ in range(200):
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.bind(("127.0.0.1", 0))
+        base = s.getsockname()[1]
+        s.close()
+        if base + n >= 65000 or base < 20000:
+            continue
+        socks = []
+        try:
+            for p in range(base, base + n + 1):
+                t = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                t.bind(("127.0.0.1", p))
+                socks.append(t)
+            return base
+        except OSError:
+            continue
+        finally:
+            for t in socks:
+                t.close()
+    raise RuntimeError("no free port block")
+
+
+def free_port() -> int:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    p = s.getsockname()[1]
+    s.close()
+    return p
+
+
+def mfswarm(*args: str) -> subprocess.Popen:
+    env = dict(os.environ)
+    env.setdefault("NUMBA_CACHE_DIR", str(ROOT / ".numba_cache"))
+    return subprocess.Popen([sys.executable, "-m", "mfswarm_cli", *args], cwd=ROOT, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def stop(p: subprocess.Popen, timeout: float = 5.0) -> tuple[str, str]:
+    if p.poll() is None:
+        p.terminate()
+        try:
+            return p.communicate(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            p.kill()
+    return p.communicate()
+
+
+class Gcs:
+    """A minimal MAVLink ground station on the swarm radio (a member socket), as in the field:
+    vehicles are known from their swarm telemetry, autopilot commands reach them through their
+    onboard nodes. A second socket can listen on the simulator's direct GCS link."""
+
+    def __init__(self, gcs_port: int, swarm_port: int) -> None:
+        self.mav = M.MAVLink(None, 255, 190)
+        self.mav.robust_parsing = True
+        self.direct = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.direct.bind(("127.0.0.1", gcs_port))
+        self.direct.setblocking(False)
+        self.radio = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.radio.bind(("127.0.0.1", 0))
+        self.radio.setblocking(False)
+        self.swarm_addr = ("127.0.0.1", swarm_port)
+        self.vehicle_addr: dict[int, tuple[str, int]] = {}
+        self.log: list[tuple[float, str, object]] = []  # (wall time, source, message)
+        self.latest: dict[tuple[int, int, str], object] = {}
+
+    def close(self) -> None:
+        self.direct.close()
+        self.radio.close()
+
+    def _pack(self, msg) -> bytes:  # noqa: ANN001
+        buf = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) & 0xFF
+        return buf
+
+    def heartbeat(self) -> None:
+        hb = M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0,
+                                         M.MAV_STATE_ACTIVE, 3)
+        self.radio.sendto(self._pack(hb), self.swarm_addr)
+
+    def poll(self, duration: float = 0.0) -> None:
+        end = time.time() + duration
+        while True:
+            got = False
+            for sock, src in ((self.direct, "direct"), (self.radio, "radio")):
+                while True:
+                    try:
+                        data, addr = sock.recvfrom(65536)
+                    except BlockingIOError:
+                        break
+                    got = True
+                    try:
+                        msgs = self.mav.parse_buffer(data) or []
+                    except Exception:  # noqa: BLE001
+                        continue
+                    for m in msgs:
+                        if m.get_type() == "BAD_DATA":
+                            continue
+                        key = (m.get_srcSystem(), m.get_srcComponent(), m.get_type())
+                        self.latest[key] = m
+                        self.log.append((time.time(), src, m))
+                        if m.get_srcComponent() == 1 and 1 <= m.get_srcSystem() <= 250:
+                            self.vehicle_addr.setdefault(m.get_srcSystem(), addr)
+            if time.time() >= end:
+                return
+            if not got:
+                time.sleep(0.005)
+
+    def wait(self, pred, timeout: float, what: str, heartbeat: bool = True) -> None:  # noqa: ANN001
+        end = time.time() + timeout
+        last_hb = 0.0
+        while time.time() < end:
+            if heartbeat and time.time() - last_hb > 0.2:
+                self.heartbeat()
+                last_hb = time.time()
+            self.poll(0.05)
+            if pred():
+                return
+        raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+    def command_vehicle(self, sysid: int, command: int, *params: float) -> None:
+        """A command to vehicle ``sysid``'s autopilot, over the swarm radio (its node relays)."""
+        self.command_swarm(sysid, 1, command, *params)
+
+    def command_swarm(self, sysid: int, compid: int, command: int, *params: float) -> None:
+        p = list(params) + [0.0] * (7 - len(params))
+        msg = M.MAVLink_command_long_message(sysid, compid, command, 0, *p)
+        self.radio.sendto(self._pack(msg), self.swarm_addr)
+
+    def acks(self, command: int, compid: int, result: int | None = None) -> set[int]:
+        """sysids that acknowledged ``command`` from ``compid`` (with ``result`` if given)."""
+        return {m.get_srcSystem() for _, _, m in self.log
+                if m.get_type() == "COMMAND_ACK" and m.command == command
+                and m.get_srcComponent() == compid and (result is None or m.result == result)}
+
+
+@contextmanager
+def swarm(n: int, speed: float, *onboard_args: str, sim_args: tuple[str, ...] = ()):
+    """Simulator + ``n`` onboard nodes + a :class:`Gcs` on the swarm radio; yields (gcs, base).
+
+    The simulator gets no direct GCS link and puts no telemetry on the radio itself: everything
+    the GCS hears comes through the onboard nodes' routing, as on real drones.
+    """
+    base = free_port_block(n + 1)
+    gport = free_port()
+    sim = mfswarm("sim", "--vehicles", str(n), "--speed", str(speed), "--port-base", str(base),
+                  "--gcs", "none", "--radio-telemetry-hz", "0", "--quiet", *sim_args)
+    gcs = Gcs(gport, base)
+    nodes = None
+    try:
+        nodes = mfswarm("onboard", "--sim", str(n), "--port-base", str(base), "--speed",
+                        str(speed), *onboard_args)
+        gcs.wait(lambda: len(gcs.vehicle_addr) == n
+                 and len({s for (s, c, t) in gcs.latest if c == 191 and t == "HEARTBEAT"}) == n,
+                 60, f"{n} vehicles and their onboard nodes on the swarm radio")
+        yield gcs, base
+    finally:
+        outs = []
+        if nodes is not None:
+            outs.append(stop(nodes))
+        outs.append(stop(sim))
+        gcs.close()
+        for _out, err in outs:
+            if "Traceback" in (err or ""):
+                print(err, file=sys.stderr)
+
+
+def _pos_of(msg, scn) -> tuple[float, float]:  # noqa: ANN001
+    from onboard.geo import latlon_to_area
+
+    return latlon_to_area(msg.lat * 1e-7, msg.lon * 1e-7, scn.area.origin_lat_deg,
+                          scn.area.origin_lon_deg)
+
+
+def takeoff_all(gcs: Gcs, n: int, altitude: float = 20.0, timeout: float = 60.0) -> None:
+    """Arm and take off vehicles 1..n through the simulator's GCS link; wait until all are
+    airborne near ``altitude``."""
+    gcs.wait(lambda: len(gcs.vehicle_addr) == n, timeout, "vehicle telemetry")
+    for s in range(1, n + 1):
+        gcs.command_vehicle(s, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    gcs.wait(lambda: len(gcs.acks(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, 0)) == n, timeout, "arm")
+    nan = float("nan")
+    for s in range(1, n + 1):
+        gcs.command_vehicle(s, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, nan, nan, nan, altitude)
+
+    def up() -> bool:
+        return all(getattr(gcs.latest.get((s, 1, "GLOBAL_POSITION_INT")), "relative_alt", 0)
+                   > (altitude - 1.0) * 1000 for s in range(1, n + 1))
+
+    gcs.wait(up, timeout, "all vehicles at altitude")
+
+
+def engage_all(gcs: Gcs, n: int, timeout: float = 60.0) -> None:
+    """Engage every node: broadcast, then re-send to each node that has not accepted (a node
+    refuses until its vehicle reports armed and in the air) until all accept or ``timeout``."""
+    end = time.time() + timeout
+    gcs.command_swarm(0, 191, 31011, 1)
+    while True:
+        gcs.poll(0.5)
+        missing = set(range(1, n + 1)) - gcs.acks(31011, 191, 0)
+        if not missing:
+            return
+        if time.time() > end:
+            why = [m.text for _, _, m in gcs.log if m.get_type() == "STATUSTEXT"
+                   and m.get_srcComponent() == 191 and m.get_srcSystem() in missing][-5:]
+            raise AssertionError(f"nodes {sorted(missing)} did not engage: {why}")
+        gcs.heartbeat()
+        for s in missing:
+            gcs.command_swarm(s, 191, 31011, 1)
+
+
+def fly(n: int, speed: float, repertoire: str, primitive: str, *, seed: int = 0,
+        emitter: int = 0, duration_s: float = 800.0, scenario: str | None = None,
+        switch_to: str | None = None, switch_at_s: float | None = None,
+        sim_args: tuple[str, ...] = (), onboard_args: tuple[str, ...] = ()) -> dict:
+    """Fly ``primitive`` of ``repertoire`` with ``n`` simulated vehicles for ``duration_s``
+    simulated seconds after every vehicle is in OFFBOARD, and return the record.
+
+    Returns a dict with ``log`` (:class:`sim.flightlog.FlightLog`, times from the start of the
+    behaviour), ``acks`` and ``gcs`` (the :class:`Gcs`, closed).
+    """
+    from onboard.repfile import read_flight_repertoire
+    from onboard.scenario import Scenario
+    from sim.flightlog import FlightLog
+
+    rep = read_flight_repertoire(repertoire)
+    scn = (Scenario.load(scenario) if scenario
+           else Scenario.from_yaml(rep.scenario_yaml))
+    flat = rep.resolve(primitive)
+    extra = ("--scenario", scenario) if scenario else ()
+    with swarm(n, speed, "--repertoire", repertoire, "--seed", str(seed), *extra, *onboard_args,
+               sim_args=("--seed", str(seed), "--emitter", str(emitter), *extra,
+                         *sim_args)) as (gcs, _):
+        takeoff_all(gcs, n)
+        gcs.command_swarm(0, 191, 31010, flat, rep.repertoire_id)
+        gcs.wait(lambda: len(gcs.acks(31010, 191, 0)) == n, 30, "select acknowledged by all")
+        engage_all(gcs, n)
+
+        def offboard() -> bool:
+            return all((getattr(gcs.latest.get((s, 1, "HEARTBEAT")), "custom_mode", 0) >> 16)
+                       & 0xFF == 6 for s in range(1, n + 1))
+
+        gcs.wait(offboard, 30, "every vehicle in OFFBOARD")
+        t0 = time.time()
+        start = len(gcs.log)
+        switched = False
+        wall_end = t0 + duration_s / speed
+        last_hb = 0.0
+        while time.time() < wall_end:
+            if time.time() - last_hb > 0.5:
+                gcs.heartbeat()
+                last_hb = time.time()
+            if (switch_to is not None and not switched
+                    and (time.time() - t0) * speed >= switch_at_s):
+                gcs.command_swarm(0, 191, 31010, rep.resolve(switch_to), rep.repertoire_id)
+                switched = True
+            gcs.poll(0.02)
+        log = FlightLog()
+        for wall, _src, m in gcs.log[start:]:
+            t = (wall - t0) * speed
+            kind = m.get_type()
+            if kind == "GLOBAL_POSITION_INT" and m.get_srcComponent() == 1:
+                log.add_position(m.get_srcSystem(), t, *_pos_of(m, scn))
+            elif (kind == "DEBUG_VECT" and m.get_srcComponent() == 191
+                  and str(m.name).rstrip("\x00") == "EMIT"):
+                log.add_prediction(m.get_srcSystem(), t, m.y, m.x)
+        return {"log": log, "scenario": scn, "flat": flat, "gcs": gcs,
+                "select_acks": gcs.acks(31010, 191)}
