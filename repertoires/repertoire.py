@@ -1,0 +1,901 @@
+"""The repertoire file: a MAP-Elites archive of swarm controllers with everything needed to fly,
+re-evaluate and identify it.
+
+A :class:`Repertoire` holds, per elite (one per occupied cell, sorted by flat cell index):
+
+=================  ==========  =======  ====================================================
+field              shape       dtype    meaning
+=================  ==========  =======  ====================================================
+``index``          (E,)        int64    flat cell index, row-major over ``dims``
+                                        (``numpy.ravel_multi_index(cell, dims)``)
+``cells``          (E, 3)      int64    cell ``(i_exploration, i_network, i_localization)``
+``genome``         (E, 32)     float64  ``k[0:8], t[8:16], c[16:24], sigma[24:32]`` as stored
+``descriptor``     (E, 3)      float64  descriptor mean over the evaluations (exploration,
+                                        network, localization), dimensionless in [0, 1]
+``descriptor_std`` (E, 3)      float64  their standard deviation; NaN where unknown
+``fitness``        (E,)        float64  2 / (1 + ||k|| + ||t||) (MODEL 6.5), in (0, 2]
+``n_evals``        (E,)        int64    simulations the descriptor mean is taken over (>= 1)
+``label``          (E,)        str      optional name such as ``HM7``; ``''`` if none
+=================  ==========  =======  ====================================================
+
+plus the scenario it was evolved under (its exact YAML text), the archive ``dims`` and descriptor
+``ranges`` (copied from the scenario for numpy-only readers) and a :class:`Provenance`.
+
+File format (``.npz``, schema :data:`SCHEMA_VERSION`): one zip written by ``numpy.savez_compressed``
+and readable with ``np.load(path, allow_pickle=False)`` alone. Members: ``format`` (0-d str,
+``"mfswarm-repertoire"``), ``schema_version`` (0-d int64), ``repertoire_id`` (0-d int64),
+``scenario_name``, ``scenario_yaml`` (0-d str), ``dims`` (3,) int64, ``ranges`` (3, 2) float64,
+``index``, ``genome``, ``descriptor_mean``, ``descriptor_std``, ``fitness``, ``n_evals`` as in the
+table, ``label`` (E,) fixed-width unicode, ``provenance`` (0-d str, JSON). Saving is atomic.
+
+Repertoire id: the first 24 bits (big-endian) of the SHA-256 over the *flight-relevant content*
+(:func:`onboard.repfile.content_digest`, the one implementation the drone uses too): the
+scenario's values (its parsed YAML as canonical JSON, so comments and layout do not count), dims,
+ranges and the per-elite arrays ``index, genome, descriptor_mean, descriptor_std, fitness,
+n_evals`` in that order (dtype, shape and little-endian bytes of each; NaN canonicalised; elites
+sorted by flat index). Labels and provenance are metadata and are *not* part of the id, so
+naming a primitive on the ground station does not turn the drones' copy into "another
+repertoire". The id does not depend on file timestamps or zip metadata: re-saving gives the same
+id. It is < 2**24, hence exact in a float32 MAVLink parameter.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import re
+import tempfile
+import zipfile
+import zlib
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from onboard.errors import MfswarmError
+
+# The file format's constants and the id live in onboard.repfile (the drone reads the same file
+# with numpy alone); this module is the full reader/writer built on them. SCHEMA_VERSION: the
+# layout written by save(); files with a larger one are refused. FORMAT_TAG: the ``format`` member.
+from onboard.repfile import (  # noqa: F401  (re-exported)
+    ARRAY_FIELDS,
+    FORMAT_TAG,
+    SCHEMA_VERSION,
+    canonical_scenario,
+    content_digest,
+    repertoire_id_of,
+)
+from sim.scenario import Scenario, ScenarioError
+
+#: Genome length: k, t, c, sigma for 8 inputs.
+GENOME_SIZE = 32
+#: Descriptor names in axis order.
+DESCRIPTOR_NAMES = ("exploration", "network", "localization")
+#: Genome column names of the CSV, the published CSV's order k1..k8, t1..t8, c1..c8, s1..s8.
+GENOME_COLUMNS = tuple(f"{g}{i}" for g in "ktcs" for i in range(1, 9))
+#: A label: 1 to 32 characters from letters, digits and ``_ . : + -``.
+LABEL_PATTERN = re.compile(r"[A-Za-z0-9_.:+\-]{1,32}")
+
+_ARRAY_FIELDS = ARRAY_FIELDS
+_REQUIRED_MEMBERS = ("format", "schema_version", "repertoire_id", "scenario_name", "scenario_yaml",
+                     "dims", "ranges", *_ARRAY_FIELDS, "label", "provenance")
+
+
+class RepertoireError(MfswarmError, ValueError):
+    """A repertoire file or CSV is unreadable or invalid, or a cell/label does not exist.
+    The message names the file, the problem and what to do."""
+
+
+def software_version() -> str:
+    """The installed mfswarm version (``importlib.metadata``), ``"unknown"`` if not installed."""
+    try:
+        from importlib.metadata import PackageNotFoundError, version
+
+        return version("mfswarm")
+    except PackageNotFoundError:  # pragma: no cover - running from a bare checkout
+        return "unknown"
+
+
+# --------------------------------------------------------------------------------------------
+# Provenance
+
+
+@dataclass(frozen=True)
+class Provenance:
+    """Where a repertoire comes from. Stored in the file as one JSON string.
+
+    Attributes:
+        seed: master seed of the evolution run, ``None`` if unknown.
+        budget: JSON-able mapping describing the budget, e.g. ``{"init": 200, "batch": 200,
+            "generations": 200, "evals": 5}``.
+        software_version: version of the software that produced the elites.
+        date: ISO 8601 date (or date-time, UTC) of creation.
+        source: free text: who made it, how, from what.
+        extra: further JSON-able fields, kept verbatim.
+    """
+
+    seed: int | None = None
+    budget: Mapping[str, Any] = field(default_factory=dict)
+    software_version: str = field(default_factory=software_version)
+    date: str = field(default_factory=lambda: datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"))
+    source: str = ""
+    extra: Mapping[str, Any] = field(default_factory=dict)
+
+    def to_json(self) -> str:
+        """Canonical JSON text (sorted keys)."""
+        d = {"seed": self.seed, "budget": dict(self.budget),
+             "software_version": self.software_version, "date": self.date,
+             "source": self.source, "extra": dict(self.extra)}
+        try:
+            return json.dumps(d, sort_keys=True, allow_nan=False)
+        except (TypeError, ValueError) as exc:
+            raise RepertoireError(f"provenance is not JSON-serialisable: {exc}") from None
+
+    @classmethod
+    def from_json(cls, text: str, where: str = "provenance") -> Provenance:
+        """Parse :meth:`to_json` output; unknown keys go to ``extra``."""
+        try:
+            d = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise RepertoireError(f"{where}: not valid JSON ({exc})") from None
+        if not isinstance(d, dict):
+            raise RepertoireError(f"{where}: expected a JSON object")
+        extra = d.get("extra") or {}
+        if not isinstance(extra, dict):
+            raise RepertoireError(f"{where}: extra must be a JSON object, got {extra!r}")
+        extra = dict(extra)
+        extra.update({k: v for k, v in d.items()
+                      if k not in ("seed", "budget", "software_version", "date", "source",
+                                   "extra")})
+        seed = d.get("seed")
+        if seed is not None and (not isinstance(seed, int) or isinstance(seed, bool)):
+            raise RepertoireError(f"{where}: seed must be an integer or null, got {seed!r}")
+        budget = d.get("budget") or {}
+        if not isinstance(budget, dict):
+            raise RepertoireError(f"{where}: budget must be a JSON object, got {budget!r}")
+        return cls(seed=seed, budget=budget, software_version=str(d.get("software_version", "")),
+                   date=str(d.get("date", "")), source=str(d.get("source", "")), extra=extra)
+
+
+# --------------------------------------------------------------------------------------------
+# Elites
+
+
+@dataclass(frozen=True)
+class Elite:
+    """One elite. Arrays are read-only views into the repertoire.
+
+    Attributes:
+        index: flat cell index.
+        cell: ``(i_exploration, i_network, i_localization)``.
+        genome: (32,) float64.
+        descriptor: (3,) float64 mean descriptors.
+        descriptor_std: (3,) float64, NaN where unknown.
+        fitness: float.
+        n_evals: number of simulations behind ``descriptor``.
+        label: ``''`` if none.
+    """
+
+    index: int
+    cell: tuple[int, int, int]
+    genome: np.ndarray
+    descriptor: np.ndarray
+    descriptor_std: np.ndarray
+    fitness: float
+    n_evals: int
+    label: str
+
+
+@dataclass(frozen=True)
+class Elites:
+    """All elites as read-only arrays, sorted by flat cell index (shapes: module docstring)."""
+
+    index: np.ndarray
+    cells: np.ndarray
+    genome: np.ndarray
+    descriptor: np.ndarray
+    descriptor_std: np.ndarray
+    fitness: np.ndarray
+    n_evals: np.ndarray
+    label: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.index.shape[0])
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    v = a.view()
+    v.flags.writeable = False
+    return v
+
+
+# --------------------------------------------------------------------------------------------
+# The repertoire
+
+
+class Repertoire:
+    """A repertoire of elites: immutable, validated at construction.
+
+    Build with :meth:`from_arrays` (cells computed from the descriptors), :meth:`load`,
+    :meth:`from_csv`, or the keyword-only constructor when the flat cell indices are known.
+
+    Args:
+        scenario: the scenario the elites were evaluated under.
+        index: (E,) int flat cell indices, unique, in ``[0, prod(dims))``.
+        genome: (E, 32) float64, finite and within ``scenario.genome_bounds``.
+        descriptor_mean: (E, 3) float64, finite.
+        descriptor_std: (E, 3) float64, >= 0 or NaN (unknown); default all NaN.
+        fitness: (E,) float64, finite.
+        n_evals: (E,) int >= 1.
+        labels: (E,) str, ``''`` for none; non-empty ones unique and matching
+            :data:`LABEL_PATTERN`. Default: no labels.
+        provenance: default ``Provenance()`` (today, this software version).
+
+    The elites are stored sorted by flat index, whatever order they are given in.
+
+    Raises:
+        RepertoireError: naming the first invalid field.
+    """
+
+    def __init__(self, *, scenario: Scenario, index: np.ndarray, genome: np.ndarray,
+                 descriptor_mean: np.ndarray, fitness: np.ndarray, n_evals: np.ndarray,
+                 descriptor_std: np.ndarray | None = None, labels: Any = None,
+                 provenance: Provenance | None = None) -> None:
+        if not isinstance(scenario, Scenario):
+            raise RepertoireError("scenario: expected a sim.Scenario, got "
+                                  f"{type(scenario).__name__}")
+        dims = tuple(int(d) for d in scenario.archive.dims)
+        n_cells = int(np.prod(dims))
+        idx = _as_array("index", index, np.int64, 1)
+        e = idx.shape[0]
+        gen = _as_array("genome", genome, np.float64, 2, (e, GENOME_SIZE))
+        mean = _as_array("descriptor_mean", descriptor_mean, np.float64, 2, (e, 3))
+        std = (np.full((e, 3), np.nan) if descriptor_std is None
+               else _as_array("descriptor_std", descriptor_std, np.float64, 2, (e, 3)))
+        fit = _as_array("fitness", fitness, np.float64, 1, (e,))
+        nev = _as_array("n_evals", n_evals, np.int64, 1, (e,))
+        if labels is None:
+            lab = np.full(e, "", dtype="<U1")
+        else:
+            lab = np.asarray(labels)
+            if lab.shape != (e,) or lab.dtype.kind not in "U":
+                raise RepertoireError(f"labels: expected ({e},) strings, got shape {lab.shape} "
+                                      f"dtype {lab.dtype}")
+        # --- value checks
+        if e and (idx.min() < 0 or idx.max() >= n_cells):
+            bad = int(idx[(idx < 0) | (idx >= n_cells)][0])
+            raise RepertoireError(f"index: flat cell index {bad} outside the {dims} grid "
+                                  f"(0..{n_cells - 1})")
+        order = np.argsort(idx, kind="stable")
+        idx, gen, mean, std, fit, nev, lab = (a[order] for a in (idx, gen, mean, std, fit, nev,
+                                                                  lab))
+        dup = np.flatnonzero(np.diff(idx) == 0)
+        if dup.size:
+            cell = tuple(int(x) for x in np.unravel_index(idx[dup[0]], dims))
+            raise RepertoireError(f"index: two elites in cell {cell} (flat {idx[dup[0]]}); a "
+                                  "repertoire holds one elite per cell")
+        for name, a in (("genome", gen), ("descriptor_mean", mean), ("fitness", fit)):
+            if not np.all(np.isfinite(a)):
+                raise RepertoireError(f"{name}: contains NaN or infinite values (elite "
+                                      f"{_first_bad_row(~np.isfinite(a))})")
+        if np.any(np.isinf(std)) or np.any(std < 0):
+            raise RepertoireError("descriptor_std: must be >= 0 or NaN (unknown)")
+        if e and nev.min() < 1:
+            raise RepertoireError(f"n_evals: must be >= 1, got {int(nev.min())}")
+        lo, hi = scenario.bounds_arrays()
+        out = (gen < lo) | (gen > hi)
+        if out.any():
+            r, c = (int(x) for x in np.argwhere(out)[0])
+            raise RepertoireError(
+                f"genome: elite {r} gene {GENOME_COLUMNS[c]} = {gen[r, c]!r} lies outside the "
+                f"scenario {scenario.name!r} bounds [{lo[c]}, {hi[c]}]; wrong scenario?")
+        _check_labels(lab)
+        self._scenario = scenario
+        self._dims = dims
+        self._ranges = tuple((float(a), float(b)) for a, b in scenario.archive.ranges)
+        self._provenance = provenance if provenance is not None else Provenance()
+        if not isinstance(self._provenance, Provenance):
+            raise RepertoireError("provenance: expected a Provenance")
+        self._provenance.to_json()  # validates JSON-ability now, not at save time
+        cells = np.stack(np.unravel_index(idx, dims), axis=-1).astype(np.int64).reshape(e, 3)
+        width = max(1, max((len(s) for s in lab), default=1))
+        self._elites = Elites(*(_readonly(np.ascontiguousarray(a)) for a in (
+            idx, cells, gen, mean, std, fit, nev, lab.astype(f"<U{width}"))))
+        self._by_index = {int(v): i for i, v in enumerate(idx)}
+        self._by_label = {str(s): i for i, s in enumerate(lab) if s}
+        self._id: int | None = None
+        self._digest_cache: bytes | None = None
+
+    # ----------------------------------------------------------------------------- builders
+    @classmethod
+    def from_arrays(cls, *, scenario: Scenario, genome: np.ndarray, descriptor_mean: np.ndarray,
+                    fitness: np.ndarray, n_evals: np.ndarray | int,
+                    descriptor_std: np.ndarray | None = None, labels: Any = None,
+                    provenance: Provenance | None = None) -> Repertoire:
+        """Build from per-elite arrays, filing each elite by ``scenario.archive.index_of`` of its
+        descriptor mean. Elites must fall in distinct cells (this is not a MAP-Elites insert).
+
+        Args:
+            genome: (E, 32); descriptor_mean: (E, 3); fitness: (E,); n_evals: (E,) or one int;
+            descriptor_std: (E, 3) or None (unknown); labels: (E,) str or None.
+        """
+        mean = _as_array("descriptor_mean", descriptor_mean, np.float64, 2)
+        if mean.shape[1:] != (3,):
+            raise RepertoireError(f"descriptor_mean: expected shape (E, 3), got {mean.shape}")
+        if not np.all(np.isfinite(mean)):
+            raise RepertoireError("descriptor_mean: contains NaN or infinite values (elite "
+                                  f"{_first_bad_row(~np.isfinite(mean))})")
+        cells = scenario.archive.index_of(mean).reshape(-1, 3)
+        idx = scenario.archive.flat_index(cells).astype(np.int64)
+        if np.ndim(n_evals) == 0:
+            n_evals = np.full(mean.shape[0], int(n_evals), dtype=np.int64)
+        return cls(scenario=scenario, index=idx, genome=genome, descriptor_mean=mean,
+                   descriptor_std=descriptor_std, fitness=fitness, n_evals=n_evals, labels=labels,
+                   provenance=provenance)
+
+    def _replace(self, **kw: Any) -> Repertoire:
+        e = self._elites
+        args = dict(scenario=self._scenario, index=e.index, genome=e.genome,
+                    descriptor_mean=e.descriptor, descriptor_std=e.descriptor_std,
+                    fitness=e.fitness, n_evals=e.n_evals, labels=e.label,
+                    provenance=self._provenance)
+        args.update(kw)
+        return Repertoire(**args)
+
+    def with_labels(self, labels: Mapping[str, Any], *, replace_all: bool = False) -> Repertoire:
+        """A copy with labels set.
+
+        Args:
+            labels: label -> cell ``(i_e, i_n, i_l)`` or flat index (int), or ``None`` to remove
+                that label. A label that already exists elsewhere moves to the new elite; an elite
+                that already has another label gets the new one instead.
+            replace_all: start from no labels instead of the current ones.
+        Raises:
+            RepertoireError: an invalid label, or a cell without an elite.
+        """
+        lab = np.full(len(self), "", dtype=object) if replace_all else self._elites.label.astype(
+            object)
+        for name, where in labels.items():
+            if not isinstance(name, str) or not LABEL_PATTERN.fullmatch(name):
+                raise RepertoireError(f"label {name!r}: use 1-32 letters, digits or _ . : + -")
+            lab[lab == name] = ""
+            if where is None:
+                continue
+            lab[self._row_of(where)] = name
+        return self._replace(labels=np.asarray(lab.tolist() or [], dtype=str).reshape(len(self)))
+
+    def with_provenance(self, provenance: Provenance) -> Repertoire:
+        """A copy with another provenance (the id does not change)."""
+        return self._replace(provenance=provenance)
+
+    # ----------------------------------------------------------------------------- access
+    @property
+    def elites(self) -> Elites:
+        """All elites as read-only arrays sorted by flat index."""
+        return self._elites
+
+    @property
+    def scenario(self) -> Scenario:
+        """The scenario the elites were evaluated under (parsed from the stored YAML)."""
+        return self._scenario
+
+    @property
+    def dims(self) -> tuple[int, int, int]:
+        """Archive cells per axis (exploration, network, localization)."""
+        return self._dims  # type: ignore[return-value]
+
+    @property
+    def ranges(self) -> tuple[tuple[float, float], ...]:
+        """Archive descriptor ranges per axis, ((lo, hi),) * 3, as the scenario gives them."""
+        return self._ranges
+
+    @property
+    def provenance(self) -> Provenance:
+        return self._provenance
+
+    @property
+    def n_cells(self) -> int:
+        """Total number of cells, prod(dims)."""
+        return int(np.prod(self._dims))
+
+    @property
+    def coverage(self) -> float:
+        """Fraction of cells filled, in [0, 1]."""
+        return len(self) / self.n_cells
+
+    @property
+    def qd_score(self) -> float:
+        """QD-score: the sum of the elites' fitness with offset 0 (fitness is in (0, 2], so no
+        offset is needed to make every elite count positively)."""
+        return float(np.sum(self._elites.fitness))
+
+    @property
+    def labels(self) -> dict[str, tuple[int, int, int]]:
+        """Label -> cell, in flat index order."""
+        return {s: self._cell_tuple(i) for s, i in sorted(self._by_label.items(),
+                                                          key=lambda kv: kv[1])}
+
+    @property
+    def repertoire_id(self) -> int:
+        """First 24 bits of :func:`content_digest`, an int in [0, 2**24)."""
+        if self._id is None:
+            self._id = repertoire_id_of(self._digest())
+        return self._id
+
+    def _digest(self) -> bytes:
+        if self._digest_cache is None:
+            self._digest_cache = self._compute_digest()
+        return self._digest_cache
+
+    def _compute_digest(self) -> bytes:
+        e = self._elites
+        return content_digest(self._scenario.yaml_text, np.asarray(self._dims, np.int64),
+                              np.asarray(self._ranges, np.float64),
+                              {"index": e.index, "genome": e.genome,
+                               "descriptor_mean": e.descriptor,
+                               "descriptor_std": e.descriptor_std, "fitness": e.fitness,
+                               "n_evals": e.n_evals})
+
+    def __len__(self) -> int:
+        return len(self._elites)
+
+    def __iter__(self) -> Iterator[Elite]:
+        return (self._elite(i) for i in range(len(self)))
+
+    def __contains__(self, label: object) -> bool:
+        return label in self._by_label
+
+    def __getitem__(self, label: str) -> Elite:
+        """The elite with this label. Raises KeyError naming the known labels."""
+        try:
+            return self._elite(self._by_label[label])
+        except (KeyError, TypeError):
+            known = ", ".join(self.labels) or "none"
+            raise KeyError(f"no elite labelled {label!r} (labels: {known})") from None
+
+    def cell(self, cell: tuple[int, int, int]) -> Elite:
+        """The elite in cell ``(i_e, i_n, i_l)``. Raises KeyError if empty or outside the grid."""
+        return self._elite(self._row_of(tuple(cell), exc=KeyError))
+
+    def flat(self, index: int) -> Elite:
+        """The elite at flat cell index ``index``. Raises KeyError if empty or outside."""
+        return self._elite(self._row_of(int(index), exc=KeyError))
+
+    def has_cell(self, where: tuple[int, int, int] | int) -> bool:
+        """True if the cell (tuple) or flat index (int) holds an elite."""
+        try:
+            self._row_of(where, exc=KeyError)
+        except KeyError:
+            return False
+        return True
+
+    def _row_of(self, where: Any, exc: type[Exception] = RepertoireError) -> int:
+        if isinstance(where, (int, np.integer)) and not isinstance(where, bool):
+            flat = int(where)
+            if not 0 <= flat < self.n_cells:
+                raise exc(f"flat cell index {flat} outside the {self._dims} grid "
+                          f"(0..{self.n_cells - 1})")
+            desc = f"flat index {flat} (cell {self._unravel(flat)})"
+        else:
+            try:
+                cell = tuple(int(x) for x in where)
+            except (TypeError, ValueError):
+                raise exc(f"expected a cell (i_e, i_n, i_l) or a flat index, got {where!r}") \
+                    from None
+            if len(cell) != 3 or not all(0 <= c < d for c, d in zip(cell, self._dims,
+                                                                     strict=True)):
+                raise exc(f"cell {cell} outside the {self._dims} grid (axis order exploration, "
+                          "network, localization)")
+            flat = int(np.ravel_multi_index(cell, self._dims))
+            desc = f"cell {cell}"
+        try:
+            return self._by_index[flat]
+        except KeyError:
+            raise exc(f"{desc} is empty: no elite there ({len(self)} of {self.n_cells} cells "
+                      "are filled)") from None
+
+    def _unravel(self, flat: int) -> tuple[int, int, int]:
+        return tuple(int(x) for x in np.unravel_index(flat, self._dims))  # type: ignore[return-value]
+
+    def _cell_tuple(self, i: int) -> tuple[int, int, int]:
+        return tuple(int(x) for x in self._elites.cells[i])  # type: ignore[return-value]
+
+    def _elite(self, i: int) -> Elite:
+        e = self._elites
+        return Elite(int(e.index[i]), self._cell_tuple(i), e.genome[i], e.descriptor[i],
+                     e.descriptor_std[i], float(e.fitness[i]), int(e.n_evals[i]), str(e.label[i]))
+
+    def __eq__(self, other: object) -> bool:
+        """Equal content (id fields, bit-exact with NaN == NaN), labels and provenance."""
+        if not isinstance(other, Repertoire):
+            return NotImplemented
+        return (self._digest() == other._digest()
+                and np.array_equal(self._elites.label, other._elites.label)
+                and self._provenance.to_json() == other._provenance.to_json())
+
+    __hash__ = None  # type: ignore[assignment]
+
+    def __repr__(self) -> str:
+        return (f"Repertoire(id=0x{self.repertoire_id:06x}, scenario={self._scenario.name!r}, "
+                f"elites={len(self)}, coverage={100 * self.coverage:.1f}%, "
+                f"qd_score={self.qd_score:.1f})")
+
+    # ----------------------------------------------------------------------------- file I/O
+    def _members(self) -> dict[str, np.ndarray]:
+        e = self._elites
+        return {
+            "format": np.array(FORMAT_TAG),
+            "schema_version": np.array(SCHEMA_VERSION, dtype=np.int64),
+            "repertoire_id": np.array(self.repertoire_id, dtype=np.int64),
+            "scenario_name": np.array(self._scenario.name),
+            "scenario_yaml": np.array(self._scenario.yaml_text),
+            "dims": np.asarray(self._dims, dtype=np.int64),
+            "ranges": np.asarray(self._ranges, dtype=np.float64),
+            "index": np.asarray(e.index), "genome": np.asarray(e.genome),
+            "descriptor_mean": np.asarray(e.descriptor),
+            "descriptor_std": np.asarray(e.descriptor_std),
+            "fitness": np.asarray(e.fitness), "n_evals": np.asarray(e.n_evals),
+            "label": np.asarray(e.label),
+            "provenance": np.array(self._provenance.to_json()),
+        }
+
+    def save(self, path: str | os.PathLike[str]) -> Path:
+        """Write the repertoire to ``path`` (``.npz``) atomically: a temporary file in the same
+        directory is written, flushed and fsync'ed, then renamed over ``path``. If anything fails
+        (or the process dies) before the rename, an existing file at ``path`` is left intact.
+
+        Returns:
+            the path written.
+        """
+        path = Path(path)
+        members = self._members()
+        atomic_write(path, lambda f: np.savez_compressed(f, **members))
+        return path
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> Repertoire:
+        """Read a file written by :meth:`save`.
+
+        Raises:
+            RepertoireError: missing, truncated, corrupt, not a repertoire, missing a field, of a
+                newer schema, or with content that does not match its stored id.
+        """
+        path = Path(path)
+        where = f"repertoire file {path}"
+        try:
+            raw = path.read_bytes()
+        except FileNotFoundError:
+            raise RepertoireError(f"{where}: no such file") from None
+        except OSError as exc:
+            raise RepertoireError(f"{where}: cannot read it ({exc.strerror})") from None
+        if not raw.startswith(b"PK"):
+            raise RepertoireError(f"{where}: not a repertoire file (not an .npz archive); give a "
+                                  "file written by 'mfswarm evolve' or 'mfswarm repertoire import'")
+        redo = "; it is truncated or corrupt: restore it or write it again"
+        try:
+            with np.load(io.BytesIO(raw), allow_pickle=False) as npz:
+                names = set(npz.files)
+                if "format" in names and _scalar_str(npz["format"]) != FORMAT_TAG:
+                    raise RepertoireError(f"{where}: an .npz file but not an mfswarm repertoire "
+                                          f"(format {_scalar_str(npz['format'])!r})")
+                if "schema_version" in names:
+                    _check_schema(where, npz["schema_version"])
+                missing = [m for m in _REQUIRED_MEMBERS if m not in names]
+                if missing:
+                    hint = ("not an mfswarm repertoire" if "format" not in names
+                            else "an incomplete repertoire")
+                    raise RepertoireError(f"{where}: {hint}: missing field(s) "
+                                          f"{', '.join(missing)}; write it again with "
+                                          "'mfswarm repertoire import' or 'mfswarm evolve'")
+                m = {k: npz[k] for k in _REQUIRED_MEMBERS}
+        except RepertoireError:
+            raise
+        except (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError, KeyError) as exc:
+            raise RepertoireError(f"{where}: cannot be read ({type(exc).__name__}: "
+                                  f"{str(exc) or 'no detail'}){redo}") from None
+        try:
+            scn = Scenario.from_yaml(_scalar_str(m["scenario_yaml"]), source=f"{path}:scenario")
+        except ScenarioError as exc:
+            raise RepertoireError(f"{where}: its stored scenario is invalid for this mfswarm "
+                                  f"({exc})") from None
+        except ValueError as exc:
+            raise RepertoireError(f"{where}: field scenario_yaml: {exc}") from None
+        if tuple(np.asarray(m["dims"]).tolist()) != tuple(scn.archive.dims):
+            raise RepertoireError(f"{where}: field dims {m['dims'].tolist()} does not match its "
+                                  f"scenario's archive dims {list(scn.archive.dims)}{redo}")
+        try:
+            rep = cls(scenario=scn, index=m["index"], genome=m["genome"],
+                      descriptor_mean=m["descriptor_mean"], descriptor_std=m["descriptor_std"],
+                      fitness=m["fitness"], n_evals=m["n_evals"], labels=m["label"],
+                      provenance=Provenance.from_json(_scalar_str(m["provenance"]),
+                                                      f"{where}: field provenance"))
+        except RepertoireError as exc:
+            raise RepertoireError(f"{where}: {exc}") from None
+        stored = int(np.asarray(m["repertoire_id"]))
+        if stored != rep.repertoire_id:
+            raise RepertoireError(f"{where}: its content does not match its stored id "
+                                  f"0x{stored:06x} (computed 0x{rep.repertoire_id:06x}): the "
+                                  f"file was altered or is corrupt{redo}")
+        return rep
+
+    # ----------------------------------------------------------------------------- CSV
+    def to_csv(self, path: str | os.PathLike[str]) -> Path:
+        """Write one row per elite (atomically). Floats are written with ``repr`` so every bit
+        round-trips; NaN is ``nan``.
+
+        Layout: comment lines starting with ``#`` first (``# mfswarm-repertoire-csv 1``, then
+        ``# scenario_name:``, ``# scenario_yaml:`` and ``# provenance:`` each followed by one JSON
+        string), then the header ``index,i_e,i_n,i_l,exploration,network,localization,
+        exploration_std,network_std,localization_std,fitness,n_evals,label,k1..k8,t1..t8,c1..c8,
+        s1..s8``. Columns: flat cell index; cell (exploration, network, localization); descriptor
+        means and stds; fitness; evaluations; label (empty if none); the genome as stored.
+
+        Read with ``pandas.read_csv(path, comment="#", keep_default_na=False,
+        na_values=["nan"])``. A pyribs archive::
+
+            df = pandas.read_csv(path, comment="#")
+            archive = ribs.archives.GridArchive(solution_dim=32, dims=rep.dims,
+                                                ranges=rep.ranges)
+            archive.add(df[list(GENOME_COLUMNS)].to_numpy(), df["fitness"].to_numpy(),
+                        df[["exploration", "network", "localization"]].to_numpy())
+
+        pyribs bins uniformly over ``ranges``; for both shipped presets this files every elite
+        in the same cell as ``scenario.archive.index_of`` (checked in ``tests/test_repertoire.py``).
+        """
+        path = Path(path)
+        e = self._elites
+        buf = io.StringIO(newline="")
+        buf.write(f"# {CSV_TAG} {SCHEMA_VERSION}\n")
+        buf.write(f"# scenario_name: {json.dumps(self._scenario.name)}\n")
+        buf.write(f"# scenario_yaml: {json.dumps(self._scenario.yaml_text)}\n")
+        buf.write(f"# provenance: {json.dumps(self._provenance.to_json())}\n")
+        w = csv.writer(buf, lineterminator="\n")
+        w.writerow(CSV_COLUMNS)
+        for i in range(len(self)):
+            w.writerow([int(e.index[i]), *(int(c) for c in e.cells[i]),
+                        *(repr(float(x)) for x in e.descriptor[i]),
+                        *(repr(float(x)) for x in e.descriptor_std[i]),
+                        repr(float(e.fitness[i])), int(e.n_evals[i]), str(e.label[i]),
+                        *(repr(float(x)) for x in e.genome[i])])
+        data = buf.getvalue().encode("utf-8")
+        atomic_write(path, lambda f: f.write(data))
+        return path
+
+    @classmethod
+    def from_csv(cls, path: str | os.PathLike[str],
+                 scenario: Scenario | str | None = None) -> Repertoire:
+        """Read a CSV written by :meth:`to_csv`, or any CSV with (at least) the columns
+        ``exploration, network, localization, fitness, k1..s8``.
+
+        Optional columns: ``index`` and/or ``i_e, i_n, i_l`` (else cells are computed from the
+        descriptors), ``*_std`` (default NaN), ``n_evals`` (default 1), ``label``.
+
+        Args:
+            scenario: required if the CSV has no ``# scenario_yaml:`` line; overrides it if
+                given (a preset name, a path or a :class:`Scenario`).
+        """
+        path = Path(path)
+        where = f"CSV file {path}"
+        try:
+            text = path.read_text(encoding="utf-8")
+        except FileNotFoundError:
+            raise RepertoireError(f"{where}: no such file") from None
+        except (OSError, UnicodeDecodeError) as exc:
+            raise RepertoireError(f"{where}: cannot read it ({exc})") from None
+        meta: dict[str, str] = {}
+        lines = text.splitlines()
+        body_start = 0
+        for body_start, line in enumerate(lines):  # noqa: B007
+            if not line.startswith("#"):
+                break
+            key, sep, value = line[1:].strip().partition(":")
+            if sep:
+                try:
+                    meta[key.strip()] = json.loads(value)
+                except json.JSONDecodeError:
+                    raise RepertoireError(f"{where}: line {body_start + 1}: bad JSON after "
+                                          f"'{key.strip()}:'") from None
+        else:
+            body_start = len(lines)
+        rows = list(csv.reader(lines[body_start:]))
+        if not rows:
+            raise RepertoireError(f"{where}: no header line")
+        header, rows = rows[0], [r for r in rows[1:] if r]
+        col = {name.strip(): j for j, name in enumerate(header)}
+        need = [*DESCRIPTOR_NAMES, "fitness", *GENOME_COLUMNS]
+        missing = [c for c in need if c not in col]
+        if missing:
+            raise RepertoireError(f"{where}: missing column(s) {', '.join(missing)} (header "
+                                  f"must have {', '.join(need[:4])}, k1..k8, t1..t8, c1..c8, "
+                                  "s1..s8)")
+        if isinstance(scenario, Scenario):
+            scn = scenario
+        elif scenario is not None:
+            try:
+                scn = Scenario.load(scenario)
+            except ScenarioError as exc:
+                raise RepertoireError(str(exc)) from None
+        elif "scenario_yaml" in meta:
+            try:
+                scn = Scenario.from_yaml(str(meta["scenario_yaml"]), source=f"{path}:scenario")
+            except ScenarioError as exc:
+                raise RepertoireError(f"{where}: its scenario is invalid ({exc})") from None
+        else:
+            raise RepertoireError(f"{where}: no '# scenario_yaml:' line; name the scenario the "
+                                  "elites were evaluated under (e.g. --scenario default)")
+
+        def column(name: str, conv: Any, default: Any = None) -> list[Any]:
+            if name not in col:
+                return [default] * len(rows)
+            j = col[name]
+            out = []
+            for r_i, r in enumerate(rows):
+                try:
+                    out.append(conv(r[j].strip()))
+                except (ValueError, IndexError):
+                    cell = r[j] if j < len(r) else "<missing>"
+                    raise RepertoireError(f"{where}: data row {r_i + 1}, column {name}: bad "
+                                          f"value {cell!r}") from None
+            return out
+
+        genome = np.array([column(c, float) for c in GENOME_COLUMNS], dtype=np.float64).T
+        mean = np.array([column(c, float) for c in DESCRIPTOR_NAMES], dtype=np.float64).T
+        std = np.array([column(f"{c}_std", float, math.nan) for c in DESCRIPTOR_NAMES],
+                       dtype=np.float64).T
+        fit = np.array(column("fitness", float), dtype=np.float64)
+        nev = np.array(column("n_evals", int, 1), dtype=np.int64)
+        lab = np.array(column("label", str, ""), dtype=str).reshape(len(rows))
+        e = len(rows)
+        genome, mean, std = (a.reshape(e, -1) for a in (genome, mean, std))
+        if "index" in col or all(c in col for c in CELL_COLUMNS):
+            if all(c in col for c in CELL_COLUMNS):
+                cells = np.array([column(c, int) for c in CELL_COLUMNS], dtype=np.int64).T
+                cells = cells.reshape(e, 3)
+                bad = ~np.all((cells >= 0) & (cells < np.asarray(scn.archive.dims)), axis=1)
+                if bad.any():
+                    r = int(np.flatnonzero(bad)[0])
+                    raise RepertoireError(f"{where}: data row {r + 1}: cell {cells[r].tolist()} "
+                                          f"outside the {scn.archive.dims} grid of scenario "
+                                          f"{scn.name!r}")
+                idx = scn.archive.flat_index(cells).astype(np.int64).reshape(e)
+                if "index" in col:
+                    given = np.array(column("index", int), dtype=np.int64)
+                    if not np.array_equal(given, idx):
+                        r = int(np.flatnonzero(given != idx)[0])
+                        raise RepertoireError(f"{where}: data row {r + 1}: index {given[r]} "
+                                              f"does not match cell {cells[r].tolist()}")
+            else:
+                idx = np.array(column("index", int), dtype=np.int64)
+        else:
+            idx = scn.archive.flat_index(scn.archive.index_of(mean).reshape(e, 3)).reshape(e)
+        prov = meta.get("provenance")
+        provenance = (Provenance.from_json(str(prov), f"{where}: provenance line")
+                      if prov is not None
+                      else Provenance(source=f"imported from {path.name}"))
+        try:
+            return cls(scenario=scn, index=idx, genome=genome, descriptor_mean=mean,
+                       descriptor_std=std, fitness=fit, n_evals=nev, labels=lab,
+                       provenance=provenance)
+        except RepertoireError as exc:
+            raise RepertoireError(f"{where}: {exc}") from None
+
+
+CSV_TAG = "mfswarm-repertoire-csv"
+CELL_COLUMNS = ("i_e", "i_n", "i_l")
+CSV_COLUMNS = ("index", *CELL_COLUMNS, *DESCRIPTOR_NAMES,
+               *(f"{d}_std" for d in DESCRIPTOR_NAMES), "fitness", "n_evals", "label",
+               *GENOME_COLUMNS)
+
+
+# --------------------------------------------------------------------------------------------
+# helpers
+
+
+def atomic_write(path: Path, write: Any) -> None:
+    """Write a file atomically: ``write(f)`` fills a temporary binary file in the same directory,
+    which is fsync'ed and renamed over ``path`` (then the directory is fsync'ed). On any error the
+    temporary file is removed and an existing ``path`` is untouched."""
+    path = Path(path)
+    directory = path.parent if str(path.parent) else Path(".")
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
+    except OSError as exc:
+        raise RepertoireError(f"cannot write {path}: {exc.strerror}") from None
+    try:
+        try:
+            mode = path.stat().st_mode & 0o777
+        except OSError:
+            mode = 0o666 & ~_umask()
+        os.chmod(tmp, mode)
+        with os.fdopen(fd, "wb") as f:
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+    try:
+        dfd = os.open(directory, os.O_RDONLY)
+    except OSError:  # pragma: no cover - platforms without directory fds
+        return
+    try:
+        os.fsync(dfd)
+    except OSError:  # pragma: no cover
+        pass
+    finally:
+        os.close(dfd)
+
+
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def _as_array(name: str, value: Any, dtype: Any, ndim: int,
+              shape: tuple[int, ...] | None = None) -> np.ndarray:
+    try:
+        a = np.asarray(value)
+    except (TypeError, ValueError) as exc:
+        raise RepertoireError(f"{name}: not an array ({exc})") from None
+    if np.issubdtype(dtype, np.integer):
+        if a.size and a.dtype.kind not in "iu":
+            raise RepertoireError(f"{name}: expected integers, got dtype {a.dtype}")
+        a = a.astype(np.int64)
+    else:
+        if a.size and a.dtype.kind not in "iuf":
+            raise RepertoireError(f"{name}: expected numbers, got dtype {a.dtype}")
+        a = a.astype(np.float64)
+    if a.ndim != ndim and not (a.size == 0 and ndim == 2 and shape is not None):
+        raise RepertoireError(f"{name}: expected {ndim}-D array, got shape {a.shape}")
+    if shape is not None:
+        if a.size == 0 and shape[0] == 0:
+            a = a.reshape(shape)
+        if a.shape != shape:
+            raise RepertoireError(f"{name}: expected shape {shape}, got {a.shape}")
+    return a
+
+
+def _first_bad_row(mask: np.ndarray) -> int:
+    return int(np.argwhere(mask)[0][0])
+
+
+def _check_labels(lab: np.ndarray) -> None:
+    seen: set[str] = set()
+    for s in lab.tolist():
+        if not s:
+            continue
+        if not LABEL_PATTERN.fullmatch(s):
+            raise RepertoireError(f"label {s!r}: use 1-32 letters, digits or _ . : + -")
+        if s in seen:
+            raise RepertoireError(f"label {s!r} is used twice; labels must be unique")
+        seen.add(s)
+
+
+def _scalar_str(a: np.ndarray) -> str:
+    a = np.asarray(a)
+    if a.shape != () or a.dtype.kind != "U":
+        raise ValueError(f"expected a text scalar, got shape {a.shape} dtype {a.dtype}")
+    return str(a[()])
+
+
+def _check_schema(where: str, value: np.ndarray) -> None:
+    v = np.asarray(value)
+    if v.shape != () or v.dtype.kind not in "iu":
+        raise RepertoireError(f"{where}: field schema_version is not an integer")
+    n = int(v)
+    if n > SCHEMA_VERSION:
+        raise RepertoireError(f"{where}: written by a newer mfswarm (schema {n}; this version "
+                              f"reads up to {SCHEMA_VERSION}): upgrade mfswarm to read it")
+    if n < 1:
+        raise RepertoireError(f"{where}: unknown schema version {n}")
