@@ -25,7 +25,8 @@ It runs on the drone's companion computer between the autopilot (PX4) and the sw
 
 Time: the node's clock is the event loop's monotonic clock times ``speed`` (seconds of simulated
 time per wall second; 1 on a real drone), so it keeps pace with ``mfswarm sim --speed X``.
-Emitter predictions are shared on the swarm as DEBUG_VECT ``EMIT`` (x = north, y = east [m]).
+Emitter predictions are shared on the swarm as DEBUG_VECT ``EMIT`` (x = north, y = east [m]);
+the number of other vehicles the node hears as NAMED_VALUE_INT ``NBRS`` (1 Hz).
 """
 
 from __future__ import annotations
@@ -254,6 +255,10 @@ class OnboardNode:
                                          int(self.active), state, 3)
         self._send(self.swarm, hb)
         self._send(self.autopilot, hb)
+        # how many other vehicles this node hears (its neighbour inputs come from these)
+        nbrs = sum(1 for s in self.tracks if s != self.sysid)
+        self._send(self.swarm, M.MAVLink_named_value_int_message(
+            int(self.now() * 1000) & 0xFFFFFFFF, b"NBRS", nbrs))
 
     # ----------------------------------------------------------------------------- receiving
     def _adopt_sysid(self, sysid: int) -> None:

@@ -196,15 +196,27 @@ def _pos_of(msg, scn) -> tuple[float, float]:  # noqa: ANN001
 
 
 def takeoff_all(gcs: Gcs, n: int, altitude: float = 20.0, timeout: float = 60.0) -> None:
-    """Arm and take off vehicles 1..n through the simulator's GCS link; wait until all are
-    airborne near ``altitude``."""
+    """Arm and take off vehicles 1..n (through their onboard nodes' routing, re-sending to those
+    that have not acknowledged); wait until all are near ``altitude`` [m]."""
     gcs.wait(lambda: len(gcs.vehicle_addr) == n, timeout, "vehicle telemetry")
-    for s in range(1, n + 1):
-        gcs.command_vehicle(s, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-    gcs.wait(lambda: len(gcs.acks(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, 0)) == n, timeout, "arm")
     nan = float("nan")
-    for s in range(1, n + 1):
-        gcs.command_vehicle(s, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, nan, nan, nan, altitude)
+    for command, params in ((M.MAV_CMD_COMPONENT_ARM_DISARM, (1,)),
+                            (M.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, nan, nan, nan, altitude))):
+        since = len(gcs.log)
+        end = time.time() + timeout
+        while True:
+            done = {m.get_srcSystem() for _, _, m in gcs.log[since:]
+                    if m.get_type() == "COMMAND_ACK" and m.command == command
+                    and m.get_srcComponent() == 1 and m.result == 0}
+            missing = set(range(1, n + 1)) - done
+            if not missing:
+                break
+            if time.time() > end:
+                raise AssertionError(f"vehicles {sorted(missing)} did not accept {command}")
+            for s in missing:
+                gcs.command_vehicle(s, command, *params)
+            gcs.heartbeat()
+            gcs.poll(0.5)
 
     def up() -> bool:
         return all(getattr(gcs.latest.get((s, 1, "GLOBAL_POSITION_INT")), "relative_alt", 0)
@@ -213,23 +225,38 @@ def takeoff_all(gcs: Gcs, n: int, altitude: float = 20.0, timeout: float = 60.0)
     gcs.wait(up, timeout, "all vehicles at altitude")
 
 
-def engage_all(gcs: Gcs, n: int, timeout: float = 60.0) -> None:
-    """Engage every node: broadcast, then re-send to each node that has not accepted (a node
-    refuses until its vehicle reports armed and in the air) until all accept or ``timeout``."""
+def sweep(gcs: Gcs, n: int, command: int, *params: float, timeout: float = 60.0,
+          since: int = 0) -> None:
+    """Send ``command`` to every onboard node: broadcast, then re-send to each node that has not
+    accepted it (in ``gcs.log`` after index ``since``) until all have, or ``timeout`` [wall s].
+    Commands and acks may be lost on the radio, and a node refuses to engage until its vehicle
+    is armed and in the air, so one broadcast is not enough."""
     end = time.time() + timeout
-    gcs.command_swarm(0, 191, 31011, 1)
+    gcs.command_swarm(0, 191, command, *params)
+
+    def accepted() -> set[int]:
+        return {m.get_srcSystem() for _, _, m in gcs.log[since:]
+                if m.get_type() == "COMMAND_ACK" and m.command == command
+                and m.get_srcComponent() == 191 and m.result == 0}
+
     while True:
         gcs.poll(0.5)
-        missing = set(range(1, n + 1)) - gcs.acks(31011, 191, 0)
+        missing = set(range(1, n + 1)) - accepted()
         if not missing:
             return
         if time.time() > end:
             why = [m.text for _, _, m in gcs.log if m.get_type() == "STATUSTEXT"
                    and m.get_srcComponent() == 191 and m.get_srcSystem() in missing][-5:]
-            raise AssertionError(f"nodes {sorted(missing)} did not engage: {why}")
+            raise AssertionError(f"nodes {sorted(missing)} did not accept command {command}: "
+                                 f"{why}")
         gcs.heartbeat()
         for s in missing:
-            gcs.command_swarm(s, 191, 31011, 1)
+            gcs.command_swarm(s, 191, command, *params)
+
+
+def engage_all(gcs: Gcs, n: int, timeout: float = 60.0) -> None:
+    """Engage every node (see :func:`sweep`)."""
+    sweep(gcs, n, 31011, 1, timeout=timeout, since=len(gcs.log))
 
 
 def fly(n: int, speed: float, repertoire: str, primitive: str, *, seed: int = 0,
@@ -255,8 +282,7 @@ def fly(n: int, speed: float, repertoire: str, primitive: str, *, seed: int = 0,
                sim_args=("--seed", str(seed), "--emitter", str(emitter), *extra,
                          *sim_args)) as (gcs, _):
         takeoff_all(gcs, n)
-        gcs.command_swarm(0, 191, 31010, flat, rep.repertoire_id)
-        gcs.wait(lambda: len(gcs.acks(31010, 191, 0)) == n, 30, "select acknowledged by all")
+        sweep(gcs, n, 31010, flat, rep.repertoire_id, since=len(gcs.log))
         engage_all(gcs, n)
 
         def offboard() -> bool:
