@@ -34,6 +34,7 @@ from repertoires.repertoire import (
     Repertoire,
     RepertoireError,
 )
+from sim.descriptors import fitness
 from sim.scenario import Scenario
 
 #: Environment variable that overrides the default CSV path.
@@ -111,14 +112,6 @@ def read_published_csv(csv_path: str | os.PathLike[str] | None = None
     return cells, desc, num[:, 3], num[:, 4:]
 
 
-def _fitness(genomes: np.ndarray) -> np.ndarray:
-    """2 / (1 + ||k||_2 + ||t||_2) (MODEL 6.5); genomes (E, 32) -> (E,). Private until
-    ``sim.fitness`` exists."""
-    g = np.asarray(genomes, dtype=np.float64)
-    return 2.0 / (1.0 + np.sqrt(np.sum(g[:, 0:8] ** 2, axis=1))
-                  + np.sqrt(np.sum(g[:, 8:16] ** 2, axis=1)))
-
-
 #: Localization digits labelled in the shipped conversion, as in the paper's names (LL4, HM7 ...).
 LABEL_DIGITS = (4, 7)
 
@@ -146,11 +139,11 @@ def load_published(csv_path: str | os.PathLike[str] | None = None, *,
         raise RepertoireError(f"published repertoire CSV {p}: row {r + 1}: descriptors "
                               f"{desc[r].tolist()} bin to {recomputed[r].tolist()}, not the "
                               f"published cell {ours[r].tolist()} (ours order)")
-    err = np.abs(_fitness(genomes) - fit)
+    err = np.abs(fitness(genomes) - fit)
     if err.size and err.max() > 1e-12:
         r = int(np.argmax(err))
         raise RepertoireError(f"published repertoire CSV {p}: row {r + 1}: fitness {fit[r]!r} "
-                              f"is not 2/(1+|k|+|t|) = {_fitness(genomes[r:r + 1])[0]!r}")
+                              f"is not 2/(1+|k|+|t|) = {fitness(genomes[r:r + 1])[0]!r}")
     rep = Repertoire(scenario=scn, index=scn.archive.flat_index(ours).astype(np.int64),
                      genome=genomes, descriptor_mean=desc, fitness=fit,
                      n_evals=np.full(len(fit), 5, dtype=np.int64), descriptor_std=None,

@@ -8,7 +8,8 @@ Stable API::
     ev = evaluate(genomes, scn, evals=5, seed=1)
 """
 
+from sim.descriptors import fitness
 from sim.evaluate import Evaluation, evaluate
 from sim.scenario import Scenario, ScenarioError
 
-__all__ = ["Evaluation", "Scenario", "ScenarioError", "evaluate"]
+__all__ = ["Evaluation", "Scenario", "ScenarioError", "evaluate", "fitness"]
