@@ -25,6 +25,12 @@ from onboard.mavcodec import FrameDecoder, RxStats, valid
 
 Handler = Callable[[object, bytes], None]
 
+#: Decoded datagrams shared by every unsigned link of the process. A swarm radio delivers the
+#: same datagram to every member; with many nodes in one process (``mfswarm onboard --sim N``)
+#: each is parsed once instead of N times. Bounded; messages in it must not be mutated.
+_SHARED: dict[bytes, list] = {}
+_SHARED_MAX = 4096
+
 
 @dataclass(frozen=True)
 class Endpoint:
@@ -92,8 +98,25 @@ class Link(ABC):
         self.send_errors = 0
         self.sent = 0
 
+    def _decode(self, data: bytes) -> list:
+        st = self.stats
+        hit = _SHARED.get(data)
+        if hit is not None:
+            out, garbage = hit
+            st.datagrams += 1
+            st.bytes += len(data)
+            st.packets += len(out)
+            st.garbage_bytes += garbage
+            return out
+        before = st.garbage_bytes
+        out = valid(self.decoder.decode(data))
+        if len(_SHARED) >= _SHARED_MAX:
+            _SHARED.clear()
+        _SHARED[data] = (out, st.garbage_bytes - before)
+        return out
+
     def _feed(self, data: bytes) -> None:
-        for msg, raw in valid(self.decoder.decode(data)):
+        for msg, raw in self._decode(data):
             try:
                 self.handler(msg, raw)
             except Exception:  # noqa: BLE001 - one bad message must not kill the node
