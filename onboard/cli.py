@@ -20,7 +20,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="link to this drone's autopilot (e.g. serial:/dev/ttyAMA0:921600 or "
                    "udpout:127.0.0.1:14601)")
     p.add_argument("--swarm", metavar="URL",
-                   help="link to the swarm network (e.g. udpout:127.0.0.1:14600)")
+                   help="link to the swarm network (e.g. udpout:127.0.0.1:14600, or a mesh "
+                   "radio's broadcast segment as udpmcast:239.255.14.60:14700); with --sim it "
+                   "replaces the simulator's radio")
     p.add_argument("--sim", type=int, metavar="N",
                    help="host N nodes (sysid 1..N) in this process, wired to the simulator's "
                    "port plan (autopilot base+sysid, swarm base)")
@@ -84,14 +86,14 @@ def build_nodes(args: argparse.Namespace) -> list:
                           fence_margin_m=args.fence_margin, seed=args.seed)
 
     if args.sim:
-        if args.autopilot or args.swarm:
-            raise MfswarmError("--sim wires the links itself: drop --autopilot/--swarm")
+        if args.autopilot:
+            raise MfswarmError("--sim wires the autopilot links itself: drop --autopilot")
         if not 1 <= args.sim <= 250:
             raise MfswarmError(f"--sim must be in 1..250, got {args.sim}")
         base = args.port_base or DEFAULT_PORT_BASE
-        return [OnboardNode(scn, rep, f"udpout:{args.host}:{autopilot_port(i, base)}",
-                            f"udpout:{args.host}:{swarm_port(base)}", config(i), primitive)
-                for i in range(1, args.sim + 1)]
+        radio = args.swarm or f"udpout:{args.host}:{swarm_port(base)}"
+        return [OnboardNode(scn, rep, f"udpout:{args.host}:{autopilot_port(i, base)}", radio,
+                            config(i), primitive) for i in range(1, args.sim + 1)]
     if not (args.autopilot and args.swarm):
         raise MfswarmError("give --autopilot URL and --swarm URL (or --sim N)")
     return [OnboardNode(scn, rep, args.autopilot, args.swarm, config(args.sysid), primitive)]

@@ -4,6 +4,11 @@ thread feeding the event loop), addressed by pymavlink-style connection strings.
 * ``udpout:HOST:PORT``: send to HOST:PORT from an ephemeral port; replies come back to it.
 * ``udpin:HOST:PORT`` / ``udp:HOST:PORT``: listen on HOST:PORT; send to whoever spoke last
   (pymavlink's meaning of ``udp:``).
+* ``udpmcast:GROUP:PORT[:IFACE]``: an IP multicast group, the shape of a mesh radio that
+  presents the swarm as one broadcast segment: everything sent reaches every member, the kernel
+  does the fan-out. IFACE is the IPv4 address of the interface (default: the system's choice;
+  ``127.0.0.1`` for one machine). Links of one process on the same group share one socket, so
+  each datagram is received once however many nodes the process hosts.
 * ``serial:DEVICE[:BAUD]`` or ``/dev/tty...[,BAUD]`` / ``COM3[,BAUD]``: a serial port (default
   57600 baud), read by a thread so the event loop never blocks.
 
@@ -36,14 +41,17 @@ _SHARED_MAX = 4096
 class Endpoint:
     """A parsed connection string."""
 
-    kind: str  # "udpout" | "udpin" | "serial"
+    kind: str  # "udpout" | "udpin" | "udpmcast" | "serial"
     host: str
     port: int
     baud: int = 57600
+    iface: str = "0.0.0.0"
 
     def __str__(self) -> str:
         if self.kind == "serial":
             return f"serial:{self.host}:{self.baud}"
+        if self.kind == "udpmcast":
+            return f"udpmcast:{self.host}:{self.port}:{self.iface}"
         return f"{self.kind}:{self.host}:{self.port}"
 
 
@@ -51,7 +59,7 @@ def parse_url(url: str, what: str = "connection") -> Endpoint:
     """Parse a pymavlink-style connection string; MfswarmError naming ``what`` if malformed."""
     u = url.strip()
     help_ = (f"{what} {url!r}: expected udpout:HOST:PORT, udpin:HOST:PORT, udp:HOST:PORT "
-             "(listen) or serial:DEVICE[:BAUD]")
+             "(listen), udpmcast:GROUP:PORT[:IFACE] or serial:DEVICE[:BAUD]")
     if u.startswith("/dev/") or (u.upper().startswith("COM") and u[3:4].isdigit()):
         dev, _, baud = u.partition(",")
         return Endpoint("serial", dev, 0, int(baud) if baud.isdigit() else 57600)
@@ -66,6 +74,19 @@ def parse_url(url: str, what: str = "connection") -> Endpoint:
         if baud and not baud.isdigit():
             raise MfswarmError(help_)
         return Endpoint("serial", dev, 0, int(baud) if baud else 57600)
+    if scheme == "udpmcast":
+        parts = rest.split(":")
+        if len(parts) not in (2, 3) or not parts[1].isdigit() or not 0 < int(parts[1]) < 65536:
+            raise MfswarmError(help_)
+        try:
+            first = int(socket.inet_aton(parts[0])[0])
+        except OSError:
+            raise MfswarmError(f"{what} {url!r}: {parts[0]!r} is not an IPv4 address") from None
+        if not 224 <= first <= 239:
+            raise MfswarmError(f"{what} {url!r}: {parts[0]} is not a multicast group "
+                               "(224.0.0.0 - 239.255.255.255)")
+        return Endpoint("udpmcast", parts[0], int(parts[1]),
+                        iface=parts[2] if len(parts) == 3 else "0.0.0.0")
     if scheme not in ("udp", "udpin", "udpout"):
         raise MfswarmError(help_)
     host, sep, port = rest.rpartition(":")
@@ -178,6 +199,92 @@ class UdpLink(Link):
             self.transport.close()
 
 
+class _McastHub(asyncio.DatagramProtocol):
+    """One socket per (group, port, iface) in the process, shared by its multicast links."""
+
+    hubs: dict[tuple[str, int, str], _McastHub] = {}
+
+    def __init__(self) -> None:
+        self.links: list[McastLink] = []
+        self.transport: asyncio.DatagramTransport | None = None
+        self.decoder_stats = RxStats()
+        self.decoder = FrameDecoder(None, self.decoder_stats)
+
+    @classmethod
+    async def get(cls, ep: Endpoint) -> _McastHub:
+        key = (ep.host, ep.port, ep.iface)
+        hub = cls.hubs.get(key)
+        if hub is not None and hub.transport is not None:
+            return hub
+        hub = cls.hubs[key] = cls()
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM, socket.IPPROTO_UDP)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        if hasattr(socket, "SO_REUSEPORT"):
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 1)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
+        sock.bind(("", ep.port))
+        iface = socket.inet_aton(ep.iface)
+        sock.setsockopt(socket.IPPROTO_IP, socket.IP_ADD_MEMBERSHIP,
+                        socket.inet_aton(ep.host) + iface)
+        if ep.iface != "0.0.0.0":
+            sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_IF, iface)
+        sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_LOOP, 1)
+        sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, 1)
+        loop = asyncio.get_running_loop()
+        hub.transport, _ = await loop.create_datagram_endpoint(lambda: hub, sock=sock)
+        return hub
+
+    def datagram_received(self, data: bytes, addr) -> None:  # noqa: ANN001
+        msgs = valid(self.decoder.decode(data))
+        for link in list(self.links):
+            st = link.stats
+            st.datagrams += 1
+            st.packets += len(msgs)
+            for msg, raw in msgs:
+                try:
+                    link.handler(msg, raw)
+                except Exception:  # noqa: BLE001
+                    st.bad_frames += 1
+
+    def remove(self, link: McastLink) -> None:
+        if link in self.links:
+            self.links.remove(link)
+        if not self.links and self.transport is not None:
+            self.transport.close()
+            self.transport = None
+
+
+class McastLink(Link):
+    """A member of a multicast group (see the module docstring)."""
+
+    def __init__(self, endpoint: Endpoint, handler: Handler, name: str) -> None:
+        super().__init__(endpoint, handler, name)
+        self.hub: _McastHub | None = None
+
+    async def open(self) -> None:
+        try:
+            self.hub = await _McastHub.get(self.endpoint)
+        except OSError as exc:
+            raise MfswarmError(f"{self.name} link {self.endpoint}: cannot join the group "
+                               f"({exc.strerror or exc}); check the interface address") from None
+        self.hub.links.append(self)
+
+    def send(self, data: bytes) -> None:
+        hub = self.hub
+        if hub is None or hub.transport is None:
+            return
+        try:
+            hub.transport.sendto(data, (self.endpoint.host, self.endpoint.port))
+            self.sent += 1
+        except OSError:
+            self.send_errors += 1
+
+    def close(self) -> None:
+        if self.hub is not None:
+            self.hub.remove(self)
+            self.hub = None
+
+
 class SerialLink(Link):
     """A serial port via pyserial (through pymavlink), read in a daemon thread."""
 
@@ -247,4 +354,5 @@ class SerialLink(Link):
 def make_link(url: str, handler: Handler, name: str) -> Link:
     """A link for connection string ``url`` (not yet open: ``await link.open()``)."""
     ep = parse_url(url, f"--{name}")
-    return SerialLink(ep, handler, name) if ep.kind == "serial" else UdpLink(ep, handler, name)
+    cls = {"serial": SerialLink, "udpmcast": McastLink}.get(ep.kind, UdpLink)
+    return cls(ep, handler, name)

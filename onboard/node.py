@@ -268,9 +268,17 @@ class OnboardNode:
             self.rng = rng_from_seed(self.cfg.seed, sysid, 191)
 
     def _position(self, msg) -> tuple[float, float, float]:  # noqa: ANN001
+        """Area-frame (x, y, altitude) [m] of a GLOBAL_POSITION_INT. The result is cached on the
+        message: nodes of one process share decoded swarm messages (see onboard.links)."""
         a = self.scn.area
+        key = (a.origin_lat_deg, a.origin_lon_deg)
+        cached = getattr(msg, "_mf_area", None)
+        if cached is not None and cached[0] == key:
+            return cached[1]
         x, y = latlon_to_area(msg.lat * 1e-7, msg.lon * 1e-7, a.origin_lat_deg, a.origin_lon_deg)
-        return x, y, msg.relative_alt * 1e-3
+        out = (x, y, msg.relative_alt * 1e-3)
+        msg._mf_area = (key, out)
+        return out
 
     def _update_track(self, sysid: int, x: float, y: float, alt: float, t: float) -> Track:
         tr = self.tracks.get(sysid)

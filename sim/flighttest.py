@@ -73,16 +73,29 @@ class Gcs:
     vehicles are known from their swarm telemetry, autopilot commands reach them through their
     onboard nodes. A second socket can listen on the simulator's direct GCS link."""
 
-    def __init__(self, gcs_port: int, swarm_port: int) -> None:
+    def __init__(self, gcs_port: int, swarm_port: int, mcast_group: str | None = None) -> None:
         self.mav = M.MAVLink(None, 255, 190)
         self.mav.robust_parsing = True
         self.direct = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.direct.bind(("127.0.0.1", gcs_port))
         self.direct.setblocking(False)
         self.radio = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.radio.bind(("127.0.0.1", 0))
+        if mcast_group is None:
+            self.radio.bind(("127.0.0.1", 0))
+            self.swarm_addr = ("127.0.0.1", swarm_port)
+        else:  # a member of a multicast swarm segment on loopback
+            import struct
+
+            self.radio.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            self.radio.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 1)
+            self.radio.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8 << 20)
+            self.radio.bind(("", swarm_port))
+            lo = socket.inet_aton("127.0.0.1")
+            self.radio.setsockopt(socket.IPPROTO_IP, socket.IP_ADD_MEMBERSHIP,
+                                  struct.pack("4s4s", socket.inet_aton(mcast_group), lo))
+            self.radio.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_IF, lo)
+            self.swarm_addr = (mcast_group, swarm_port)
         self.radio.setblocking(False)
-        self.swarm_addr = ("127.0.0.1", swarm_port)
         self.vehicle_addr: dict[int, tuple[str, int]] = {}
         self.log: list[tuple[float, str, object]] = []  # (wall time, source, message)
         self.latest: dict[tuple[int, int, str], object] = {}

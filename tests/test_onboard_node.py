@@ -240,3 +240,55 @@ async def test_garbage_on_both_links_does_not_stop_the_node(rig):
     command(sw, 3, CMD_SELECT, int(REP.index[3]), REP.repertoire_id)
     await wait(lambda: M.MAV_RESULT_ACCEPTED in acks(sw, CMD_SELECT))
     assert node.status.autopilot_ok
+
+
+async def test_multicast_swarm_segment_shared_by_nodes_of_one_process():
+    """Two nodes on a multicast swarm segment (one shared socket): each hears the other, and a
+    ground station member's broadcast selection is acknowledged by both."""
+    import struct
+
+    group, port = "239.255.14.61", Peer(0, 0).port  # a free port number
+    aps = [Autopilot(), Autopilot()]
+    aps[1].mav = M.MAVLink(None, 4, 1)
+    aps[1].xy = (520.0, 480.0)
+    url = f"udpmcast:{group}:{port}:127.0.0.1"
+    nodes = [OnboardNode(SCN, REP, f"udpout:127.0.0.1:{ap.port}", url,
+                         NodeConfig(sysid=3 + i, speed=SPEED)) for i, ap in enumerate(aps)]
+    for n in nodes:
+        await n.start()
+    gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    gcs.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    gcs.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 1)
+    gcs.bind(("", port))
+    lo = socket.inet_aton("127.0.0.1")
+    gcs.setsockopt(socket.IPPROTO_IP, socket.IP_ADD_MEMBERSHIP,
+                   struct.pack("4s4s", socket.inet_aton(group), lo))
+    gcs.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_IF, lo)
+    gcs.setblocking(False)
+    try:
+        for _ in range(40):
+            for ap in aps:
+                ap.tick()
+            await asyncio.sleep(0.02)
+        assert 4 in nodes[0].tracks and 3 in nodes[1].tracks
+        mav = M.MAVLink(None, 255, 190)
+        gcs.sendto(M.MAVLink_command_long_message(0, 191, CMD_SELECT, 0, int(REP.index[5]),
+                                                  REP.repertoire_id, 0, 0, 0, 0, 0).pack(mav),
+                   (group, port))
+        await wait(lambda: all(n.active == int(REP.index[5]) for n in nodes))
+        await asyncio.sleep(0.1)
+        parser = M.MAVLink(None)
+        got = []
+        while True:
+            try:
+                data, _ = gcs.recvfrom(65536)
+            except BlockingIOError:
+                break
+            got += parser.parse_buffer(data) or []
+        acked = {m.get_srcSystem() for m in got if m.get_type() == "COMMAND_ACK"
+                 and m.command == CMD_SELECT and m.result == M.MAV_RESULT_ACCEPTED}
+        assert acked == {3, 4}
+    finally:
+        for n in nodes:
+            await n.stop()
+        gcs.close()
