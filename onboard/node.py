@@ -432,9 +432,9 @@ class OnboardNode:
 
     # ----------------------------------------------------------------------------- jobs
     def _timeout(self, sim_s: float) -> float:
-        """A link timeout in simulated seconds, never shorter than 0.5 wall seconds: under time
+        """A link timeout in simulated seconds, never shorter than 1 wall second: under time
         acceleration a busy host's scheduling jitter is magnified ``speed`` times."""
-        return max(sim_s, 0.5 * self.cfg.speed)
+        return max(sim_s, 1.0 * self.cfg.speed)
 
     def _health(self) -> None:
         t = self.now()

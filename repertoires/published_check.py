@@ -23,9 +23,20 @@ NAMES = ("exploration", "network", "localization")
 def check_published(n: int = 300, evals: int = 5, seed: int = 7, sample_seed: int = 0) -> dict:
     """Simulate ``n`` published elites (a seeded random sample) ``evals`` times each."""
     from repertoires.published import load_shipped
+
+    return check_repertoire(load_shipped(), n=n, evals=evals, seed=seed, sample_seed=sample_seed)
+
+
+def check_repertoire(rep, n: int = 300, evals: int = 5, seed: int = 7,  # noqa: ANN001
+                     sample_seed: int = 0) -> dict:
+    """Re-simulate ``n`` elites of any repertoire and compare with their stored descriptors.
+
+    Applied to a repertoire mfswarm evolved itself (whose simulator is known to be this one),
+    the same numbers measure MAP-Elites' selection bias alone: the yardstick for the published
+    repertoire's shifts.
+    """
     from sim import evaluate
 
-    rep = load_shipped()
     e = rep.elites
     scn = rep.scenario
     sel = np.sort(np.random.default_rng(sample_seed).choice(len(e.index), min(n, len(e.index)),
@@ -87,8 +98,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--evals", type=int, default=5)
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--out", type=Path, default=Path("bench/results/published_check.json"))
+    ap.add_argument("--repertoire", type=Path,
+                    help="check this repertoire instead of the published one")
     a = ap.parse_args(argv)
-    r = check_published(a.elites, a.evals, a.seed)
+    if a.repertoire:
+        from repertoires.repertoire import Repertoire
+
+        r = check_repertoire(Repertoire.load(a.repertoire), a.elites, a.evals, a.seed)
+    else:
+        r = check_published(a.elites, a.evals, a.seed)
     from sim.bench import write_json_atomic
 
     write_json_atomic(a.out, r)

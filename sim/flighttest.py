@@ -238,6 +238,27 @@ def takeoff_all(gcs: Gcs, n: int, altitude: float = 20.0, timeout: float = 60.0)
     gcs.wait(up, timeout, "all vehicles at altitude")
 
 
+def set_param_all(gcs: Gcs, n: int, name: str, value: float, timeout: float = 60.0) -> None:
+    """PARAM_SET ``name`` = ``value`` (REAL32) on vehicles 1..n through the swarm, re-sent until
+    every vehicle echoes it in PARAM_VALUE."""
+    end = time.time() + timeout
+    since = len(gcs.log)
+    while True:
+        done = {m.get_srcSystem() for _, _, m in gcs.log[since:]
+                if m.get_type() == "PARAM_VALUE" and str(m.param_id).rstrip("\x00") == name
+                and abs(m.param_value - value) < 1e-6}
+        missing = set(range(1, n + 1)) - done
+        if not missing:
+            return
+        if time.time() > end:
+            raise AssertionError(f"vehicles {sorted(missing)} did not set {name}")
+        for s in missing:
+            msg = M.MAVLink_param_set_message(s, 1, name.encode(), value,
+                                              M.MAV_PARAM_TYPE_REAL32)
+            gcs.radio.sendto(gcs._pack(msg), gcs.swarm_addr)
+        gcs.poll(0.5)
+
+
 def sweep(gcs: Gcs, n: int, command: int, *params: float, timeout: float = 60.0,
           since: int = 0) -> None:
     """Send ``command`` to every onboard node: broadcast, then re-send to each node that has not
@@ -295,6 +316,9 @@ def fly(n: int, speed: float, repertoire: str, primitive: str, *, seed: int = 0,
                sim_args=("--seed", str(seed), "--emitter", str(emitter), *extra,
                          *sim_args)) as (gcs, _):
         takeoff_all(gcs, n)
+        # Under time acceleration a busy host's scheduling jitter is magnified `speed` times;
+        # give PX4's offboard-loss failsafe the same wall-clock slack as the nodes' timeouts.
+        set_param_all(gcs, n, "COM_OF_LOSS_T", max(1.0, 0.5 * speed))
         sweep(gcs, n, 31010, flat, rep.repertoire_id, since=len(gcs.log))
         engage_all(gcs, n)
 
