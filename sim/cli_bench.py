@@ -4,8 +4,13 @@
 from __future__ import annotations
 
 import argparse
-import importlib
+import runpy
 import sys
+from pathlib import Path
+
+from onboard.errors import MfswarmError
+
+BENCH_DIR = Path(__file__).resolve().parents[1] / "bench"
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -13,8 +18,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description="Benchmarks (figures printed and written to "
                        "bench/results/NAME.json): sim = batch simulator throughput and breakdown;"
                        " evolve = a MAP-Elites run at the paper budget; mavsim = MAVLink "
-                       "simulator capacity.")
-    p.add_argument("name", choices=("sim", "evolve", "mavsim"), help="which benchmark")
+                       "simulator capacity; onboard = onboard nodes per core; gcs = ground "
+                       "station refresh with 250 vehicles. All but sim run bench/bench_NAME.py "
+                       "(pass its flags after the name).")
+    p.add_argument("name", choices=("sim", "evolve", "mavsim", "onboard", "gcs"),
+                   help="which benchmark")
     p.add_argument("--scenario", default="default", help="scenario (default: default)")
     p.add_argument("--genomes", type=int, default=200, help="sim: genomes per batch (200)")
     p.add_argument("--evals", type=int, default=5, help="sim: evaluations per genome (5)")
@@ -32,11 +40,15 @@ def run(args: argparse.Namespace) -> int:
                       out=args.out or "bench/results/sim.json")
         print(format_result(r))
         return 0
-    module = {"evolve": "repertoires.bench_evolve", "mavsim": "sim.mavsim.bench"}[args.name]
+    script = BENCH_DIR / f"bench_{args.name}.py"
+    if not script.exists():
+        raise MfswarmError(f"{script} not found: the benchmarks run from a source checkout")
+    argv = sys.argv
+    sys.argv = [str(script), *(args.rest or [])]
     try:
-        mod = importlib.import_module(module)
-    except ModuleNotFoundError:
-        print(f"mfswarm bench {args.name}: not available in this build ({module})",
-              file=sys.stderr)
-        return 2
-    return int(mod.main(args.rest or []) or 0)
+        runpy.run_path(str(script), run_name="__main__")
+    except SystemExit as exc:
+        return int(exc.code or 0)
+    finally:
+        sys.argv = argv
+    return 0
