@@ -1,8 +1,8 @@
 """Area frame <-> WGS84, a flat-earth tangent plane at the area's south-west corner.
 
 Area frame: x east, y north, metres from the SW corner (lat0, lon0). Accurate to centimetres over a
-few kilometres, which is all a scenario spans. The onboard node may import these to convert
-``GLOBAL_POSITION_INT`` back to the area frame.
+few kilometres, which is all a scenario spans. The simulator converts its vehicles' positions
+with it and the onboard node converts ``GLOBAL_POSITION_INT`` back to the area frame.
 """
 
 from __future__ import annotations

@@ -1,4 +1,5 @@
-"""The simulator's UDP port plan (importable, so the onboard node and the GCS use the same rule).
+"""The simulator's UDP port plan; in ``onboard`` so that the simulator, the onboard node
+(``--sim N``) and the GCS share one rule.
 
 With the default base 14600:
 

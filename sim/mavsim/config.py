@@ -1,0 +1,161 @@
+"""Simulator configuration and the fault specification language shared by flags and tests."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from onboard.errors import MfswarmError
+from onboard.ports import DEFAULT_PORT_BASE, check_plan
+from sim.scenario import Scenario
+
+FAULT_KINDS = ("kill", "gps", "battery", "link", "radio")
+
+
+@dataclass(frozen=True)
+class FaultSpec:
+    """A fault to inject at simulated time ``at_s`` into vehicles ``sysids``.
+
+    kinds: ``kill`` (the vehicle dies: it falls and goes silent), ``gps`` (GPS loss; ``value`` > 0
+    restores it after ``value`` s), ``battery`` (the battery jumps to ``value`` of its capacity,
+    default 0.06 = critical -> return), ``link`` (the vehicle's autopilot port goes deaf and mute
+    for ``value`` s, 0 = for ever), ``radio`` (its swarm radio link fails for ``value`` s, 0 = for
+    ever).
+    """
+
+    at_s: float
+    kind: str
+    sysids: tuple[int, ...]
+    value: float = 0.0
+
+
+def parse_fault(text: str, vehicles: int) -> FaultSpec:
+    """Parse ``[T@]KIND[=VALUE]:SYSIDS`` (SYSIDS: ``3``, ``1,2,5``, ``2-4`` or ``all``)."""
+    hint = ("expected [T@]KIND[=VALUE]:SYSIDS, e.g. 30@kill:3, gps:1,2, 10@link=5:all, "
+            f"battery=0.1:2-4; KIND one of {', '.join(FAULT_KINDS)}")
+    s = text.strip()
+    at = 0.0
+    try:
+        if "@" in s:
+            t, s = s.split("@", 1)
+            at = float(t)
+        head, ids = s.split(":", 1)
+        value = 0.0
+        if "=" in head:
+            head, v = head.split("=", 1)
+            value = float(v)
+        kind = head.strip().lower()
+        sysids = parse_sysids(ids, vehicles)
+    except (ValueError, IndexError) as exc:
+        raise MfswarmError(f"--fault {text!r}: {hint}") from exc
+    if kind not in FAULT_KINDS or not math.isfinite(at) or at < 0 or not math.isfinite(value):
+        raise MfswarmError(f"--fault {text!r}: {hint}")
+    if kind == "battery" and value == 0.0:
+        value = 0.06
+    if kind == "battery" and not 0 < value < 1:
+        raise MfswarmError(f"--fault {text!r}: battery level must be in (0, 1), got {value}")
+    return FaultSpec(at, kind, sysids, value)
+
+
+def parse_sysids(text: str, vehicles: int) -> tuple[int, ...]:
+    """``3``, ``1,2,5``, ``2-4`` or ``all`` -> sorted sysids, each checked against 1..vehicles."""
+    text = text.strip().lower()
+    if text == "all":
+        return tuple(range(1, vehicles + 1))
+    out: set[int] = set()
+    for part in text.split(","):
+        part = part.strip()
+        if "-" in part:
+            a, b = (int(x) for x in part.split("-", 1))
+            out.update(range(a, b + 1))
+        else:
+            out.add(int(part))
+    bad = [s for s in out if not 1 <= s <= vehicles]
+    if bad or not out:
+        raise ValueError(f"sysids must be in 1..{vehicles}")
+    return tuple(sorted(out))
+
+
+def parse_endpoint(text: str) -> tuple[str, int]:
+    """``udp:HOST:PORT`` (or ``HOST:PORT``) -> (host, port)."""
+    s = text.strip()
+    if s.startswith("udp:"):
+        s = s[4:]
+    elif s.startswith("udpout:"):
+        s = s[7:]
+    host, _, port = s.rpartition(":")
+    try:
+        p = int(port)
+    except ValueError:
+        p = -1
+    if not host or not 1 <= p <= 65535:
+        raise MfswarmError(f"--gcs {text!r}: expected udp:HOST:PORT, e.g. udp:127.0.0.1:14550")
+    return host, p
+
+
+DEFAULT_RATES_HZ: dict[str, float] = {
+    "HEARTBEAT": 1.0,
+    "SYS_STATUS": 1.0,
+    "EXTENDED_SYS_STATE": 1.0,
+    "BATTERY_STATUS": 1.0,
+    "GPS_RAW_INT": 1.0,
+    "HOME_POSITION": 0.5,
+    "ALTITUDE": 1.0,
+    "GLOBAL_POSITION_INT": 5.0,
+    "LOCAL_POSITION_NED": 5.0,
+    "ATTITUDE": 10.0,
+    "POSITION_TARGET_LOCAL_NED": 5.0,
+}
+
+
+@dataclass
+class SimConfig:
+    """Everything ``mfswarm sim`` needs. Times in simulated seconds unless stated."""
+
+    vehicles: int
+    scenario: Scenario
+    gcs: list[tuple[str, int]] = field(default_factory=lambda: [("127.0.0.1", 14550)])
+    speed: float = 1.0
+    seed: int = 0
+    bind: str = "127.0.0.1"
+    port_base: int = DEFAULT_PORT_BASE
+    emitter: int = 0
+    physics_hz: float = 20.0
+    rss_hz: float = 1.0
+    rss_distance: str = "2d"
+    radio_range_m: float = 0.0
+    radio_loss: float = 0.0
+    radio_latency_s: float = 0.0
+    radio_jitter_s: float = 0.0
+    radio_telemetry_hz: float = 2.0
+    radio_fail: tuple[int, ...] = ()
+    battery_s: float = 1800.0
+    faults: list[FaultSpec] = field(default_factory=list)
+    signing_key: bytes | None = None
+    stats_path: Path | None = None
+    duration_s: float | None = None
+    rates_hz: dict[str, float] = field(default_factory=lambda: dict(DEFAULT_RATES_HZ))
+    quiet: bool = False
+
+    def validate(self) -> None:
+        """Raise :class:`MfswarmError` naming the first impossible setting."""
+        check_plan(self.port_base, self.vehicles, [p for _, p in self.gcs])
+        checks = [
+            (self.speed > 0 and math.isfinite(self.speed), "--speed", "must be > 0"),
+            (1 <= self.physics_hz <= 1000, "--physics-hz", "must be in 1..1000"),
+            (0 <= self.rss_hz <= 100, "--rss-hz", "must be in 0..100 (0 = off)"),
+            (self.rss_distance in ("2d", "3d"), "--rss-distance", "must be 2d or 3d"),
+            (self.radio_range_m >= 0, "--radio-range", "must be >= 0 (0 = unlimited)"),
+            (0 <= self.radio_loss <= 1, "--radio-loss", "must be a probability in [0, 1]"),
+            (self.radio_latency_s >= 0, "--radio-latency", "must be >= 0 s"),
+            (self.radio_jitter_s >= 0, "--radio-jitter", "must be >= 0 s"),
+            (0 <= self.radio_telemetry_hz <= 50, "--radio-telemetry-hz", "must be in 0..50"),
+            (self.battery_s > 0, "--battery-minutes", "must be > 0"),
+            (0 <= self.emitter < len(self.scenario.emitters), "--emitter",
+             f"must be in 0..{len(self.scenario.emitters) - 1} (the scenario's emitters)"),
+            (self.duration_s is None or self.duration_s > 0, "--duration", "must be > 0 s"),
+        ]
+        for ok, flag, msg in checks:
+            if not ok:
+                raise MfswarmError(f"{flag}: {msg}")

@@ -1,0 +1,137 @@
+"""The swarm radio: one UDP port that stands in for the swarm's shared radio network.
+
+A member joins by sending any valid MAVLink packet to the radio port; the radio remembers its
+address and associates it with the packet's source sysid (an onboard node uses its vehicle's sysid;
+a GCS uses 255). Every valid packet a member sends is delivered to every other member, and the
+simulator puts each live vehicle's HEARTBEAT and GLOBAL_POSITION_INT on the radio as well.
+
+Impairments (all draws from the radio's own seeded generator):
+
+* range (``range_m`` > 0): a packet from sysid s reaches a member associated with vehicle r only if
+  the horizontal distance between vehicles s and r is <= ``range_m``. Members that are not vehicles
+  (e.g. a GCS, sysid 255) are infrastructure: always in range.
+* ``loss``: each (packet, receiver) pair is dropped with this probability.
+* ``latency_s`` + U(0, ``jitter_s``): delay of each delivery, in simulated seconds.
+* per-vehicle link failure: nothing from or to members associated with a failed or dead vehicle.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import time
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from onboard.mavcodec import FrameDecoder, RxStats
+
+if TYPE_CHECKING:
+    from .world import World
+
+Addr = tuple[str, int]
+MAX_MEMBERS = 1024
+MEMBER_TIMEOUT_S = 30.0  # wall seconds of silence after which a member is forgotten
+
+
+class SwarmRadio(asyncio.DatagramProtocol):
+    """The radio medium (an asyncio datagram protocol bound to the swarm port)."""
+
+    def __init__(self, world: World, rng: np.random.Generator) -> None:
+        cfg = world.cfg
+        self.w = world
+        self.rng = rng
+        self.range_m = cfg.radio_range_m
+        self.loss = cfg.radio_loss
+        self.latency = cfg.radio_latency_s
+        self.jitter = cfg.radio_jitter_s
+        self.members: dict[Addr, list] = {}  # addr -> [sysid, last_seen_wall]
+        self.rx = RxStats()
+        self.decoder = FrameDecoder(None, self.rx)
+        self.transport: Any = None
+        self.counters = {"delivered": 0, "dropped_loss": 0, "dropped_range": 0,
+                         "dropped_link": 0, "members_joined": 0}
+
+    def connection_made(self, transport: Any) -> None:
+        self.transport = transport
+
+    def error_received(self, exc: Exception) -> None:  # ICMP port unreachable etc.
+        self.w.counters["socket_errors"] += 1
+
+    def datagram_received(self, data: bytes, addr: Addr) -> None:
+        now = time.monotonic()
+        for msg, frame in self.decoder.decode(data):
+            if msg.get_msgId() < 0:
+                continue
+            sysid = msg.get_srcSystem()
+            m = self.members.get(addr)
+            if m is None:
+                if len(self.members) >= MAX_MEMBERS:
+                    self._expire(now, force=True)
+                m = [sysid, now]
+                self.members[addr] = m
+                self.counters["members_joined"] += 1
+            m[0] = sysid
+            m[1] = now
+            self.deliver(frame, sysid, addr)
+
+    def _expire(self, now: float, force: bool = False) -> None:
+        old = [a for a, m in self.members.items() if now - m[1] > MEMBER_TIMEOUT_S]
+        if force and not old and self.members:
+            old = [min(self.members, key=lambda a: self.members[a][1])]
+        for a in old:
+            del self.members[a]
+
+    def expire(self) -> None:
+        """Forget members silent for more than MEMBER_TIMEOUT_S (called about once a second)."""
+        self._expire(time.monotonic())
+
+    def _vehicle_ok(self, sysid: int) -> bool:
+        n = self.w.n
+        if not 1 <= sysid <= n:
+            return True
+        v = self.w.vehicles[sysid - 1]
+        return not v.dead and self.w.sim_t >= v.radio_down_until
+
+    def deliver(self, frame: bytes, src_sysid: int, exclude: Addr | None) -> None:
+        """Put ``frame`` (sent by ``src_sysid``) on the air for every other member."""
+        if not self.members or self.transport is None:
+            return
+        c = self.counters
+        if not self._vehicle_ok(src_sysid):
+            c["dropped_link"] += len(self.members) - (exclude in self.members)
+            return
+        n = self.w.n
+        pos = self.w.pos
+        src_vehicle = 1 <= src_sysid <= n
+        for addr, (sysid, _seen) in self.members.items():
+            if addr == exclude:
+                continue
+            if not self._vehicle_ok(sysid):
+                c["dropped_link"] += 1
+                continue
+            if self.range_m > 0 and src_vehicle and 1 <= sysid <= n and sysid != src_sysid:
+                d = math.hypot(pos[src_sysid - 1, 0] - pos[sysid - 1, 0],
+                               pos[src_sysid - 1, 1] - pos[sysid - 1, 1])
+                if d > self.range_m:
+                    c["dropped_range"] += 1
+                    continue
+            if self.loss > 0 and self.rng.random() < self.loss:
+                c["dropped_loss"] += 1
+                continue
+            delay = self.latency
+            if self.jitter > 0:
+                delay += self.rng.uniform(0.0, self.jitter)
+            c["delivered"] += 1
+            if delay > 0:
+                asyncio.get_running_loop().call_later(self.w.clock.wall_delay(delay),
+                                                      self._send, frame, addr)
+            else:
+                self.transport.sendto(frame, addr)
+
+    def _send(self, frame: bytes, addr: Addr) -> None:
+        if self.transport is not None and not self.transport.is_closing():
+            self.transport.sendto(frame, addr)
+
+    def stats(self) -> dict:
+        return {"members": len(self.members), **self.counters, "rx": self.rx.as_dict()}
