@@ -1,0 +1,596 @@
+"""MAP-Elites evolution of a repertoire: ``mfswarm evolve`` (MODEL 7-8).
+
+One run, in ``DIR``:
+
+* generation 0 evaluates ``init`` uniform random genomes and files them; generations
+  1..``generations`` each ask the emitters (a ribs :class:`~ribs.schedulers.Scheduler`) for
+  ``batch`` offspring of the archive as it stood at the start of the generation, evaluate each
+  ``evals`` times (descriptors averaged, fitness 2 / (1 + |k| + |t|)) and file them in order
+  into a :class:`~repertoires.archive.ScenarioArchive` (strict improvement);
+* after every generation ``DIR/checkpoint`` is replaced atomically and a row is appended to
+  ``DIR/log.csv``; at the end ``DIR/repertoire.npz`` (the repertoire file), ``DIR/repertoire.png``
+  (the flattened-slices figure) and ``DIR/run.json`` (summary and timing) are written.
+
+Randomness: ``SeedSequence(seed).spawn(3)`` seeds the initial population, the emitters and the
+archive's parent sampling; generation ``g`` is simulated with seed
+:func:`generation_seed` ``(seed, g)`` and genome ``i`` of the batch uses stream ``(that seed, i,
+e)``. Nothing depends on the wall clock, the backend or the number of workers, so a run killed at
+any moment (``kill -9`` too) and continued with ``--resume`` from its last checkpoint produces
+exactly the repertoire of an uninterrupted run with the same seed.
+
+Checkpoint format (``DIR/checkpoint``, a ``.npz`` zip readable with ``allow_pickle=False``):
+``state`` (0-d str, JSON: format tag, version, the run's config, ``next_generation``, the RNG
+state of the archive and the emitters, cumulative counters and timings, the log rows) and
+``archive_index, archive_solution, archive_objective, archive_measures, archive_descriptor_std,
+archive_n_evals`` (the elites, in ribs' occupancy order). CMA-ME emitter state is a version-
+tagged pickle inside the JSON (see :func:`repertoires.emitters.emitter_state`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import io
+import json
+import math
+import os
+import signal
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, TextIO
+
+import numpy as np
+from ribs.schedulers import Scheduler
+
+from onboard.errors import MfswarmError
+from repertoires.archive import ScenarioArchive
+from repertoires.backends import Backend, BatchResult, make_backend
+from repertoires.emitters import (
+    EMITTERS,
+    MUTATIONS,
+    emitter_state,
+    make_emitters,
+    restore_emitter_state,
+    uniform_genomes,
+)
+from repertoires.repertoire import Provenance, Repertoire, atomic_write, canonical_scenario
+from sim import Scenario
+
+CHECKPOINT_FORMAT = "mfswarm-evolve-checkpoint"
+CHECKPOINT_VERSION = 1
+CHECKPOINT = "checkpoint"
+LOG = "log.csv"
+REPERTOIRE = "repertoire.npz"
+FIGURE = "repertoire.png"
+SUMMARY = "run.json"
+LOG_COLUMNS = ("generation", "genomes", "simulations", "filled", "coverage_pct", "qd_score",
+               "max_fitness", "mean_fitness", "new_cells", "eval_s", "generation_s",
+               "sims_per_s")
+
+
+class EvolveError(MfswarmError):
+    """Bad input to ``evolve`` (an existing run, a mismatching resume, a bad checkpoint)."""
+
+
+class EvolutionInterrupted(KeyboardInterrupt):  # noqa: N818 - it is a KeyboardInterrupt
+    """Ctrl-C / SIGTERM: the run stopped; ``DIR/checkpoint`` holds every finished generation.
+
+    Attributes:
+        out: the run directory; completed: generations finished (0 = not even the initial
+            batch); command: how to resume.
+    """
+
+    def __init__(self, out: Path, completed: int) -> None:
+        self.out = out
+        self.completed = completed
+        self.command = f"mfswarm evolve --out {out} --resume"
+        super().__init__(f"interrupted after {completed} finished generation(s); the "
+                         f"checkpoint in {out} is intact; continue with: {self.command}")
+
+
+def generation_seed(seed: int, generation: int) -> int:
+    """Simulation seed of ``generation`` (0 = initial batch) in a run with master ``seed``."""
+    return int(np.random.SeedSequence([int(seed), int(generation)]).generate_state(1)[0])
+
+
+@dataclass(frozen=True)
+class EvolveConfig:
+    """Everything that determines a run's result.
+
+    Attributes:
+        scenario_yaml: the scenario's YAML text. scenario_name: its name.
+        init: initial random genomes. batch: offspring per generation.
+        generations: generations after the initial batch. evals: simulations per genome.
+        seed: master seed. emitter: ``paper`` | ``iso_line`` | ``cma_me``.
+        mutation: ``ffi2020`` | ``uniform`` (``paper`` emitter only).
+    """
+
+    scenario_yaml: str
+    scenario_name: str
+    init: int
+    batch: int
+    generations: int
+    evals: int
+    seed: int
+    emitter: str
+    mutation: str
+
+    def validate(self) -> None:
+        """Raise :class:`EvolveError` naming the first bad setting."""
+        for key in ("init", "batch", "evals"):
+            v = getattr(self, key)
+            if not isinstance(v, int) or v < 1:
+                raise EvolveError(f"--{key} must be a positive integer, got {v!r}")
+        if not isinstance(self.generations, int) or self.generations < 0:
+            raise EvolveError(f"--generations must be >= 0, got {self.generations!r}")
+        if not isinstance(self.seed, int) or self.seed < 0:
+            raise EvolveError(f"--seed must be a non-negative integer, got {self.seed!r}")
+        if self.emitter not in EMITTERS:
+            raise EvolveError(f"--emitter must be one of {', '.join(EMITTERS)}, "
+                              f"got {self.emitter!r}")
+        if self.mutation not in MUTATIONS:
+            raise EvolveError(f"--mutation must be one of {', '.join(MUTATIONS)}, "
+                              f"got {self.mutation!r}")
+
+    @property
+    def simulations(self) -> int:
+        """Total simulations of the run."""
+        return (self.init + self.batch * self.generations) * self.evals
+
+    def mismatch(self, other: EvolveConfig) -> list[str]:
+        """Settings in which ``other`` differs from this (``generations`` may differ: a run can
+        be extended; the scenario is compared by content, not by comments or layout)."""
+        out = []
+        if canonical_scenario(self.scenario_yaml) != canonical_scenario(other.scenario_yaml):
+            out.append(f"scenario ({self.scenario_name!r} in the checkpoint, "
+                       f"{other.scenario_name!r} given, with different contents)")
+        for key in ("init", "batch", "evals", "seed", "emitter", "mutation"):
+            a, b = getattr(self, key), getattr(other, key)
+            if a != b:
+                out.append(f"--{key} ({a} in the checkpoint, {b} given)")
+        return out
+
+
+@dataclass
+class RunTotals:
+    """Cumulative counters, persisted in the checkpoint (seconds are wall-clock)."""
+
+    genomes: int = 0
+    simulations: int = 0
+    eval_s: float = 0.0
+    wall_s: float = 0.0
+
+
+@dataclass
+class EvolveResult:
+    """What :func:`evolve` returns.
+
+    Attributes:
+        repertoire: the final repertoire (also in ``out/repertoire.npz``).
+        out: the run directory. config: the run's config.
+        totals: counters over the whole run (across resumes).
+        session_wall_s / session_eval_s: wall time of this call and the part spent evaluating.
+        log: the log rows (dicts with :data:`LOG_COLUMNS`).
+    """
+
+    repertoire: Repertoire
+    out: Path
+    config: EvolveConfig
+    totals: RunTotals
+    session_wall_s: float
+    session_eval_s: float
+    log: list[dict[str, Any]] = field(default_factory=list)
+
+
+# ------------------------------------------------------------------------------ checkpoint
+def write_checkpoint(path: Path, config: EvolveConfig, next_generation: int,
+                     archive: ScenarioArchive, emitters: list[Any], totals: RunTotals,
+                     log: list[dict[str, Any]]) -> None:
+    """Replace ``path`` atomically (temp file, fsync, rename) with the run's state."""
+    arrays, meta = archive.state()
+    state = {"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION,
+             "config": asdict(config), "next_generation": int(next_generation),
+             "archive": meta, "emitters": emitter_state(emitters), "totals": asdict(totals),
+             "log": log}
+    members = dict(arrays)
+    members["state"] = np.array(json.dumps(state))
+
+    def write(f: Any) -> None:
+        np.savez(f, **members)
+
+    atomic_write(path, write)
+
+
+def read_checkpoint(path: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """(state dict, archive arrays) of a checkpoint; :class:`EvolveError` if unreadable."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            members = {k: z[k] for k in z.files}
+        state = json.loads(str(members.pop("state")))
+    except FileNotFoundError:
+        raise EvolveError(f"no checkpoint at {path}: nothing to resume; start the run "
+                          "without --resume") from None
+    except Exception as exc:  # zipfile.BadZipFile, KeyError, ValueError, JSONDecodeError
+        raise EvolveError(f"checkpoint {path} is unreadable ({type(exc).__name__}: {exc}); "
+                          "delete the run directory and start again") from None
+    if state.get("format") != CHECKPOINT_FORMAT:
+        raise EvolveError(f"{path} is not an mfswarm evolve checkpoint")
+    if state.get("version") != CHECKPOINT_VERSION:
+        raise EvolveError(f"checkpoint {path} has version {state.get('version')}, this mfswarm "
+                          f"reads version {CHECKPOINT_VERSION}; resume it with the mfswarm "
+                          "that wrote it")
+    return state, members
+
+
+# ------------------------------------------------------------------------------ logging
+def _row_text(row: dict[str, Any]) -> list[str]:
+    out = []
+    for k in LOG_COLUMNS:
+        v = row[k]
+        out.append(repr(float(v)) if isinstance(v, float) else str(v))
+    return out
+
+
+def rewrite_log(path: Path, rows: list[dict[str, Any]]) -> None:
+    """Write ``log.csv`` (header + rows) atomically."""
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(LOG_COLUMNS)
+    for r in rows:
+        w.writerow(_row_text(r))
+    data = buf.getvalue().encode()
+    atomic_write(path, lambda f: f.write(data))
+
+
+def append_log(path: Path, row: dict[str, Any]) -> None:
+    """Append one row to ``log.csv`` (write, flush, fsync)."""
+    buf = io.StringIO()
+    csv.writer(buf, lineterminator="\n").writerow(_row_text(row))
+    with open(path, "a", encoding="utf-8") as f:
+        f.write(buf.getvalue())
+        f.flush()
+        os.fsync(f.fileno())
+
+
+# ------------------------------------------------------------------------------ progress
+def _fmt_time(s: float) -> str:
+    if not math.isfinite(s) or s < 0:
+        return "--:--"
+    s = int(round(s))
+    h, rem = divmod(s, 3600)
+    m, sec = divmod(rem, 60)
+    return f"{h}:{m:02d}:{sec:02d}" if h else f"{m:02d}:{sec:02d}"
+
+
+class Progress:
+    """A one-line progress bar on a stream (stderr), redrawn with carriage returns.
+
+    Args:
+        total_generations: generations including the initial batch (``generations + 1``).
+        stream: where to draw; enabled: draw at all (off for ``--quiet`` or a non-TTY).
+    """
+
+    def __init__(self, total_generations: int, stream: TextIO | None = None,
+                 enabled: bool | None = None) -> None:
+        self._stream = stream if stream is not None else sys.stderr
+        if enabled is None:
+            enabled = bool(getattr(self._stream, "isatty", lambda: False)())
+        self.enabled = enabled
+        self._total = total_generations
+        self._width = 0
+
+    def update(self, done: int, genomes: int, filled: int, qd: float, max_fit: float,
+               rate: float, eta_s: float) -> None:
+        """Redraw: ``done`` of ``total_generations`` generations finished."""
+        if not self.enabled:
+            return
+        frac = done / self._total if self._total else 1.0
+        n = 20
+        bar = "#" * int(frac * n) + "-" * (n - int(frac * n))
+        line = (f"[{bar}] gen {max(done - 1, 0)}/{self._total - 1}  evals {genomes}  "
+                f"cells {filled}  QD {qd:.2f}  max {max_fit:.3f}  {rate:.0f} sims/s  "
+                f"ETA {_fmt_time(eta_s)}")
+        pad = max(0, self._width - len(line))
+        self._stream.write("\r" + line + " " * pad)
+        self._stream.flush()
+        self._width = len(line)
+
+    def close(self) -> None:
+        """End the line."""
+        if self.enabled and self._width:
+            self._stream.write("\n")
+            self._stream.flush()
+
+
+# ------------------------------------------------------------------------------ signals
+class _InterruptGuard:
+    """SIGINT/SIGTERM raise KeyboardInterrupt, except inside :meth:`critical` (checkpoint +
+    log writing), where they are deferred to its end."""
+
+    def __init__(self) -> None:
+        self._critical = False
+        self._pending = False
+        self._old: dict[int, Any] = {}
+
+    def _handler(self, signum: int, frame: Any) -> None:
+        if self._critical:
+            self._pending = True
+        else:
+            raise KeyboardInterrupt
+
+    def __enter__(self) -> _InterruptGuard:
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._old[sig] = signal.signal(sig, self._handler)
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+
+    @contextlib.contextmanager
+    def critical(self) -> Iterator[None]:
+        self._critical = True
+        try:
+            yield
+        finally:
+            self._critical = False
+        if self._pending:
+            self._pending = False
+            raise KeyboardInterrupt
+
+
+# ------------------------------------------------------------------------------ the run
+def _check_out(out: Path, resume: bool) -> None:
+    if resume:
+        if not (out / CHECKPOINT).exists():
+            raise EvolveError(f"--resume: no checkpoint in {out}; nothing to resume (start a "
+                              "new run without --resume)")
+        return
+    if out.exists() and not out.is_dir():
+        raise EvolveError(f"--out {out} exists and is not a directory; choose another --out")
+    if out.is_dir():
+        ours = [p for p in (CHECKPOINT, LOG, REPERTOIRE) if (out / p).exists()]
+        if ours:
+            raise EvolveError(f"{out} already holds a run ({', '.join(ours)}); continue it with "
+                              "--resume, or choose another --out (nothing was overwritten)")
+
+
+def make_config(scenario: Scenario, *, init: int | None = None, batch: int | None = None,
+                generations: int | None = None, evals: int | None = None, seed: int = 0,
+                emitter: str = "paper", mutation: str | None = None) -> EvolveConfig:
+    """A config with the scenario's ``evolution`` defaults for every setting left ``None``."""
+    ev = scenario.evolution
+
+    def _int(v: Any) -> Any:  # numpy integers -> int (JSON); anything else is validated below
+        return int(v) if isinstance(v, np.integer) else v
+
+    init, batch, generations, evals, seed = (_int(v) for v in (init, batch, generations, evals,
+                                                               seed))
+    cfg = EvolveConfig(scenario_yaml=scenario.yaml_text, scenario_name=scenario.name,
+                       init=ev.init if init is None else init,
+                       batch=ev.batch if batch is None else batch,
+                       generations=ev.generations if generations is None else generations,
+                       evals=ev.evals if evals is None else evals, seed=seed, emitter=emitter,
+                       mutation=ev.mutation if mutation is None else mutation)
+    cfg.validate()
+    return cfg
+
+
+def _resolve_resume(state: dict[str, Any], scenario: Scenario | None,
+                    overrides: dict[str, Any]) -> EvolveConfig:
+    saved = EvolveConfig(**state["config"])
+    given = dict(asdict(saved))
+    if scenario is not None:
+        given["scenario_yaml"] = scenario.yaml_text
+        given["scenario_name"] = scenario.name
+    for k, v in overrides.items():
+        if v is not None:
+            given[k] = v
+    cfg = EvolveConfig(**given)
+    cfg.validate()
+    diff = saved.mismatch(cfg)
+    if diff:
+        raise EvolveError("--resume with a different configuration: " + "; ".join(diff)
+                          + ". Resume with the original settings (omitted flags are taken from "
+                          "the checkpoint) or start a new run in another --out")
+    return cfg
+
+
+def _stats(archive: ScenarioArchive) -> tuple[int, float, float, float]:
+    n = len(archive)
+    if not n:
+        return 0, 0.0, 0.0, 0.0
+    obj = archive.data("objective")
+    return n, float(np.sum(obj)), float(np.max(obj)), float(np.mean(obj))
+
+
+def build_repertoire(archive: ScenarioArchive, scenario: Scenario, config: EvolveConfig,
+                     totals: RunTotals, generations_done: int,
+                     extra: dict[str, Any] | None = None) -> Repertoire:
+    """The archive as a :class:`Repertoire` with the run's provenance."""
+    e = archive.elites_sorted()
+    budget = {"init": config.init, "batch": config.batch, "generations": generations_done,
+              "evals": config.evals, "simulations": totals.simulations}
+    prov = Provenance(seed=config.seed, budget=budget,
+                      source=f"mfswarm evolve --scenario {config.scenario_name} --emitter "
+                             f"{config.emitter} --mutation {config.mutation}",
+                      extra={"emitter": config.emitter, "mutation": config.mutation,
+                             **(extra or {})})
+    return Repertoire(scenario=scenario, index=e["index"], genome=e["solution"],
+                      descriptor_mean=e["measures"], descriptor_std=e["descriptor_std"],
+                      fitness=e["objective"], n_evals=e["n_evals"], provenance=prov)
+
+
+def evolve(out: str | os.PathLike[str], scenario: Scenario | str | None = None, *,
+           init: int | None = None, batch: int | None = None, generations: int | None = None,
+           evals: int | None = None, seed: int | None = None, emitter: str | None = None,
+           mutation: str | None = None, resume: bool = False, dask: str | None = None,
+           workers: int | None = None, backend: Backend | None = None,
+           progress: bool | None = None, figure: bool = True,
+           stop_after: int | None = None) -> EvolveResult:
+    """Run (or continue) a MAP-Elites evolution into directory ``out``.
+
+    Args:
+        out: run directory (created). Refused if it already holds a run and not ``resume``.
+        scenario: a :class:`Scenario`, preset name or path; required for a new run, optional on
+            resume (taken from the checkpoint; if given it must match).
+        init, batch, generations, evals, mutation: default to the scenario's ``evolution``
+            section (new run) or to the checkpoint (resume; ``generations`` may be raised).
+        seed: master seed (default 0). emitter: ``paper`` (default), ``iso_line``, ``cma_me``.
+        resume: continue from ``out/checkpoint``.
+        dask, workers: evaluation backend (:func:`repertoires.backends.make_backend`);
+            ``backend`` overrides both (it is not closed).
+        progress: live progress bar on stderr (default: when stderr is a TTY).
+        figure: write ``repertoire.png`` at the end.
+        stop_after: stop (as if interrupted, raising :class:`EvolutionInterrupted`) once this
+            many generations in total are finished; for tests and staged runs.
+    Returns:
+        An :class:`EvolveResult`.
+    Raises:
+        EvolveError: bad settings, an existing run without ``resume``, a mismatching resume.
+        EvolutionInterrupted: Ctrl-C / SIGTERM (after the last checkpoint is safely written).
+    """
+    out = Path(out)
+    _check_out(out, resume)
+    scn = None
+    if scenario is not None:
+        scn = scenario if isinstance(scenario, Scenario) else Scenario.load(scenario)
+    if resume:
+        state, arrays = read_checkpoint(out / CHECKPOINT)
+        cfg = _resolve_resume(state, scn, {"init": init, "batch": batch,
+                                           "generations": generations, "evals": evals,
+                                           "seed": seed, "emitter": emitter,
+                                           "mutation": mutation})
+        if scn is None:
+            scn = Scenario.from_yaml(cfg.scenario_yaml, source=f"{out / CHECKPOINT}")
+    else:
+        if scn is None:
+            raise EvolveError("--scenario is required for a new run (a preset name such as "
+                              "default or frontiers2020, or a YAML path)")
+        cfg = make_config(scn, init=init, batch=batch, generations=generations, evals=evals,
+                          seed=0 if seed is None else seed, emitter=emitter or "paper",
+                          mutation=mutation)
+        state, arrays = None, None
+    init_ss, emit_ss, arch_ss = np.random.SeedSequence(cfg.seed).spawn(3)
+    emitter_seed = int(emit_ss.generate_state(1)[0])
+    if state is None:
+        archive = ScenarioArchive(scn, seed=int(arch_ss.generate_state(1)[0]))
+        emitters = make_emitters(cfg.emitter, archive, scn, mutation=cfg.mutation,
+                                 batch=cfg.batch, init=cfg.init, seed=emitter_seed)
+        next_gen = 0
+        totals = RunTotals()
+        log: list[dict[str, Any]] = []
+    else:
+        try:
+            archive = ScenarioArchive.from_state(scn, arrays, state["archive"])
+            emitters = make_emitters(cfg.emitter, archive, scn, mutation=cfg.mutation,
+                                     batch=cfg.batch, init=cfg.init, seed=emitter_seed)
+            emitters = restore_emitter_state(emitters, state["emitters"], archive)
+        except (KeyError, ValueError, TypeError) as exc:
+            raise EvolveError(f"checkpoint {out / CHECKPOINT} cannot be restored: {exc}") from None
+        next_gen = int(state["next_generation"])
+        totals = RunTotals(**state["totals"])
+        log = list(state["log"])
+    scheduler = Scheduler(archive, emitters)
+    own_backend = backend is None
+    if backend is None:  # before touching DIR: an unreachable cluster leaves nothing behind
+        backend = make_backend(scn, dask=dask, workers=workers)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        for stale in out.glob(f".{CHECKPOINT}.*.tmp"):  # left by a kill -9 during a write
+            with contextlib.suppress(OSError):
+                stale.unlink()
+        if not resume:  # generation "-1": a run killed during the initial batch can resume
+            write_checkpoint(out / CHECKPOINT, cfg, 0, archive, emitters, totals, log)
+        rewrite_log(out / LOG, log)  # on resume: drops a row appended after the checkpoint
+        lo, hi = scn.bounds_arrays()
+        bar = Progress(cfg.generations + 1, enabled=progress)
+        t_session = time.perf_counter()
+        session_eval = 0.0
+        session_sims = 0
+        with _InterruptGuard() as guard:
+            try:
+                while next_gen <= cfg.generations:
+                    if stop_after is not None and next_gen >= stop_after:
+                        raise KeyboardInterrupt
+                    t0 = time.perf_counter()
+                    n_before = len(archive)
+                    if next_gen == 0:
+                        genomes = np.minimum(uniform_genomes(np.random.default_rng(init_ss),
+                                                             lo, hi, cfg.init), hi)
+                    else:
+                        genomes = scheduler.ask()
+                    te = time.perf_counter()
+                    res: BatchResult = backend.evaluate(genomes, cfg.evals,
+                                                        generation_seed(cfg.seed, next_gen))
+                    dt_eval = time.perf_counter() - te
+                    b = genomes.shape[0]
+                    nev = np.full(b, cfg.evals, dtype=np.int64)
+                    with guard.critical():
+                        if next_gen == 0:
+                            archive.add(genomes, res.fitness, res.descriptors,
+                                        descriptor_std=res.descriptor_std, n_evals=nev)
+                        else:
+                            scheduler.tell(res.fitness, res.descriptors,
+                                           descriptor_std=res.descriptor_std, n_evals=nev)
+                        dt_gen = time.perf_counter() - t0
+                        totals.genomes += b
+                        totals.simulations += b * cfg.evals
+                        totals.eval_s += dt_eval
+                        totals.wall_s += dt_gen
+                        session_eval += dt_eval
+                        session_sims += b * cfg.evals
+                        filled, qd, mx, mean = _stats(archive)
+                        row = {"generation": next_gen, "genomes": totals.genomes,
+                               "simulations": totals.simulations, "filled": filled,
+                               "coverage_pct": 100.0 * filled / scn.archive.n_cells,
+                               "qd_score": qd, "max_fitness": mx, "mean_fitness": mean,
+                               "new_cells": filled - n_before, "eval_s": round(dt_eval, 4),
+                               "generation_s": round(dt_gen, 4),
+                               "sims_per_s": round(b * cfg.evals / dt_eval, 2)
+                               if dt_eval > 0 else 0.0}
+                        log.append(row)
+                        next_gen += 1
+                        tc = time.perf_counter()
+                        write_checkpoint(out / CHECKPOINT, cfg, next_gen, archive,
+                                         scheduler.emitters, totals, log)
+                        append_log(out / LOG, row)
+                        # counted in the next checkpoint (and in the result)
+                        totals.wall_s += time.perf_counter() - tc
+                    el = time.perf_counter() - t_session
+                    rate = session_sims / session_eval if session_eval > 0 else 0.0
+                    left = cfg.batch * cfg.evals * (cfg.generations + 1 - next_gen)
+                    eta = left * (el / session_sims) if session_sims else float("nan")
+                    bar.update(next_gen, totals.genomes, filled, qd, mx, rate, eta)
+            except KeyboardInterrupt:
+                bar.close()
+                raise EvolutionInterrupted(out, next_gen) from None
+        bar.close()
+        rep = build_repertoire(archive, scn, cfg, totals, cfg.generations,
+                               extra={"backend": backend.description,
+                                      "wall_s": round(totals.wall_s, 3),
+                                      "eval_s": round(totals.eval_s, 3)})
+        rep.save(out / REPERTOIRE)
+        if figure:
+            from repertoires.figures import save_repertoire_figure
+
+            save_repertoire_figure(rep, out / FIGURE,
+                                   title=f"{scn.name}: {len(rep)} elites "
+                                         f"({100 * rep.coverage:.1f} %), QD {rep.qd_score:.1f}")
+        session_wall = time.perf_counter() - t_session
+        summary = {"config": {k: v for k, v in asdict(cfg).items() if k != "scenario_yaml"},
+                   "totals": asdict(totals), "elites": len(rep),
+                   "coverage_pct": 100 * rep.coverage, "qd_score": rep.qd_score,
+                   "repertoire_id": rep.repertoire_id, "backend": backend.description}
+        text = json.dumps(summary, indent=2, sort_keys=True).encode()
+        atomic_write(out / SUMMARY, lambda f: f.write(text))
+        return EvolveResult(repertoire=rep, out=out, config=cfg, totals=totals,
+                            session_wall_s=session_wall, session_eval_s=session_eval, log=log)
+    finally:
+        if own_backend:
+            backend.close()
