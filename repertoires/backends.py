@@ -63,20 +63,23 @@ def _scenario_from_text(yaml_text: str) -> Scenario:
 
 
 def evaluate_chunk(genomes: np.ndarray, yaml_text: str, evals: int, seed: int,
-                   first_index: int, threads: int | None = 1) -> tuple[np.ndarray, ...]:
+                   first_index: int, threads: int | None = 1,
+                   disabled_inputs: tuple[int, ...] = ()) -> tuple[np.ndarray, ...]:
     """Evaluate one chunk in a worker: returns (descriptors (b, 3), std (b, 3), fitness (b,)).
 
     Args:
         genomes: (b, 32) float64, rows ``first_index .. first_index + b - 1`` of the batch.
         yaml_text: the scenario's YAML text (cheap to ship; parsed once per worker).
         threads: numba threads for this call (1 in pool and Dask workers), None = unchanged.
+        disabled_inputs: controller inputs switched off (the ablation study).
     """
     if threads is not None:
         import numba
 
         numba.set_num_threads(max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS)))
     ev = evaluate(_writable(genomes), _scenario_from_text(yaml_text), evals=int(evals),
-                  seed=int(seed), first_index=int(first_index))
+                  seed=int(seed), first_index=int(first_index),
+                  disabled_inputs=tuple(disabled_inputs))
     return ev.descriptors, ev.descriptor_std, ev.fitness
 
 
@@ -109,17 +112,18 @@ def _assemble(parts: list[tuple[np.ndarray, ...]]) -> BatchResult:
 class LocalBackend:
     """``sim.evaluate`` in this process on all cores (numba threads)."""
 
-    def __init__(self, scenario: Scenario) -> None:
+    def __init__(self, scenario: Scenario, disabled_inputs: tuple[int, ...] = ()) -> None:
         import numba
 
         self._scn = scenario
+        self.disabled_inputs = tuple(disabled_inputs)
         self.description = f"in-process, {numba.get_num_threads()} numba threads"
 
     def evaluate(self, genomes: np.ndarray, evals: int, seed: int,
                  first_index: int = 0) -> BatchResult:
         """Evaluate (B, 32) genomes; genome i uses streams (seed, first_index + i, e)."""
         ev = evaluate(_writable(genomes), self._scn, evals=int(evals), seed=int(seed),
-                      first_index=int(first_index))
+                      first_index=int(first_index), disabled_inputs=self.disabled_inputs)
         return BatchResult(ev.descriptors, ev.descriptor_std, ev.fitness)
 
     def close(self) -> None:
@@ -141,12 +145,14 @@ class ProcessBackend:
     """N local worker processes (spawned), one numba thread each; chunks keyed by
     ``first_index``."""
 
-    def __init__(self, scenario: Scenario, workers: int) -> None:
+    def __init__(self, scenario: Scenario, workers: int,
+                 disabled_inputs: tuple[int, ...] = ()) -> None:
         import multiprocessing as mp
 
         if workers < 1:
             raise MfswarmError(f"--workers must be >= 1, got {workers}")
         self._text = scenario.yaml_text
+        self.disabled_inputs = tuple(disabled_inputs)
         self._n = int(workers)
         self._pool = ProcessPoolExecutor(max_workers=self._n, mp_context=mp.get_context("spawn"),
                                          initializer=_pool_init)
@@ -158,7 +164,7 @@ class ProcessBackend:
         g = _writable(genomes)
         futs: list[Future] = [
             self._pool.submit(evaluate_chunk, g[a:b], self._text, evals, seed,
-                              first_index + a, 1)
+                              first_index + a, 1, self.disabled_inputs)
             for a, b in chunk_bounds(g.shape[0], 2 * self._n)]
         try:
             return _assemble([f.result() for f in futs])
@@ -177,13 +183,15 @@ class DaskBackend:
     dies mid-task only costs the rerun."""
 
     def __init__(self, scenario: Scenario, address: str, workers: int | None = None,
-                 retries: int = 3, chunks_per_worker: int = 2) -> None:
+                 retries: int = 3, chunks_per_worker: int = 2,
+                 disabled_inputs: tuple[int, ...] = ()) -> None:
         try:
             from distributed import Client, LocalCluster
         except ImportError as exc:  # pragma: no cover - dependency of mfswarm
             raise MfswarmError(f"--dask needs dask.distributed ({exc}); pip install "
                                "'dask[distributed]'") from None
         self._text = scenario.yaml_text
+        self.disabled_inputs = tuple(disabled_inputs)
         self._retries = int(retries)
         self._cpw = int(chunks_per_worker)
         self._cluster: Any = None
@@ -219,8 +227,8 @@ class DaskBackend:
         g = _writable(genomes)
         n_chunks = self._cpw * self._threads()
         futs = [self._client.submit(evaluate_chunk, g[a:b], self._text, int(evals), int(seed),
-                                    int(first_index) + a, 1, pure=False,
-                                    retries=self._retries)
+                                    int(first_index) + a, 1, self.disabled_inputs,
+                                    pure=False, retries=self._retries)
                 for a, b in chunk_bounds(g.shape[0], n_chunks)]
         try:
             parts = self._client.gather(futs)
@@ -237,14 +245,15 @@ class DaskBackend:
                 self._cluster.close()
 
 
-def make_backend(scenario: Scenario, *, dask: str | None = None,
-                 workers: int | None = None) -> Backend:
-    """The backend for ``--dask`` / ``--workers`` (see the module docstring)."""
+def make_backend(scenario: Scenario, *, dask: str | None = None, workers: int | None = None,
+                 disabled_inputs: tuple[int, ...] = ()) -> Backend:
+    """The backend for ``--dask`` / ``--workers`` (see the module docstring); every backend
+    evaluates with ``disabled_inputs`` switched off."""
     if dask:
-        return DaskBackend(scenario, dask, workers=workers)
+        return DaskBackend(scenario, dask, workers=workers, disabled_inputs=disabled_inputs)
     if workers:
-        return ProcessBackend(scenario, workers)
-    return LocalBackend(scenario)
+        return ProcessBackend(scenario, workers, disabled_inputs=disabled_inputs)
+    return LocalBackend(scenario, disabled_inputs=disabled_inputs)
 
 
 def sims_per_second(n_sims: int, seconds: float) -> float:

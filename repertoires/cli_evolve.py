@@ -58,6 +58,17 @@ def _add_backend_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar / summary")
 
 
+def _inputs(text: str) -> tuple[int, ...]:
+    try:
+        out = tuple(int(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected input numbers like 0,6; got {text!r}"
+                                         ) from None
+    if any(not 0 <= i <= 7 for i in out):
+        raise argparse.ArgumentTypeError(f"inputs are 0..7; got {text!r}")
+    return out
+
+
 def cmd_evolve(args: argparse.Namespace) -> int:
     """``mfswarm evolve``."""
     from repertoires.evolve import EvolutionInterrupted, evolve
@@ -67,7 +78,8 @@ def cmd_evolve(args: argparse.Namespace) -> int:
                      generations=args.generations, evals=args.evals, seed=args.seed,
                      emitter=args.emitter, mutation=args.mutation, resume=args.resume,
                      dask=args.dask, workers=args.workers,
-                     progress=False if args.quiet else None)
+                     progress=False if args.quiet else None,
+                     disabled_inputs=args.disable_inputs)
     except EvolutionInterrupted as exc:
         print(f"mfswarm evolve: {exc}", file=sys.stderr)
         return 130
@@ -138,6 +150,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="paper emitter's gene choice: uniform over the 32 genes, or ffi2020 "
                         "(the original's index bug: c1 and s1 never mutate); default from "
                         "the scenario")
+    p.add_argument("--disable-inputs", metavar="I,J", type=_inputs, default=None,
+                   help="switch controller inputs off in every simulation (the ablation "
+                        "study): 0-5 neighbours 1-6, 6 least-visited cell, 7 emitter estimate")
     p.add_argument("--resume", action="store_true",
                    help="continue the run in DIR from its checkpoint (omitted settings are "
                         "taken from it; differing ones are refused)")

@@ -107,6 +107,8 @@ class EvolveConfig:
         generations: generations after the initial batch. evals: simulations per genome.
         seed: master seed. emitter: ``paper`` | ``iso_line`` | ``cma_me``.
         mutation: ``ffi2020`` | ``uniform`` (``paper`` emitter only).
+        disabled_inputs: controller inputs switched off in every simulation (the ablation
+            study; 0-5 neighbours, 6 least-visited cell, 7 emitter estimate).
     """
 
     scenario_yaml: str
@@ -118,6 +120,11 @@ class EvolveConfig:
     seed: int
     emitter: str
     mutation: str
+    disabled_inputs: tuple[int, ...] = ()
+
+    def __post_init__(self) -> None:  # JSON (checkpoint) gives a list
+        object.__setattr__(self, "disabled_inputs",
+                           tuple(sorted({int(i) for i in self.disabled_inputs})))
 
     def validate(self) -> None:
         """Raise :class:`EvolveError` naming the first bad setting."""
@@ -135,6 +142,10 @@ class EvolveConfig:
         if self.mutation not in MUTATIONS:
             raise EvolveError(f"--mutation must be one of {', '.join(MUTATIONS)}, "
                               f"got {self.mutation!r}")
+        bad = [i for i in self.disabled_inputs if not 0 <= i <= 7]
+        if bad:
+            raise EvolveError(f"--disable-inputs: input {bad[0]} out of range 0..7 (0-5 "
+                              "neighbours, 6 least-visited cell, 7 emitter estimate)")
 
     @property
     def simulations(self) -> int:
@@ -148,7 +159,7 @@ class EvolveConfig:
         if canonical_scenario(self.scenario_yaml) != canonical_scenario(other.scenario_yaml):
             out.append(f"scenario ({self.scenario_name!r} in the checkpoint, "
                        f"{other.scenario_name!r} given, with different contents)")
-        for key in ("init", "batch", "evals", "seed", "emitter", "mutation"):
+        for key in ("init", "batch", "evals", "seed", "emitter", "mutation", "disabled_inputs"):
             a, b = getattr(self, key), getattr(other, key)
             if a != b:
                 out.append(f"--{key} ({a} in the checkpoint, {b} given)")
@@ -362,7 +373,8 @@ def _check_out(out: Path, resume: bool) -> None:
 
 def make_config(scenario: Scenario, *, init: int | None = None, batch: int | None = None,
                 generations: int | None = None, evals: int | None = None, seed: int = 0,
-                emitter: str = "paper", mutation: str | None = None) -> EvolveConfig:
+                emitter: str = "paper", mutation: str | None = None,
+                disabled_inputs: tuple[int, ...] | None = None) -> EvolveConfig:
     """A config with the scenario's ``evolution`` defaults for every setting left ``None``."""
     ev = scenario.evolution
 
@@ -376,7 +388,8 @@ def make_config(scenario: Scenario, *, init: int | None = None, batch: int | Non
                        batch=ev.batch if batch is None else batch,
                        generations=ev.generations if generations is None else generations,
                        evals=ev.evals if evals is None else evals, seed=seed, emitter=emitter,
-                       mutation=ev.mutation if mutation is None else mutation)
+                       mutation=ev.mutation if mutation is None else mutation,
+                       disabled_inputs=tuple(disabled_inputs or ()))
     cfg.validate()
     return cfg
 
@@ -416,10 +429,13 @@ def build_repertoire(archive: ScenarioArchive, scenario: Scenario, config: Evolv
     e = archive.elites_sorted()
     budget = {"init": config.init, "batch": config.batch, "generations": generations_done,
               "evals": config.evals, "simulations": totals.simulations}
+    ablation = (f" --disable-inputs {','.join(map(str, config.disabled_inputs))}"
+                if config.disabled_inputs else "")
     prov = Provenance(seed=config.seed, budget=budget,
                       source=f"mfswarm evolve --scenario {config.scenario_name} --emitter "
-                             f"{config.emitter} --mutation {config.mutation}",
+                             f"{config.emitter} --mutation {config.mutation}{ablation}",
                       extra={"emitter": config.emitter, "mutation": config.mutation,
+                             "disabled_inputs": list(config.disabled_inputs),
                              **(extra or {})})
     return Repertoire(scenario=scenario, index=e["index"], genome=e["solution"],
                       descriptor_mean=e["measures"], descriptor_std=e["descriptor_std"],
@@ -432,7 +448,8 @@ def evolve(out: str | os.PathLike[str], scenario: Scenario | str | None = None, 
            mutation: str | None = None, resume: bool = False, dask: str | None = None,
            workers: int | None = None, backend: Backend | None = None,
            progress: bool | None = None, figure: bool = True,
-           stop_after: int | None = None) -> EvolveResult:
+           stop_after: int | None = None,
+           disabled_inputs: tuple[int, ...] | None = None) -> EvolveResult:
     """Run (or continue) a MAP-Elites evolution into directory ``out``.
 
     Args:
@@ -447,6 +464,8 @@ def evolve(out: str | os.PathLike[str], scenario: Scenario | str | None = None, 
             ``backend`` overrides both (it is not closed).
         progress: live progress bar on stderr (default: when stderr is a TTY).
         figure: write ``repertoire.png`` at the end.
+        disabled_inputs: controller inputs switched off in every simulation (the ablation
+            study); part of the run's configuration.
         stop_after: stop (as if interrupted, raising :class:`EvolutionInterrupted`) once this
             many generations in total are finished; for tests and staged runs.
     Returns:
@@ -465,7 +484,8 @@ def evolve(out: str | os.PathLike[str], scenario: Scenario | str | None = None, 
         cfg = _resolve_resume(state, scn, {"init": init, "batch": batch,
                                            "generations": generations, "evals": evals,
                                            "seed": seed, "emitter": emitter,
-                                           "mutation": mutation})
+                                           "mutation": mutation,
+                                           "disabled_inputs": disabled_inputs})
         if scn is None:
             scn = Scenario.from_yaml(cfg.scenario_yaml, source=f"{out / CHECKPOINT}")
     else:
@@ -474,7 +494,7 @@ def evolve(out: str | os.PathLike[str], scenario: Scenario | str | None = None, 
                               "default or frontiers2020, or a YAML path)")
         cfg = make_config(scn, init=init, batch=batch, generations=generations, evals=evals,
                           seed=0 if seed is None else seed, emitter=emitter or "paper",
-                          mutation=mutation)
+                          mutation=mutation, disabled_inputs=disabled_inputs)
         state, arrays = None, None
     init_ss, emit_ss, arch_ss = np.random.SeedSequence(cfg.seed).spawn(3)
     emitter_seed = int(emit_ss.generate_state(1)[0])
@@ -499,7 +519,12 @@ def evolve(out: str | os.PathLike[str], scenario: Scenario | str | None = None, 
     scheduler = Scheduler(archive, emitters)
     own_backend = backend is None
     if backend is None:  # before touching DIR: an unreachable cluster leaves nothing behind
-        backend = make_backend(scn, dask=dask, workers=workers)
+        backend = make_backend(scn, dask=dask, workers=workers,
+                               disabled_inputs=cfg.disabled_inputs)
+    elif tuple(getattr(backend, "disabled_inputs", ())) != cfg.disabled_inputs:
+        raise EvolveError(f"the given backend evaluates with inputs "
+                          f"{tuple(getattr(backend, 'disabled_inputs', ()))} disabled, the run "
+                          f"with {cfg.disabled_inputs}")
     try:
         out.mkdir(parents=True, exist_ok=True)
         for stale in out.glob(f".{CHECKPOINT}.*.tmp"):  # left by a kill -9 during a write

@@ -337,3 +337,24 @@ def test_bad_input(scn: Scenario, scn_path: Path, tmp_path: Path,
     with pytest.raises(EvolveError, match="--init must be a positive"):
         evolve(tmp_path / "z", scn, init=0)
     assert main(["evolve", "--out", str(d), "--resume"]) == 0  # finished run: nothing to do
+
+
+def test_disabled_inputs_are_part_of_the_run(tmp_path):
+    """The ablation study's switch: every simulation of the run flies without the inputs, the
+    result differs from the full controller's, and a resume must not change it."""
+    import pytest as _pytest
+
+    from repertoires.evolve import EvolveError, evolve
+    from sim import Scenario
+
+    scn = Scenario.from_yaml(Scenario.load("default").yaml_text.replace(
+        "duration_s: 900", "duration_s: 420").replace("snapshot_period_s: 200",
+                                                      "snapshot_period_s: 100"))
+    kw = dict(init=12, batch=12, generations=1, evals=2, seed=3, progress=False, figure=False)
+    full = evolve(tmp_path / "full", scn, **kw).repertoire
+    abl = evolve(tmp_path / "abl", scn, disabled_inputs=(7, 0), **kw)
+    assert abl.config.disabled_inputs == (0, 7)
+    assert full.repertoire_id != abl.repertoire.repertoire_id
+    with _pytest.raises(EvolveError, match="disabled_inputs"):
+        evolve(tmp_path / "abl", scn, resume=True, disabled_inputs=(1,), generations=2,
+               progress=False, figure=False)
