@@ -244,4 +244,7 @@ def validate_genomes(genomes: np.ndarray) -> np.ndarray:
     if bad.any():
         b, i = np.argwhere(bad)[0]
         raise ValueError(f"genome {b} gene {i} is not finite ({g[b, i]})")
-    return np.ascontiguousarray(g)
+    g = np.ascontiguousarray(g)
+    if not g.flags.writeable:  # numba compiles a separate specialisation for read-only arrays
+        g = g.copy()
+    return g
