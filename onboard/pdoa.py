@@ -65,6 +65,8 @@ def pdoa_search(ux: np.ndarray, uy: np.ndarray, up: np.ndarray, n_candidates: in
     """
     m = ux.shape[0]
     c = 5.0 * alpha / math.log(10.0)  # natural log is ~1.5x faster than log10
+    if m == 3:
+        return _search3(ux, uy, up, n_candidates, width, height, c, rng)
     diff = np.empty(m, dtype=np.float64)
     best_q = np.inf
     bx = 0.0
@@ -106,6 +108,43 @@ def pdoa_search(ux: np.ndarray, uy: np.ndarray, up: np.ndarray, n_candidates: in
         best_q = q
         bx = x
         by = y
+    return bx, by
+
+
+@njit(cache=True)
+def _search3(ux: np.ndarray, uy: np.ndarray, up: np.ndarray, n_candidates: int, width: float,
+             height: float, c: float, rng: np.ndarray) -> tuple[float, float]:
+    """:func:`pdoa_search` for the model's three samples, in scalars (the hot path). Same
+    arithmetic, same early exit, same result."""
+    x0, y0, x1, y1, x2, y2 = ux[0], uy[0], ux[1], uy[1], ux[2], uy[2]
+    p1 = up[1] - up[0]
+    p2 = up[2] - up[0]
+    best_q = np.inf
+    bx = 0.0
+    by = 0.0
+    for cand in range(n_candidates):
+        x = rng_uniform(rng) * width
+        y = rng_uniform(rng) * height
+        if cand == 0:
+            bx = x
+            by = y
+        d0 = (x - x0) * (x - x0) + (y - y0) * (y - y0)
+        d1 = (x - x1) * (x - x1) + (y - y1) * (y - y1)
+        if d0 == 0.0 or d1 == 0.0:
+            continue
+        a1 = p1 + c * math.log(d1 / d0)
+        q = a1 * a1
+        if q >= best_q:
+            continue
+        d2 = (x - x2) * (x - x2) + (y - y2) * (y - y2)
+        if d2 == 0.0:
+            continue
+        a2 = p2 + c * math.log(d2 / d0)
+        q += a2 * a2 + (a1 - a2) * (a1 - a2)
+        if q < best_q:
+            best_q = q
+            bx = x
+            by = y
     return bx, by
 
 

@@ -113,3 +113,21 @@ def test_estimator_recovers_known_emitter_from_noise_free_rss():
     errs = [math.hypot(*(np.array(pdoa_predict(sx10, sy10, p10, 3, 60, 1000.0, 1000.0, 2.0, rng))
                          - e)) for _ in range(200)]
     assert np.median(errs) < 120.0
+
+
+def test_search_returns_the_full_evaluations_argmin():
+    """The fast search (early exit, three-sample scalar path) returns exactly the candidate a
+    plain full evaluation of Q over the same candidates picks."""
+    from onboard.rng import rng_uniform
+
+    rs = np.random.default_rng(9)
+    for trial in range(60):
+        m = 3 if trial % 3 else 4
+        sx, sy = rs.uniform(0, 1000, m), rs.uniform(0, 1000, m)
+        p = rs.normal(-40, 8, m)
+        seed = int(rs.integers(1 << 30))
+        got = pdoa_search(sx, sy, p, 60, 1000.0, 1000.0, 2.0, rng_from_seed(seed))
+        r = rng_from_seed(seed)
+        cands = [(rng_uniform(r) * 1000.0, rng_uniform(r) * 1000.0) for _ in range(60)]
+        qs = [pdoa_error(x, y, sx, sy, p, 2.0) for x, y in cands]
+        assert got == cands[int(np.argmin(qs))]
