@@ -1,0 +1,81 @@
+"""Small panels: the health bar, the live-vs-predicted descriptor sparklines, the status line."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+from rich.text import Text
+from textual.app import ComposeResult
+from textual.containers import Horizontal, Vertical
+from textual.widgets import Label, Sparkline, Static
+
+from ..fleet import BUCKETS
+
+_BUCKET_STYLE = {"OK": "bold green", "WARN": "bold yellow", "CRIT": "bold red", "LOST": "dim"}
+
+
+def health_text(counts: dict[str, int], selection: str, extra: str = "",
+                alarm: str = "") -> Text:
+    """``OK 8  WARN 1  CRIT 0  LOST 1 | sel all (10) | extra`` (bucket names spelled out, so it
+    reads without colour); an ``alarm`` comes first, in reverse video."""
+    t = Text()
+    if alarm:
+        t.append(f" {alarm} ", style="bold reverse")
+        t.append(" ")
+    for b in BUCKETS[::-1]:
+        n = counts.get(b, 0)
+        t.append(f"{b} {n}", style=_BUCKET_STYLE[b] if n else "dim")
+        t.append("  ")
+    t.append(f"| sel {selection}", style="bold")
+    if extra:
+        t.append(f" | {extra}")
+    return t
+
+
+class HealthBar(Static):
+    """One line: health buckets, the selection and link figures."""
+
+
+class StatusLine(Static):
+    """One line: the latest command sweep and notices."""
+
+
+class DescriptorRow(Horizontal):
+    """One descriptor: name, sparkline of the live values, the latest value vs the prediction."""
+
+    def __init__(self, name: str, **kw) -> None:
+        super().__init__(**kw)
+        self.descriptor = name
+
+    def compose(self) -> ComposeResult:
+        yield Label(f"{self.descriptor[:5]:<6}", classes="dname")
+        yield Sparkline([], summary_function=max, classes="dspark")
+        yield Label("", classes="dvalue")
+
+    def show(self, values: Sequence[float], predicted: tuple[float, float] | None) -> None:
+        spark = self.query_one(Sparkline)
+        spark.data = list(values)
+        live = f"{values[-1]:.2f}" if len(values) else " -- "
+        if predicted is None:
+            pred = "rep  --"
+        else:
+            m, s = predicted
+            pred = f"rep {m:.2f}" + (f"±{s:.2f}" if math.isfinite(s) else "")
+        self.query_one(".dvalue", Label).update(f" now {live} | {pred}")
+
+
+class DescriptorPanel(Vertical):
+    """What you picked vs what you get: three DescriptorRows and a title."""
+
+    def compose(self) -> ComposeResult:
+        yield Label("", id="dtitle")
+        for name in ("exploration", "network", "localization"):
+            yield DescriptorRow(name, id=f"d-{name}")
+
+    def show(self, title: str, series: dict[str, Sequence[float]],
+             predicted: dict[str, tuple[float, float]] | None) -> None:
+        self.query_one("#dtitle", Label).update(title)
+        for name in ("exploration", "network", "localization"):
+            self.query_one(f"#d-{name}", DescriptorRow).show(
+                series.get(name, []), predicted.get(name) if predicted else None)

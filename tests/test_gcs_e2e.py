@@ -1,0 +1,150 @@
+"""End to end: ``mfswarm demo`` in tmux, driven with keys, read off the screen.
+
+Takes off, picks a primitive with the intent query, engages, and reads every vehicle's
+acknowledgement and OFFBOARD mode in the fleet table; quitting stops every process the demo
+started.
+"""
+
+from __future__ import annotations
+
+import random
+import re
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from test_gcs_fakes import ROOT, free_udp_port  # tests/ is on sys.path (rootdir)
+
+pytestmark = [pytest.mark.timeout(150),
+              pytest.mark.skipif(shutil.which("tmux") is None, reason="needs tmux")]
+
+
+def tmux(*args: str) -> str:
+    return subprocess.run(["tmux", *args], capture_output=True, text=True, timeout=10).stdout
+
+
+def screen(session: str) -> str:
+    return tmux("capture-pane", "-p", "-t", session)
+
+
+def wait_screen(session: str, pred, timeout: float, what: str) -> str:  # noqa: ANN001
+    deadline = time.monotonic() + timeout
+    text = ""
+    while time.monotonic() < deadline:
+        text = screen(session)
+        if pred(text):
+            return text
+        time.sleep(0.3)
+    raise AssertionError(f"timed out waiting for {what}; screen:\n{text}")
+
+
+def rows(text: str) -> list[str]:
+    """Fleet table rows: lines that start with an (optionally selected) sysid."""
+    return [line for line in text.splitlines() if re.match(r"^[ *] {0,2}\d{1,3} [A-Z]", line)]
+
+
+def children_alive(base: int) -> list[str]:
+    out = subprocess.run(["ps", "-eww", "-o", "pid,args"], capture_output=True, text=True).stdout
+    return [line for line in out.splitlines()
+            if f"--port-base {base}" in line and "mfswarm_cli" in line and " demo " not in line]
+
+
+def test_demo_in_tmux_take_off_pick_engage(tmp_path: Path) -> None:
+    n = 4
+    base = random.randrange(20000, 60000, 256)
+    port = free_udp_port()
+    session = f"gcs-e2e-{base}"
+    cmd = (f"cd {ROOT} && {sys.executable} -m mfswarm_cli demo --vehicles {n} --speed 4 "
+           f"--gcs udp:127.0.0.1:{port} --port-base {base} --log-dir {tmp_path}; "
+           "echo DEMO-EXITED $?; sleep 30")
+    tmux("new-session", "-d", "-s", session, "-x", "120", "-y", "40", cmd)
+    try:
+        wait_screen(session, lambda t: len(rows(t)) == n and "OK 4" in t, 40, "4 vehicles")
+        tmux("send-keys", "-t", session, "T")
+        text = wait_screen(session, lambda t: sum("TKO ok" in r for r in rows(t)) == n, 30,
+                           "take-off acks")
+        # pick a primitive with the intent query, then fly it
+        tmux("send-keys", "-t", session, "3")
+        time.sleep(0.5)
+        tmux("send-keys", "-t", session, "/")
+        time.sleep(0.5)
+        tmux("send-keys", "-t", session, "-l", "network >= 0.7, most exploration")
+        tmux("send-keys", "-t", session, "Enter")
+        wait_screen(session, lambda t: "best match" in t, 10, "query results")
+        tmux("send-keys", "-t", session, "Enter")  # choose the best match
+        time.sleep(0.5)
+        text = screen(session)
+        m = re.search(r"flat (\d+)", text)
+        assert m, text
+        flat = m.group(1)
+        lab = re.search(r"label (\S+)", text)
+        shown = lab.group(1) if lab and lab.group(1) != "-" else flat  # the table's prim column
+        tmux("send-keys", "-t", session, "Enter")  # fly it
+        tmux("send-keys", "-t", session, "1")
+        text = wait_screen(session, lambda t: sum("SEL ok" in r for r in rows(t)) == n, 30,
+                           "select acks")
+        wait_screen(session, lambda t: sum(f" {shown[:6]} " in r for r in rows(t)) == n, 15,
+                    "onboard heartbeats with the primitive")
+        tmux("send-keys", "-t", session, "E")
+        text = wait_screen(session, lambda t: sum("ENG ok" in r for r in rows(t)) == n, 30,
+                           "engage acks")
+        text = wait_screen(session, lambda t: sum(" OFFBRD " in r for r in rows(t)) == n, 20,
+                           "every vehicle flying OFFBOARD")
+        assert children_alive(base), "the demo's children should be running"
+        tmux("send-keys", "-t", session, "q")
+        text = wait_screen(session, lambda t: "DEMO-EXITED" in t, 20, "demo exit")
+        assert "DEMO-EXITED 0" in text, text
+        deadline = time.monotonic() + 10
+        while children_alive(base) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert not children_alive(base), children_alive(base)
+        assert list(tmp_path.glob("demo-*.tlog")) and list(tmp_path.glob("demo-*.audit.jsonl"))
+    finally:
+        tmux("kill-session", "-t", session)  # SIGHUP: the demo still stops its children
+        deadline = time.monotonic() + 10
+        while children_alive(base) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        leftover = children_alive(base)
+        for line in leftover:  # never leave the demo's children behind, even on failure
+            subprocess.run(["kill", line.split()[0]], check=False)
+        assert not leftover, f"the demo left children behind: {leftover}"
+
+
+def test_demo_headless_without_onboard_stops_its_children_on_ctrl_c(tmp_path: Path) -> None:
+    """``--headless --no-onboard``: says that only the simulator runs, prints status lines,
+    and SIGINT stops the simulator it started."""
+    import signal
+
+    base = random.randrange(20000, 60000, 256)
+    port = free_udp_port()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "mfswarm_cli", "demo", "--headless", "--no-onboard",
+         "--vehicles", "2", "--speed", "4", "--gcs", f"udp:127.0.0.1:{port}", "--port-base",
+         str(base), "--log-dir", str(tmp_path)], cwd=ROOT, stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE, text=True)
+    lines: list[str] = []
+    try:
+        deadline = time.monotonic() + 40
+        while time.monotonic() < deadline:
+            line = proc.stdout.readline()
+            if not line:
+                break
+            lines.append(line)
+            if "vehicles 2 " in line:
+                break
+        assert any("onboard nodes: NO" in x for x in lines), lines
+        assert any("simulator only (--no-onboard)" in x for x in lines), lines
+        assert any("vehicles 2 " in x for x in lines), lines
+        assert children_alive(base)
+    finally:
+        proc.send_signal(signal.SIGINT)
+        proc.wait(20)
+    assert proc.returncode in (0, 130), proc.stderr.read()
+    assert "Traceback" not in proc.stderr.read()
+    deadline = time.monotonic() + 10
+    while children_alive(base) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not children_alive(base)
