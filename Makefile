@@ -6,7 +6,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test lint bench clean venv
+.PHONY: demo demo-trace test lint bench clean venv
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -c 'import sys; assert sys.version_info >= (3, 11), "mfswarm needs Python 3.11+"'
@@ -17,10 +17,13 @@ $(STAMP): pyproject.toml
 
 venv: $(STAMP)
 
-# Until the ground station lands: simulate the published primitive in cell (4,7,60) (an HM7-type
-# behaviour: high exploration, medium network, mid-high localization spread) ten times and draw
-# the trace figure of one run.
+# The main job: the MAVLink simulator (10 vehicles), their onboard nodes and the terminal ground
+# station, on the built-in defaults (repertoires/default.npz). Quitting stops every process.
 demo: $(STAMP)
+	NUMBA_CACHE_DIR=$(CURDIR)/.numba_cache $(BIN)/mfswarm demo
+
+# Batch-simulate a published primitive and draw its trace figure (no terminal UI needed).
+demo-trace: $(STAMP)
 	mkdir -p out
 	NUMBA_CACHE_DIR=$(CURDIR)/.numba_cache $(BIN)/mfswarm simulate --published 4,7,60 --runs 10 \
 		--trace out/demo-trace.npz --plot out/demo-trace.png

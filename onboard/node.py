@@ -296,11 +296,18 @@ class OnboardNode:
 
     def _on_autopilot(self, msg, raw: bytes) -> None:  # noqa: ANN001
         src, comp = msg.get_srcSystem(), msg.get_srcComponent()
-        if comp != 1:
-            return
-        if self.sysid is None and msg.get_type() == "HEARTBEAT":
+        if comp == 1 and self.sysid is None and msg.get_type() == "HEARTBEAT":
             self._adopt_sysid(src)
-        if src != self.sysid:
+        if comp != 1 or src != self.sysid:
+            # forwarded by the autopilot (PX4's MAVLink forwarding): a ground station on the
+            # vehicle's own telemetry radio reaches the node this way
+            if src == self.sysid and comp == ONBOARD_COMPID:
+                return
+            kind = msg.get_type()
+            if src == GCS_SYSID and kind == "HEARTBEAT":
+                self._heard_gcs = self.now()
+            elif kind in ("COMMAND_LONG", "COMMAND_INT"):
+                self._on_command(msg, self.autopilot)
             return
         t = self.now()
         self._heard_autopilot = t
@@ -322,8 +329,6 @@ class OnboardNode:
             self.status.airborne = msg.landed_state == M.MAV_LANDED_STATE_IN_AIR
         elif kind == "DEBUG_VECT" and _name(msg) == "RSS":
             self.samples[src] = (msg.y, msg.x, msg.z, t)  # x = north, y = east
-        elif kind == "COMMAND_LONG":
-            self._on_command(msg, self.autopilot)
 
     def _on_swarm(self, msg, raw: bytes) -> None:  # noqa: ANN001
         src, comp = msg.get_srcSystem(), msg.get_srcComponent()

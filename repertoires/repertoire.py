@@ -71,7 +71,7 @@ from onboard.repfile import (  # noqa: F401  (re-exported)
     content_digest,
     repertoire_id_of,
 )
-from sim.scenario import Scenario, ScenarioError
+from onboard.scenario import Scenario, ScenarioError
 
 #: Genome length: k, t, c, sigma for 8 inputs.
 GENOME_SIZE = 32

@@ -292,3 +292,15 @@ async def test_multicast_swarm_segment_shared_by_nodes_of_one_process():
         for n in nodes:
             await n.stop()
         gcs.close()
+
+
+async def test_commands_forwarded_by_the_autopilot_are_answered_there(rig):
+    """A ground station on the vehicle's own telemetry radio: PX4 forwards its command for
+    compid 191 to the companion link; the node answers on that link."""
+    node, ap, sw = rig
+    gcs = M.MAVLink(None, 255, 190)
+    ap.raw(M.MAVLink_command_long_message(3, 191, CMD_SELECT, 0, int(REP.index[9]),
+                                          REP.repertoire_id, 0, 0, 0, 0, 0).pack(gcs))
+    await wait(lambda: any(m.get_type() == "COMMAND_ACK" and m.command == CMD_SELECT
+                           and m.target_system == 255 for m in ap.drain()))
+    assert node.active == int(REP.index[9])
