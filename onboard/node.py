@@ -544,8 +544,28 @@ def _name(msg) -> str:  # noqa: ANN001
     return (n.decode(errors="replace") if isinstance(n, bytes) else str(n)).rstrip("\x00")
 
 
+def warm_up(scenario: Scenario) -> None:
+    """Compile (or load from numba's cache) every numba function the node calls, before any
+    link opens: a first call inside the event loop would stall it for seconds, long enough for
+    the node's own link timeouts and PX4's offboard failsafe to trip."""
+    ctrl = scenario.controller_constants()
+    params = decode_genome(np.zeros(32))
+    pos = np.array([[1.0, 2.0], [3.0, 4.0]])
+    velocity_setpoint(pos, 0, np.zeros(2), True, np.zeros(2), True, params, enabled_mask(()),
+                      ctrl)
+    rng = rng_from_seed(0)
+    least_visited_direction(1.0, 1.0, np.zeros(scenario.grid_shape, dtype=np.int64),
+                            scenario.cell_size_m, rng)
+    coverage_cell(1.0, 1.0, scenario.cell_size_m, *scenario.grid_shape)
+    z = np.zeros(3)
+    pdoa_predict(np.array([1.0, 2.0, 3.0]), np.array([3.0, 1.0, 2.0]), z, 3, 2,
+                 scenario.area.width_m, scenario.area.height_m, 2.0, rng)
+
+
 async def run_nodes(nodes: list[OnboardNode], until: asyncio.Event | None = None) -> None:
     """Start ``nodes`` and run them until ``until`` is set (forever if None)."""
+    for scn in {id(n.scn): n.scn for n in nodes}.values():
+        warm_up(scn)
     try:
         for n in nodes:
             await n.start()

@@ -97,6 +97,7 @@ class Gcs:
             self.swarm_addr = (mcast_group, swarm_port)
         self.radio.setblocking(False)
         self.vehicle_addr: dict[int, tuple[str, int]] = {}
+        self.processes: dict[str, subprocess.Popen] = {}  # set by swarm()
         self.log: list[tuple[float, str, object]] = []  # (wall time, source, message)
         self.latest: dict[tuple[int, int, str], object] = {}
 
@@ -186,6 +187,7 @@ def swarm(n: int, speed: float, *onboard_args: str, sim_args: tuple[str, ...] = 
     try:
         nodes = mfswarm("onboard", "--sim", str(n), "--port-base", str(base), "--speed",
                         str(speed), *onboard_args)
+        gcs.processes = {"sim": sim, "onboard": nodes}
         gcs.wait(lambda: len(gcs.vehicle_addr) == n
                  and len({s for (s, c, t) in gcs.latest if c == 191 and t == "HEARTBEAT"}) == n,
                  60, f"{n} vehicles and their onboard nodes on the swarm radio")

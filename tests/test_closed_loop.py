@@ -10,6 +10,7 @@ from pymavlink.dialects.v20 import common as M
 
 from onboard.repfile import read_flight_repertoire
 from sim import evaluate
+from sim.descriptors import network_percent
 from sim.flightlog import flight_descriptors
 from sim.flighttest import engage_all, fly, swarm, sweep, takeoff_all
 
@@ -46,8 +47,18 @@ def test_switching_primitive_in_flight_reorganises_the_swarm():
     r = fly(10, 12.0, REP_PATH, "LHL", seed=5, emitter=1, duration_s=400.0,
             switch_to="HLH", switch_at_s=200.0)
     log = r["log"]
-    before, after = mean_speed(log, 100, 200), mean_speed(log, 300, 400)
-    assert after > 2 * before + 0.5, (before, after)
+    scn = r["scenario"]
+
+    def network(t0, t1):  # mean network coverage over [t0, t1) s, the scenario's rules
+        pos = log.sampled_positions(np.arange(t0, t1, 5.0))
+        return float(np.mean([network_percent(np.ascontiguousarray(p), scn.comm_radius_m,
+                                              True, True, scn.descriptors.network_pi)
+                              for p in pos]))
+
+    # LHL holds a wide connected web (network ~0.96 in the repertoire), HLH roams apart (~0.22)
+    net_before, net_after = network(150, 200), network(350, 400)
+    assert net_before > net_after + 0.3, (net_before, net_after)
+    assert mean_speed(log, 350, 400) > mean_speed(log, 150, 200), "the swarm starts roaming"
     acks = [m for _, _, m in r["gcs"].log if m.get_type() == "COMMAND_ACK"
             and m.command == 31010 and m.get_srcComponent() == 191 and m.result == 0]
     assert {m.get_srcSystem() for m in acks} == set(range(1, 11))
@@ -59,7 +70,8 @@ def test_switching_primitive_in_flight_reorganises_the_swarm():
 def test_lossy_slow_radio_and_a_dead_vehicle():
     """20 % loss and 200 ms latency on the swarm radio: every node still acknowledges the
     selection, the swarm flies, no node crashes; a vehicle killed in flight is dropped from the
-    others' neighbour inputs."""
+    others' neighbour inputs. (The dead vehicle's radio dies with it, so its node goes quiet on
+    the swarm; the nodes' process keeps running.)"""
     n = 10
     with swarm(n, 8.0, "--repertoire", REP_PATH,
                sim_args=("--radio-loss", "0.2", "--radio-latency", "0.2", "--seed", "2")
@@ -94,4 +106,6 @@ def test_lossy_slow_radio_and_a_dead_vehicle():
         assert len(moved) >= n - 3  # the swarm flies on
         alive = {m.get_srcSystem() for _, _, m in gcs.log[-2000:]
                  if m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 191}
-        assert alive == set(range(1, n + 1))  # every node still running (node 3 too)
+        assert alive == set(range(1, n + 1)) - {3}
+        assert gcs.processes["onboard"].poll() is None  # no node crashed the process
+        assert gcs.processes["sim"].poll() is None
