@@ -8,9 +8,9 @@ and sets ``func`` (called with the parsed namespace, returning an exit code). Ba
 from __future__ import annotations
 
 import argparse
-import importlib
 import sys
 
+from onboard.cliutil import register_modules
 from onboard.errors import MfswarmError
 
 # Order is the order of --help. A module that is not there yet is skipped.
@@ -24,14 +24,7 @@ def build_parser() -> argparse.ArgumentParser:
         "fly them over MAVLink and pick them from a terminal ground station.",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name in _COMMAND_MODULES:
-        try:
-            module = importlib.import_module(name)
-        except ModuleNotFoundError as exc:
-            if exc.name == name:
-                continue
-            raise
-        module.register(sub)
+    register_modules(sub, _COMMAND_MODULES)
     return parser
 
 

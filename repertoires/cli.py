@@ -3,16 +3,10 @@
 from __future__ import annotations
 
 import argparse
-import importlib
+
+from onboard.cliutil import register_modules
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    for name in ("repertoires.cli_simulate", "repertoires.cli_evolve",
-                 "repertoires.cli_repertoire", "repertoires.cli_analyze"):
-        try:
-            module = importlib.import_module(name)
-        except ModuleNotFoundError as exc:
-            if exc.name == name:
-                continue
-            raise
-        module.register(sub)
+    register_modules(sub, ("repertoires.cli_simulate", "repertoires.cli_evolve",
+                           "repertoires.cli_repertoire", "repertoires.cli_analyze"))

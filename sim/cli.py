@@ -3,15 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import importlib
+
+from onboard.cliutil import register_modules
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    for name in ("sim.cli_mavsim", "sim.cli_bench"):
-        try:
-            module = importlib.import_module(name)
-        except ModuleNotFoundError as exc:
-            if exc.name == name:
-                continue
-            raise
-        module.register(sub)
+    register_modules(sub, ("sim.cli_mavsim", "sim.cli_bench"))

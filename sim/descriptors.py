@@ -184,6 +184,21 @@ def _unique_centres(pos: np.ndarray, members: np.ndarray) -> np.ndarray:
     return out[:m]
 
 
+@njit(cache=True, inline="always")
+def _sort_intervals(lo: np.ndarray, hi: np.ndarray, k: int) -> None:
+    """Sort the first ``k`` intervals [lo, hi) by start, in place (insertion sort: k is small)."""
+    for p in range(1, k):
+        a = lo[p]
+        b = hi[p]
+        q = p - 1
+        while q >= 0 and lo[q] > a:
+            lo[q + 1] = lo[q]
+            hi[q + 1] = hi[q]
+            q -= 1
+        lo[q + 1] = a
+        hi[q + 1] = b
+
+
 @njit(cache=True)
 def disc_union_area(c: np.ndarray, radius: float) -> float:
     """Exact area [m^2] of the union of discs of equal ``radius`` centred at distinct c: (m, 2).
@@ -223,17 +238,7 @@ def disc_union_area(c: np.ndarray, radius: float) -> float:
                 lo[k] = a
                 hi[k] = b
                 k += 1
-        # sort intervals by start (insertion sort, k is small)
-        for p in range(1, k):
-            a = lo[p]
-            b = hi[p]
-            q = p - 1
-            while q >= 0 and lo[q] > a:
-                lo[q + 1] = lo[q]
-                hi[q + 1] = hi[q]
-                q -= 1
-            lo[q + 1] = a
-            hi[q + 1] = b
+        _sort_intervals(lo, hi, k)
         cx = c[i, 0]
         cy = c[i, 1]
         cur = 0.0
@@ -305,16 +310,7 @@ def polygon_union_area(c: np.ndarray, radius: float) -> float:
                     lo[k] = t0
                     hi[k] = t1
                     k += 1
-            for p in range(1, k):
-                a = lo[p]
-                b = hi[p]
-                q = p - 1
-                while q >= 0 and lo[q] > a:
-                    lo[q + 1] = lo[q]
-                    hi[q + 1] = hi[q]
-                    q -= 1
-                lo[q + 1] = a
-                hi[q + 1] = b
+            _sort_intervals(lo, hi, k)
             cur = 0.0
             for p in range(k + 1):
                 start = lo[p] if p < k else 1.0
