@@ -27,7 +27,6 @@ import json
 import os
 import platform
 import random
-import socket
 import subprocess
 import sys
 import tempfile
@@ -41,16 +40,9 @@ from gcs.app import GcsApp  # noqa: E402
 from gcs.cli import PUBLISHED_REPERTOIRE  # noqa: E402
 from gcs.link import parse_url  # noqa: E402
 from repertoires.repertoire import Repertoire  # noqa: E402
+from sim.flighttest import free_port as free_udp_port  # noqa: E402
 
 GOALS = {"refresh_ms": 100.0, "cpu_cores": 0.5, "rss_mb": 400.0}
-
-
-def free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 def rss_mb() -> tuple[float, float]:

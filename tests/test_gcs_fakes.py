@@ -14,7 +14,6 @@ from __future__ import annotations
 import asyncio
 import os
 import random
-import socket
 import subprocess
 import sys
 import time
@@ -25,14 +24,6 @@ from pymavlink.dialects.v20 import common as M
 
 ROOT = Path(__file__).resolve().parents[1]
 NO_PRIMITIVE = 0xFFFFFFFF
-
-
-def free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 class SimProcess:

@@ -23,18 +23,11 @@ import pytest
 from pymavlink.dialects.v20 import common as M
 
 from onboard.ports import autopilot_port, check_plan, swarm_port
+from sim.flighttest import free_port as free_udp_port
 from sim.mavsim import px4
 from sim.mavsim.config import parse_fault
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 class SimProcess:
