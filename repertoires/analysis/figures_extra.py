@@ -1,0 +1,108 @@
+"""Repertoire figures (``analyze repertoire``; the paper's Figures 4-5).
+
+* ``heatmap.png``: the flattened-slices heatmap of ``--repertoire`` (default: the shipped
+  published repertoire) coloured by fitness;
+* an evolution at the budget's size (seed ``--seed``) evolved in stages: ``progression.png``
+  shows the repertoire after the budget's progression generations (paper: 1st, 100th, last),
+  ``progression.csv`` their elites / coverage / QD-score, ``curve.csv`` the run's per-generation
+  log;
+* ``budget.combined_runs`` runs (seeds ``seed .. seed + k - 1``, the first is the progression
+  run) merged cell by cell (fittest wins): ``combined.png``, ``combined.csv`` (elites per run and
+  combined), ``combined.npz``.
+"""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+from typing import Any
+
+from repertoires.analysis.budgets import Budget
+from repertoires.analysis.evolution import combine, run_evolution
+from repertoires.analysis.io import new_figure, save_figure, write_csv, write_json
+from repertoires.figures import draw_repertoire, save_repertoire_figure
+from repertoires.repertoire import Repertoire
+from sim import Scenario
+
+
+def stats(rep: Repertoire) -> dict[str, float]:
+    """Elites, coverage [%], QD-score and max fitness of ``rep``."""
+    f = rep.elites.fitness
+    return {"elites": len(rep), "coverage_pct": 100.0 * rep.coverage,
+            "qd_score": float(rep.qd_score), "max_fitness": float(f.max()) if len(f) else 0.0}
+
+
+def draw_many(path: Path, reps: list[Repertoire], titles: list[str], title: str) -> None:
+    """Several repertoires of one scenario side by side, on one colour scale (fitness)."""
+    dims = reps[0].dims
+    vals = [r.elites.fitness for r in reps if len(r)]
+    vmin = min(float(v.min()) for v in vals) if vals else 0.0
+    vmax = max(float(v.max()) for v in vals) if vals else 1.0
+    fig = new_figure((6.0 * len(reps), 1.0 + 0.5 * dims[2]))
+    subs = fig.subfigures(1, len(reps), squeeze=False)[0]
+    for sf, rep, t in zip(subs, reps, titles, strict=True):
+        e = rep.elites
+        axes = draw_repertoire(sf, dims, e.cells, e.fitness, ranges=rep.ranges, vmin=vmin,
+                               vmax=vmax, title=t)
+        axes[0].set_title("")  # the long per-panel explanation goes once into the suptitle
+    fig.suptitle(f"{title}\none panel per localization bin (top = lowest); network on x, "
+                 "exploration on y within a panel; blank = empty cell", fontsize=9)
+    save_figure(fig, path, dpi=90)
+
+
+def run_repertoire(rep: Repertoire | None, out: Path, budget: Budget, *, seed: int = 0,
+                   scenario: Scenario | None = None, evolve_runs: bool = True) -> dict[str, Any]:
+    """Write the repertoire figures (module docstring).
+
+    Args:
+        rep: repertoire for ``heatmap.png`` (None: skip it).
+        scenario: the world of the evolutions (default: ``rep``'s, else ``default``).
+        evolve_runs: run the progression / combined evolutions.
+    """
+    out.mkdir(parents=True, exist_ok=True)
+    summary: dict[str, Any] = {"analysis": "repertoire", "budget": budget.name, "seed": seed,
+                               "files": []}
+    if rep is not None:
+        save_repertoire_figure(rep, out / "heatmap.png",
+                               title=f"{rep.scenario.name}: {len(rep)} elites, "
+                                     f"{100 * rep.coverage:.1f} % coverage")
+        summary["heatmap"] = stats(rep)
+        summary["files"].append("heatmap.png")
+    if not evolve_runs:
+        write_json(out / "summary.json", summary)
+        return summary
+    scn = scenario or (rep.scenario if rep is not None else Scenario.load("default"))
+    eb = budget.evolution
+    run_dir = out / "runs" / f"{budget.name}-seed{seed}"
+    final, stages = run_evolution(run_dir, scn, eb, seed=seed, stages=budget.progression)
+    gens = sorted(stages)
+    draw_many(out / "progression.png", [stages[g] for g in gens],
+              [f"generation {g}: {len(stages[g])} elites" for g in gens],
+              f"{scn.name}: repertoire progression (seed {seed})")
+    write_csv(out / "progression.csv", ["generation", "elites", "coverage_pct", "qd_score",
+                                        "max_fitness"],
+              [[g, *stats(stages[g]).values()] for g in gens])
+    with open(run_dir / "log.csv", newline="") as f:
+        log = list(csv.reader(f))
+    write_csv(out / "curve.csv", log[0], log[1:])
+    runs = [final]
+    for k in range(1, budget.combined_runs):
+        r, _ = run_evolution(out / "runs" / f"{budget.name}-seed{seed + k}", scn, eb,
+                             seed=seed + k)
+        runs.append(r)
+    comb = combine(runs)
+    comb.save(out / "combined.npz")
+    save_repertoire_figure(comb, out / "combined.png",
+                           title=f"{scn.name}: combined repertoire of {len(runs)} runs, "
+                                 f"{len(comb)} elites ({100 * comb.coverage:.1f} %)")
+    rows = [[f"seed{seed + k}", *stats(r).values()] for k, r in enumerate(runs)]
+    rows.append(["combined", *stats(comb).values()])
+    write_csv(out / "combined.csv", ["run", "elites", "coverage_pct", "qd_score",
+                                     "max_fitness"], rows)
+    summary.update({"scenario": scn.name, "evolution": eb.__dict__,
+                    "progression": {str(g): stats(stages[g]) for g in gens},
+                    "runs": [stats(r) for r in runs], "combined": stats(comb)})
+    summary["files"] += ["progression.png", "progression.csv", "curve.csv", "combined.png",
+                         "combined.csv", "combined.npz"]
+    write_json(out / "summary.json", summary)
+    return summary

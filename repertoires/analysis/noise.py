@@ -1,0 +1,72 @@
+"""The noise study (``analyze noise``; the paper's Table 1 and its before/after figures).
+
+For each ``E`` in ``budget.noise_evals`` (paper: 1, 5, 10) a repertoire is evolved with ``E``
+simulations per genome (sizes ``budget.noise_evolution``, seed ``--seed``), then re-evaluated
+(:func:`repertoires.reevaluate.reevaluate`, seed ``--seed + 1``) with each ``R`` in
+``budget.reevals`` (paper: 20, 50, 100) simulations per elite. An elite is *retained* if its new
+mean lies in its old cell.
+
+Files: ``table1.csv`` (evolve_evals, elites, reeval_evals, retained, retained_pct,
+elites_after, qd_before, qd_after), ``table1.png`` (retained % against R, one line per E),
+``before_after_E{E}.png`` (the repertoire before and after the largest re-evaluation),
+``summary.json``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from repertoires.analysis.budgets import Budget
+from repertoires.analysis.evolution import run_evolution
+from repertoires.analysis.figures_extra import draw_many
+from repertoires.analysis.io import new_figure, save_figure, write_csv, write_json
+from repertoires.reevaluate import reevaluate
+from repertoires.repertoire import Repertoire
+from sim import Scenario
+
+
+def run_noise(scn: Scenario, out: Path, budget: Budget, *, seed: int = 0) -> dict[str, Any]:
+    """Evolve, re-evaluate and tabulate (module docstring). Returns the summary."""
+    out.mkdir(parents=True, exist_ok=True)
+    rows: list[list[Any]] = []
+    table: list[dict[str, Any]] = []
+    for E in budget.noise_evals:
+        rep, _ = run_evolution(out / "runs" / f"{budget.name}-evals{E}-seed{seed}", scn,
+                               budget.noise_evolution, seed=seed, evals=E)
+        after: Repertoire | None = None
+        for R in budget.reevals:
+            new, report = reevaluate(rep, R, seed=seed + 1)
+            after = new
+            row = {"evolve_evals": E, "elites": len(rep), "reeval_evals": R,
+                   "retained": report.retained, "retained_pct": report.retained_pct,
+                   "elites_after": report.elites_after, "qd_before": report.qd_before,
+                   "qd_after": report.qd_after}
+            table.append(row)
+            rows.append(list(row.values()))
+        if after is not None:
+            draw_many(out / f"before_after_E{E}.png", [rep, after],
+                      [f"evolved with {E} evaluation(s): {len(rep)} elites",
+                       f"re-evaluated with {budget.reevals[-1]}: {len(after)} elites"],
+                      f"{scn.name}: noise study, before / after re-evaluation")
+    header = ["evolve_evals", "elites", "reeval_evals", "retained", "retained_pct",
+              "elites_after", "qd_before", "qd_after"]
+    write_csv(out / "table1.csv", header, rows)
+    fig = new_figure((5.0, 3.4))
+    ax = fig.subplots()
+    for E in budget.noise_evals:
+        pts = [(r["reeval_evals"], r["retained_pct"]) for r in table if r["evolve_evals"] == E]
+        ax.plot([p[0] for p in pts], [p[1] for p in pts], "o-", label=f"evolved with {E}")
+    ax.set_xlabel("re-evaluations per elite")
+    ax.set_ylabel("retained elites [%]")
+    ax.set_ylim(0, 100)
+    ax.legend(fontsize=8)
+    ax.set_title(f"{scn.name}: elites staying in their cell", fontsize=9)
+    save_figure(fig, out / "table1.png")
+    summary = {"analysis": "noise", "budget": budget.name, "seed": seed,
+               "scenario": scn.name, "evolution": budget.noise_evolution.__dict__,
+               "table1": table,
+               "files": ["table1.csv", "table1.png"] +
+                        [f"before_after_E{E}.png" for E in budget.noise_evals]}
+    write_json(out / "summary.json", summary)
+    return summary
