@@ -36,8 +36,9 @@ def main() -> int:
     from sim.flighttest import fly
 
     rep = str(ROOT / "repertoires/frontiers2020-published.npz")
+    # a 60-minute battery: the default 30-minute pack would call RTL before 1800 s of flight
     r = fly(10, a.speed, rep, a.first, seed=11, emitter=4, duration_s=a.duration,
-            switch_to=a.second, switch_at_s=a.switch_at)
+            switch_to=a.second, switch_at_s=a.switch_at, sim_args=("--battery-minutes", "60"))
     scn = r["scenario"]
     t = np.arange(0.0, a.duration - 1.0, 1.0)
     pos = r["log"].sampled_positions(t)
