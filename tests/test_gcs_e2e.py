@@ -16,7 +16,9 @@ import time
 from pathlib import Path
 
 import pytest
-from test_gcs_fakes import ROOT, free_udp_port  # tests/ is on sys.path (rootdir)
+from test_gcs_fakes import ROOT  # tests/ is on sys.path (rootdir)
+
+from sim.flighttest import free_port as free_udp_port
 
 pytestmark = [pytest.mark.timeout(150),
               pytest.mark.skipif(shutil.which("tmux") is None, reason="needs tmux")]

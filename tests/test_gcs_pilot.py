@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 from pymavlink import mavutil
-from test_gcs_fakes import ROOT, FakeOnboard, SimProcess, free_udp_port  # tests/ on sys.path
+from test_gcs_fakes import ROOT, FakeOnboard, SimProcess  # tests/ on sys.path
 
 from gcs.app import ConfirmScreen, GcsApp, HelpScreen
 from gcs.link import parse_url
@@ -25,6 +25,7 @@ from gcs.repertoire_view import LabelScreen, QueryScreen, RepertoireView
 from gcs.widgets.fleet_table import FleetTable
 from gcs.widgets.swarm_map import SwarmMap
 from repertoires.repertoire import Repertoire
+from sim.flighttest import free_port as free_udp_port
 
 PUBLISHED = ROOT / "repertoires" / "frontiers2020-published.npz"
 pytestmark = pytest.mark.timeout(120)
