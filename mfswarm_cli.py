@@ -10,8 +10,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from onboard.cliutil import register_modules
-from onboard.errors import MfswarmError
+from onboard.cliutil import register_modules, run_command
 
 # Order is the order of --help. A module that is not there yet is skipped.
 _COMMAND_MODULES = ("gcs.cli", "sim.cli", "onboard.cli", "repertoires.cli")
@@ -30,18 +29,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
-    if not getattr(args, "func", None):
-        parser.print_help()
-        return 2
-    try:
-        return int(args.func(args) or 0)
-    except MfswarmError as exc:
-        print(f"mfswarm {args.command}: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"mfswarm {args.command}: interrupted", file=sys.stderr)
-        return 130
+    return run_command(parser, parser.parse_args(argv))
 
 
 if __name__ == "__main__":

@@ -17,3 +17,37 @@ def register_modules(sub: argparse._SubParsersAction, names: tuple[str, ...]) ->
                 continue
             raise
         module.register(sub)
+
+
+def run_command(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
+    """Run a parsed subcommand the way every mfswarm entry point does: bad input
+    (:class:`onboard.errors.MfswarmError`) is one line on stderr and exit code 2, Ctrl-C is
+    exit code 130, no subcommand prints the help (exit 2)."""
+    import sys
+
+    from onboard.errors import MfswarmError
+
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    name = getattr(args, "command", None) or parser.prog
+    try:
+        return int(args.func(args) or 0)
+    except MfswarmError as exc:
+        print(f"mfswarm {name}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"mfswarm {name}: interrupted", file=sys.stderr)
+        return 130
+
+
+def standalone(register, argv: list[str] | None, command: str | None = None) -> int:  # noqa: ANN001
+    """``python -m PACKAGE.cli_X ...``: the subcommands of one ``register`` function, run as
+    the ``mfswarm`` dispatcher runs them. With ``command``, argv is that subcommand's flags."""
+    import sys
+
+    parser = argparse.ArgumentParser(prog="mfswarm")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    register(sub)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    return run_command(parser, parser.parse_args([command, *argv] if command else argv))

@@ -179,22 +179,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """Standalone entry point (same behaviour as the ``mfswarm`` dispatcher)."""
-    parser = argparse.ArgumentParser(prog="mfswarm")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    register(sub)
-    args = parser.parse_args(argv)
-    if not getattr(args, "func", None):
-        parser.print_help()
-        return 2
-    try:
-        return int(args.func(args) or 0)
-    except MfswarmError as exc:
-        print(f"mfswarm {args.command}: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"mfswarm {args.command}: interrupted", file=sys.stderr)
-        return 130
+    from onboard.cliutil import standalone
 
+    return standalone(register, argv)
 
 if __name__ == "__main__":
     sys.exit(main())

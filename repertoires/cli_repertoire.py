@@ -16,7 +16,6 @@ from pathlib import Path
 
 import numpy as np
 
-from onboard.errors import MfswarmError
 from repertoires.repertoire import DESCRIPTOR_NAMES, Repertoire, RepertoireError
 
 
@@ -225,16 +224,9 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Standalone entry point: ``python -m repertoires.cli_repertoire SUBCOMMAND ...``."""
-    parser = argparse.ArgumentParser(prog="mfswarm")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    register(sub)
-    args = parser.parse_args(["repertoire", *(sys.argv[1:] if argv is None else argv)])
-    try:
-        return int(args.func(args) or 0)
-    except MfswarmError as exc:
-        print(f"mfswarm repertoire: error: {exc}", file=sys.stderr)
-        return 2
+    from onboard.cliutil import standalone
 
+    return standalone(register, argv, "repertoire")
 
 if __name__ == "__main__":
     sys.exit(main())
