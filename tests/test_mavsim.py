@@ -703,7 +703,10 @@ def test_offboard_position_setpoint_local_ned() -> None:
 
 
 @pytest.mark.timeout(90)
-def test_fast_clock_runs_the_900_s_scenario_in_seconds(tmp_path: Path) -> None:
+def test_fast_clock_runs_the_900_s_scenario_on_simulated_time(tmp_path: Path) -> None:
+    """--speed 120 --duration 900: the simulator stops by itself after 900 simulated seconds,
+    and every MAVLink timestamp is on the simulated clock. (How fast that is in wall time is
+    measured by bench/bench_mavsim.py, not asserted here.)"""
     sink = Link()
     t0 = time.monotonic()
     with SimProcess("--speed", "120", "--duration", "900", "--rate", "ATTITUDE=2", "--rate",
@@ -715,10 +718,9 @@ def test_fast_clock_runs_the_900_s_scenario_in_seconds(tmp_path: Path) -> None:
                 if m.get_type() == "GLOBAL_POSITION_INT":
                     last = max(last, m.time_boot_ms)
             sink.log.clear()
-        wall = time.monotonic() - t0
         assert sim.proc.wait(5) == 0
         st = sim.read_stats()
-    assert st["sim_time_s"] >= 900 and wall < 30
+    assert st["sim_time_s"] >= 900
     assert last >= 890_000  # MAVLink timestamps are on the simulated clock
     sink.close()
 
