@@ -15,6 +15,7 @@ import socket
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -176,6 +177,43 @@ class Link:
         self.sock.close()
 
 
+class Streamer:
+    """Streams one setpoint to a vehicle every ``period`` wall seconds from its own thread, as an
+    offboard client does: the stream must not depend on how busy the receiving loop is (at
+    ``--speed 8`` the 1-s COM_OF_LOSS_T is 125 ms of wall time, so a slow ``wait`` loop on a
+    loaded CI machine would otherwise trip the offboard-loss failsafe)."""
+
+    def __init__(self, link: Link, period: float = 0.02) -> None:
+        self._link, self._period = link, period
+        self._data: bytes | None = None
+        self._addr: tuple[str, int] = ("127.0.0.1", 0)
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def set(self, msg: M.MAVLink_message | None, addr: tuple[str, int] | None = None) -> None:
+        """Stream ``msg`` to ``addr`` from now on (None pauses the stream); sends it once now."""
+        with self._lock:
+            self._addr = addr or self._addr
+            self._data = None if msg is None else msg.pack(self._link.mav)
+            if self._data is not None:
+                self._link.send_raw(self._data, self._addr)
+
+    def _run(self) -> None:
+        while not self._stop.wait(self._period):
+            with self._lock:
+                if self._data is not None:
+                    self._link.send_raw(self._data, self._addr)
+
+    def __enter__(self) -> Streamer:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join()
+
+
 def custom_mode(main: int, sub: int = 0) -> int:
     return px4.custom_mode(main, sub)
 
@@ -228,7 +266,7 @@ def test_pymavlink_flight_offboard_failsafe_params_mission(tmp_path: Path) -> No
     gcs = Link()
     speed = 5.0
     with SimProcess("--speed", str(speed), vehicles=2, gcs_port=gcs.port,
-                    stats=tmp_path / "stats.json") as sim:
+                    stats=tmp_path / "stats.json") as sim, Streamer(gcs) as streamer:
         hb = gcs.wait(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 2)
         assert hb.autopilot == M.MAV_AUTOPILOT_PX4 and hb.type == M.MAV_TYPE_QUADROTOR
         assert hb.get_srcComponent() == 1 and hb.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
@@ -293,18 +331,12 @@ def test_pymavlink_flight_offboard_failsafe_params_mission(tmp_path: Path) -> No
         # stream velocity setpoints (north 4 m/s) and switch
         sp = M.MAVLink_set_position_target_local_ned_message(
             0, 1, 1, M.MAV_FRAME_LOCAL_NED, 3527, 0, 0, 0, 4.0, 0, 0, 0, 0, 0, 0, 0)
-
-        def stream() -> None:
-            gcs.send(sp, gcs.addr[1])
-
-        stream()
+        streamer.set(sp, gcs.addr[1])
         gcs.pump(0.05)
-        stream()
         assert gcs.command(1, M.MAV_CMD_DO_SET_MODE, 1, px4.MAIN_OFFBOARD, 0) == 0
         samples = []
         end = time.monotonic() + 6.0 / speed + 0.5
         while time.monotonic() < end:
-            stream()
             for m in gcs.pump(0.05):
                 if m.get_type() == "LOCAL_POSITION_NED" and m.get_srcSystem() == 1:
                     samples.append((m.time_boot_ms / 1000.0, m.vx))
@@ -317,11 +349,11 @@ def test_pymavlink_flight_offboard_failsafe_params_mission(tmp_path: Path) -> No
         assert samples[-1][1] > 3.0
         assert gcs.last[(2, "LOCAL_POSITION_NED")].vx == 0.0  # vehicle 2 untouched
         while samples[-1][1] < 3.95:
-            stream()
             for m in gcs.pump(0.05):
                 if m.get_type() == "LOCAL_POSITION_NED" and m.get_srcSystem() == 1:
                     samples.append((m.time_boot_ms / 1000.0, m.vx))
         # stop streaming: failsafe to hold after COM_OF_LOSS_T, and the vehicle brakes
+        streamer.set(None)
         t_stop = samples[-1][0]
         hb = gcs.wait(lambda m: is_mode(m, 1, px4.HOLD), timeout=5)
         lp = gcs.wait(lambda m: m.get_type() == "LOCAL_POSITION_NED" and m.get_srcSystem() == 1)
@@ -333,11 +365,12 @@ def test_pymavlink_flight_offboard_failsafe_params_mission(tmp_path: Path) -> No
         # body-frame velocity offboard: yaw 0 -> body x = north
         sp = M.MAVLink_set_position_target_local_ned_message(
             0, 1, 1, M.MAV_FRAME_BODY_NED, 3527, 0, 0, 0, 0.0, 2.0, 0, 0, 0, 0, 0, 0)
-        stream()
-        stream()
+        streamer.set(sp)
+        gcs.pump(0.05)
         assert gcs.command(1, M.MAV_CMD_DO_SET_MODE, 1, px4.MAIN_OFFBOARD, 0) == 0
         gcs.wait(lambda m: m.get_type() == "LOCAL_POSITION_NED" and m.get_srcSystem() == 1
-                 and m.vy > 1.5, timeout=8, tick=stream)
+                 and m.vy > 1.5, timeout=8)
+        streamer.set(None)
         # land: auto-disarm after touchdown
         assert gcs.command(1, M.MAV_CMD_NAV_LAND) == 0
         gcs.wait(lambda m: is_mode(m, 1, px4.LAND) and not m.base_mode & 128, timeout=20)
@@ -673,32 +706,30 @@ def test_world_is_seeded_and_rss_follows_model_4_3() -> None:
 @pytest.mark.timeout(60)
 def test_offboard_position_setpoint_local_ned() -> None:
     gcs = Link()
-    with SimProcess("--speed", "8", vehicles=1, gcs_port=gcs.port):
+    with SimProcess("--speed", "8", vehicles=1, gcs_port=gcs.port), Streamer(gcs) as streamer:
         gcs.wait(lambda m: m.get_type() == "HEARTBEAT")
         assert gcs.command(1, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
         # offboard take-off by setpoint: 12 m north, 5 m west, 6 m up, from home
-        sp = M.MAVLink_set_position_target_local_ned_message(
-            0, 1, 1, M.MAV_FRAME_LOCAL_NED, 0b110111111000, 12.0, -5.0, -6.0, *[0.0] * 8)
-
-        def stream() -> None:
-            gcs.send(sp, gcs.addr[1])
-
-        stream()
-        stream()
+        streamer.set(M.MAVLink_set_position_target_local_ned_message(
+            0, 1, 1, M.MAV_FRAME_LOCAL_NED, 0b110111111000, 12.0, -5.0, -6.0, *[0.0] * 8),
+            gcs.addr[1])
+        gcs.pump(0.05)
         assert gcs.command(1, M.MAV_CMD_DO_SET_MODE, 1, px4.MAIN_OFFBOARD, 0) == 0
         lp = gcs.wait(lambda m: m.get_type() == "LOCAL_POSITION_NED"
                       and math.dist((m.x, m.y, m.z), (12.0, -5.0, -6.0)) < 0.5
-                      and math.hypot(m.vx, m.vy) < 0.3, timeout=15, tick=stream)
+                      and math.hypot(m.vx, m.vy) < 0.3, timeout=15)
         assert lp.z == pytest.approx(-6.0, abs=0.5)
         ptl = gcs.last[(1, "POSITION_TARGET_LOCAL_NED")]
         assert (ptl.x, ptl.y, ptl.z) == pytest.approx((12.0, -5.0, -6.0))
         # SET_POSITION_TARGET_GLOBAL_INT: back over home, 3 m above it
         home = gcs.last[(1, "HOME_POSITION")]
-        sp = M.MAVLink_set_position_target_global_int_message(
+        streamer.set(M.MAVLink_set_position_target_global_int_message(
             0, 1, 1, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 0b110111111000, home.latitude,
-            home.longitude, 3.0, *[0.0] * 8)
+            home.longitude, 3.0, *[0.0] * 8))
         gcs.wait(lambda m: m.get_type() == "LOCAL_POSITION_NED"
-                 and math.dist((m.x, m.y, m.z), (0.0, 0.0, -3.0)) < 0.5, timeout=15, tick=stream)
+                 and math.dist((m.x, m.y, m.z), (0.0, 0.0, -3.0)) < 0.5, timeout=15)
+        # still under offboard control: the stream never lapsed
+        assert is_mode(gcs.wait(lambda m: m.get_type() == "HEARTBEAT"), 1, px4.OFFBOARD)
     gcs.close()
 
 
