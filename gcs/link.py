@@ -12,6 +12,8 @@ Connection URLs, pymavlink style:
   simulator whose vehicles each send from their own port is addressed vehicle by vehicle.
 * ``udpout:HOST:PORT``: send to HOST:PORT from an ephemeral port (and listen there).
 * ``/dev/ttyUSB0:57600`` or ``serial:/dev/ttyUSB0:57600``: a serial port at that baud rate.
+
+(:func:`parse_url` is :func:`onboard.links.parse_url`, the parser of every mfswarm command.)
 """
 
 from __future__ import annotations
@@ -29,12 +31,12 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink
 
 from onboard.errors import MfswarmError
+from onboard.links import Endpoint
+from onboard.links import parse_url as _parse_url
 
 GCS_SYSID = 255
 GCS_COMPID = 190
 DEFAULT_URL = "udpin:0.0.0.0:14550"
-_BAUDS = (9600, 19200, 38400, 57600, 115200, 230400, 460800, 500000, 921600, 1000000,
-          1500000, 2000000)
 
 Addr = tuple[str, int]
 #: Callback for each received message: (message, raw frame bytes, source address or None).
@@ -50,66 +52,18 @@ USED_MSGIDS = frozenset({
     mavlink.MAVLINK_MSG_ID_STATUSTEXT})
 
 
-@dataclass(frozen=True)
-class Endpoint:
-    """A parsed connection URL.
-
-    Attributes:
-        kind: ``udpin``, ``udpout`` or ``serial``.
-        host: address to bind (udpin) or to send to (udpout); the device path (serial).
-        port: UDP port; the baud rate for serial.
-        url: the text it was parsed from.
-    """
-
-    kind: str
-    host: str
-    port: int
-    url: str
-
-
 def parse_url(url: str) -> Endpoint:
-    """Parse a pymavlink-style connection URL (see the module docstring).
+    """Parse the ground station's ``--connect`` / ``--swarm`` URL with the one mfswarm parser
+    (:func:`onboard.links.parse_url`); multicast is not a ground-station link.
 
     Raises:
         MfswarmError: the URL is malformed, naming the problem and the accepted forms.
     """
-    forms = ("expected udpin:HOST:PORT, udp:HOST:PORT, udpout:HOST:PORT or DEVICE:BAUD, e.g. "
-             "udpin:0.0.0.0:14550")
-    text = (url or "").strip()
-    if not text:
-        raise MfswarmError(f"--connect: empty connection URL; {forms}")
-    if text.startswith("serial:"):
-        text = text[len("serial:"):]
-        if not text.startswith("/"):
-            raise MfswarmError(f"--connect {url!r}: serial device must be a path; {forms}")
-    if text.startswith("/"):
-        dev, sep, baud = text.rpartition(":")
-        if not sep:
-            dev, baud = text, "57600"
-        try:
-            b = int(baud)
-        except ValueError:
-            raise MfswarmError(f"--connect {url!r}: baud rate {baud!r} is not a number; "
-                               f"{forms}") from None
-        if b not in _BAUDS:
-            raise MfswarmError(f"--connect {url!r}: unsupported baud rate {b}; use one of "
-                               f"{', '.join(map(str, _BAUDS))}")
-        return Endpoint("serial", dev, b, url)
-    scheme, sep, rest = text.partition(":")
-    if not sep or scheme not in ("udp", "udpin", "udpout"):
-        raise MfswarmError(f"--connect {url!r}: unknown scheme {scheme!r}; {forms}")
-    host, sep, port_text = rest.rpartition(":")
-    if not sep or not host:
-        raise MfswarmError(f"--connect {url!r}: missing HOST:PORT; {forms}")
-    try:
-        port = int(port_text)
-    except ValueError:
-        raise MfswarmError(f"--connect {url!r}: port {port_text!r} is not a number; "
-                           f"{forms}") from None
-    if not 1 <= port <= 65535:
-        raise MfswarmError(f"--connect {url!r}: port {port} outside 1..65535")
-    kind = "udpout" if scheme == "udpout" else "udpin"
-    return Endpoint(kind, host, port, url)
+    ep = _parse_url(url, "--connect")
+    if ep.kind == "udpmcast":
+        raise MfswarmError(f"--connect {url!r}: the ground station does not join multicast "
+                           f"groups; use udpin:HOST:PORT, udpout:HOST:PORT or a serial device")
+    return ep
 
 
 class TlogWriter:
@@ -253,7 +207,7 @@ class MavLink:
         try:
             tty.setraw(fd)
             attrs = termios.tcgetattr(fd)
-            speed = getattr(termios, f"B{ep.port}")
+            speed = getattr(termios, f"B{ep.baud}")
             attrs[4] = attrs[5] = speed
             termios.tcsetattr(fd, termios.TCSANOW, attrs)
         except (termios.error, AttributeError, OSError) as exc:

@@ -9,8 +9,11 @@ thread feeding the event loop), addressed by pymavlink-style connection strings.
   does the fan-out. IFACE is the IPv4 address of the interface (default: the system's choice;
   ``127.0.0.1`` for one machine). Links of one process on the same group share one socket, so
   each datagram is received once however many nodes the process hosts.
-* ``serial:DEVICE[:BAUD]`` or ``/dev/tty...[,BAUD]`` / ``COM3[,BAUD]``: a serial port (default
-  57600 baud), read by a thread so the event loop never blocks.
+* ``serial:DEVICE[:BAUD]`` or ``/dev/tty...[:BAUD]``, ``/dev/tty...[,BAUD]`` / ``COM3[,BAUD]``: a
+  serial port (default 57600 baud), read by a thread so the event loop never blocks.
+
+One parser (:func:`parse_url`) serves every command: the onboard node, the simulator's and the
+ground station's ``--connect``.
 
 Every datagram or serial chunk is decoded by :class:`onboard.mavcodec.FrameDecoder`; garbage is
 dropped and counted in ``link.stats``.
@@ -37,15 +40,29 @@ _SHARED: dict[bytes, list] = {}
 _SHARED_MAX = 4096
 
 
+#: Baud rates a serial link accepts (the standard termios speeds telemetry radios use).
+SERIAL_BAUDS = (9600, 19200, 38400, 57600, 115200, 230400, 460800, 500000, 921600, 1000000,
+                1500000, 2000000)
+
+
 @dataclass(frozen=True)
 class Endpoint:
-    """A parsed connection string."""
+    """A parsed connection string.
 
-    kind: str  # "udpout" | "udpin" | "udpmcast" | "serial"
+    Attributes:
+        kind: ``udpout`` | ``udpin`` | ``udpmcast`` | ``serial``.
+        host: address to send to (udpout), to bind (udpin), the group (udpmcast) or the
+            device path (serial).
+        port: UDP port (0 for serial). baud: serial baud rate. iface: multicast interface.
+        url: the text it was parsed from ("" when built directly).
+    """
+
+    kind: str
     host: str
     port: int
     baud: int = 57600
     iface: str = "0.0.0.0"
+    url: str = ""
 
     def __str__(self) -> str:
         if self.kind == "serial":
@@ -56,44 +73,75 @@ class Endpoint:
 
 
 def parse_url(url: str, what: str = "connection") -> Endpoint:
-    """Parse a pymavlink-style connection string; MfswarmError naming ``what`` if malformed."""
-    u = url.strip()
-    help_ = (f"{what} {url!r}: expected udpout:HOST:PORT, udpin:HOST:PORT, udp:HOST:PORT "
-             "(listen), udpmcast:GROUP:PORT[:IFACE] or serial:DEVICE[:BAUD]")
-    if u.startswith("/dev/") or (u.upper().startswith("COM") and u[3:4].isdigit()):
-        dev, _, baud = u.partition(",")
-        return Endpoint("serial", dev, 0, int(baud) if baud.isdigit() else 57600)
-    scheme, sep, rest = u.partition(":")
-    if not sep:
-        raise MfswarmError(help_)
-    scheme = scheme.lower()
-    if scheme == "serial":
-        dev, _, baud = rest.rpartition(":") if rest.count(":") else (rest, "", "")
+    """Parse a pymavlink-style connection string (module docstring) into an :class:`Endpoint`.
+
+    Raises:
+        MfswarmError: malformed, naming ``what`` (e.g. ``--connect``), the problem (empty,
+            unknown scheme, missing HOST:PORT, a port that is not a number or outside 1..65535,
+            an unsupported baud rate, a non-multicast group) and the accepted forms.
+    """
+    forms = ("expected udpout:HOST:PORT, udpin:HOST:PORT, udp:HOST:PORT (listen), "
+             "udpmcast:GROUP:PORT[:IFACE] or serial:DEVICE[:BAUD] (also /dev/DEVICE[:BAUD] or "
+             "/dev/DEVICE,BAUD), e.g. udpin:0.0.0.0:14550")
+    u = (url or "").strip()
+
+    def bad(problem: str) -> MfswarmError:
+        return MfswarmError(f"{what} {url!r}: {problem}; {forms}")
+
+    def port_of(text: str) -> int:
+        try:
+            port = int(text)
+        except ValueError:
+            raise bad(f"port {text!r} is not a number") from None
+        if not 1 <= port <= 65535:
+            raise bad(f"port {port} outside 1..65535")
+        return port
+
+    def serial(dev: str, baud_text: str) -> Endpoint:
         if not dev:
-            dev, baud = rest, ""
-        if baud and not baud.isdigit():
-            raise MfswarmError(help_)
-        return Endpoint("serial", dev, 0, int(baud) if baud else 57600)
+            raise bad("no serial device")
+        if not baud_text:
+            return Endpoint("serial", dev, 0, 57600, url=u)
+        try:
+            baud = int(baud_text)
+        except ValueError:
+            raise bad(f"baud rate {baud_text!r} is not a number") from None
+        if baud not in SERIAL_BAUDS:
+            raise bad(f"unsupported baud rate {baud} (use one of "
+                      f"{', '.join(map(str, SERIAL_BAUDS))})")
+        return Endpoint("serial", dev, 0, baud, url=u)
+
+    if not u:
+        raise bad("empty connection string")
+    if u.startswith("/") or (u.upper().startswith("COM") and u[3:4].isdigit()):
+        dev, sep, baud = u.partition(",") if "," in u else u.rpartition(":")
+        return serial(dev, baud) if sep else serial(u, "")
+    scheme, sep, rest = u.partition(":")
+    scheme = scheme.lower()
+    if not sep or scheme not in ("udp", "udpin", "udpout", "udpmcast", "serial"):
+        raise bad(f"unknown scheme {scheme!r}")
+    if scheme == "serial":
+        dev, sep, baud = rest.rpartition(":")
+        return serial(dev, baud) if sep else serial(rest, "")
     if scheme == "udpmcast":
         parts = rest.split(":")
-        if len(parts) not in (2, 3) or not parts[1].isdigit() or not 0 < int(parts[1]) < 65536:
-            raise MfswarmError(help_)
+        if len(parts) not in (2, 3) or not parts[0]:
+            raise bad("missing GROUP:PORT")
+        port = port_of(parts[1])
         try:
             first = int(socket.inet_aton(parts[0])[0])
         except OSError:
-            raise MfswarmError(f"{what} {url!r}: {parts[0]!r} is not an IPv4 address") from None
+            raise bad(f"{parts[0]!r} is not an IPv4 address") from None
         if not 224 <= first <= 239:
-            raise MfswarmError(f"{what} {url!r}: {parts[0]} is not a multicast group "
-                               "(224.0.0.0 - 239.255.255.255)")
-        return Endpoint("udpmcast", parts[0], int(parts[1]),
-                        iface=parts[2] if len(parts) == 3 else "0.0.0.0")
-    if scheme not in ("udp", "udpin", "udpout"):
-        raise MfswarmError(help_)
-    host, sep, port = rest.rpartition(":")
-    if not sep or not port.isdigit() or not 0 < int(port) < 65536:
-        raise MfswarmError(help_)
+            raise bad(f"{parts[0]} is not a multicast group (224.0.0.0 - 239.255.255.255)")
+        return Endpoint("udpmcast", parts[0], port,
+                        iface=parts[2] if len(parts) == 3 else "0.0.0.0", url=u)
+    host, sep, port_text = rest.rpartition(":")
+    if not sep:
+        raise bad("missing HOST:PORT")
+    port = port_of(port_text)
     host = host.strip("[]") or "0.0.0.0"
-    return Endpoint("udpin" if scheme == "udp" else scheme, host, int(port))
+    return Endpoint("udpin" if scheme == "udp" else scheme, host, port, url=u)
 
 
 class _UdpProtocol(asyncio.DatagramProtocol):

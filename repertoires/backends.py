@@ -39,11 +39,14 @@ class BatchResult:
         descriptors: (B, 3) float64 mean over evaluations (exploration, network, localization).
         descriptor_std: (B, 3) float64 std over evaluations (ddof 0).
         fitness: (B,) float64.
+        per_eval: (B, evals, 3) float64, every simulation's descriptors (what the re-evaluation
+            needs to summarise several evaluation counts from one run).
     """
 
     descriptors: np.ndarray
     descriptor_std: np.ndarray
     fitness: np.ndarray
+    per_eval: np.ndarray
 
 
 class Backend(Protocol):
@@ -65,7 +68,8 @@ def _scenario_from_text(yaml_text: str) -> Scenario:
 def evaluate_chunk(genomes: np.ndarray, yaml_text: str, evals: int, seed: int,
                    first_index: int, threads: int | None = 1,
                    disabled_inputs: tuple[int, ...] = ()) -> tuple[np.ndarray, ...]:
-    """Evaluate one chunk in a worker: returns (descriptors (b, 3), std (b, 3), fitness (b,)).
+    """Evaluate one chunk in a worker: returns (descriptors (b, 3), std (b, 3), fitness (b,),
+    per_eval (b, evals, 3)).
 
     Args:
         genomes: (b, 32) float64, rows ``first_index .. first_index + b - 1`` of the batch.
@@ -80,7 +84,7 @@ def evaluate_chunk(genomes: np.ndarray, yaml_text: str, evals: int, seed: int,
     ev = evaluate(_writable(genomes), _scenario_from_text(yaml_text), evals=int(evals),
                   seed=int(seed), first_index=int(first_index),
                   disabled_inputs=tuple(disabled_inputs))
-    return ev.descriptors, ev.descriptor_std, ev.fitness
+    return ev.descriptors, ev.descriptor_std, ev.fitness, ev.per_eval
 
 
 def chunk_bounds(n: int, chunks: int) -> list[tuple[int, int]]:
@@ -101,12 +105,11 @@ def _writable(genomes: np.ndarray) -> np.ndarray:
     return g
 
 
-def _assemble(parts: list[tuple[np.ndarray, ...]]) -> BatchResult:
+def _assemble(parts: list[tuple[np.ndarray, ...]], evals: int) -> BatchResult:
     if not parts:
-        return BatchResult(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0))
-    return BatchResult(np.concatenate([p[0] for p in parts]),
-                       np.concatenate([p[1] for p in parts]),
-                       np.concatenate([p[2] for p in parts]))
+        return BatchResult(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0),
+                           np.zeros((0, int(evals), 3)))
+    return BatchResult(*(np.concatenate([p[i] for p in parts]) for i in range(4)))
 
 
 class LocalBackend:
@@ -124,7 +127,7 @@ class LocalBackend:
         """Evaluate (B, 32) genomes; genome i uses streams (seed, first_index + i, e)."""
         ev = evaluate(_writable(genomes), self._scn, evals=int(evals), seed=int(seed),
                       first_index=int(first_index), disabled_inputs=self.disabled_inputs)
-        return BatchResult(ev.descriptors, ev.descriptor_std, ev.fitness)
+        return BatchResult(ev.descriptors, ev.descriptor_std, ev.fitness, ev.per_eval)
 
     def close(self) -> None:
         pass
@@ -167,7 +170,7 @@ class ProcessBackend:
                               first_index + a, 1, self.disabled_inputs)
             for a, b in chunk_bounds(g.shape[0], 2 * self._n)]
         try:
-            return _assemble([f.result() for f in futs])
+            return _assemble([f.result() for f in futs], evals)
         except BaseException:
             for f in futs:
                 f.cancel()
@@ -235,7 +238,7 @@ class DaskBackend:
         except BaseException:
             self._client.cancel(futs)
             raise
-        return _assemble(list(parts))
+        return _assemble(list(parts), evals)
 
     def close(self) -> None:
         try:

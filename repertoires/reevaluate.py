@@ -13,14 +13,16 @@ from __future__ import annotations
 
 import sys
 import time
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
 
 from repertoires.archive import ScenarioArchive
-from repertoires.backends import Backend, BatchResult, make_backend
+from repertoires.backends import Backend, make_backend
 from repertoires.repertoire import Provenance, Repertoire
+from sim.evaluate import summarize_evals
 
 
 @dataclass(frozen=True)
@@ -79,31 +81,59 @@ def reevaluate(rep: Repertoire, evals: int, *, seed: int = 1, backend: Backend |
     Returns:
         (re-filed repertoire, report).
     """
+    return reevaluate_many(rep, (evals,), seed=seed, backend=backend, dask=dask,
+                           workers=workers, progress=progress)[0]
+
+
+def reevaluate_many(rep: Repertoire, evals: Sequence[int], *, seed: int = 1,
+                    backend: Backend | None = None, dask: str | None = None,
+                    workers: int | None = None,
+                    progress: bool = False) -> list[tuple[Repertoire, ReevaluationReport]]:
+    """:func:`reevaluate` for several evaluation counts at the cost of the largest one.
+
+    Simulation ``(elite i, evaluation e)`` draws from stream ``(seed, i, e)`` whatever the
+    number of evaluations, so the first ``R`` of ``N`` simulations of an elite *are* its
+    ``R``-simulation re-evaluation: each entry of the result is bit-identical to
+    ``reevaluate(rep, R, seed=seed)`` (a test checks it). The Table 1 re-evaluations with
+    20, 50 and 100 simulations thus cost 100 per elite instead of 170. (The three estimates
+    share their first simulations, so they are not independent of each other; each one is
+    exactly the re-evaluation it names.)
+
+    Args:
+        evals: the evaluation counts, each >= 1, e.g. ``(20, 50, 100)``.
+        Other arguments as :func:`reevaluate`.
+    Returns:
+        One (re-filed repertoire, report) per entry of ``evals``, in that order.
+    """
     from onboard.errors import MfswarmError
 
-    if not isinstance(evals, int | np.integer) or evals < 1:
-        raise MfswarmError(f"--evals must be a positive integer, got {evals!r}")
+    counts = list(evals)
+    if not counts:
+        raise MfswarmError("reevaluate: give at least one evaluation count")
+    for R in counts:
+        if not isinstance(R, int | np.integer) or isinstance(R, bool) or R < 1:
+            raise MfswarmError(f"--evals must be a positive integer, got {R!r}")
     if not isinstance(seed, int | np.integer) or seed < 0:
         raise MfswarmError(f"--seed must be a non-negative integer, got {seed!r}")
+    n_max = int(max(counts))
     scn = rep.scenario
-    e = rep.elites
     own = backend is None
     if backend is None:
         backend = make_backend(scn, dask=dask, workers=workers)
-    genomes = np.array(e.genome)
+    genomes = np.array(rep.elites.genome)
     parts = []
     n = len(rep)
     step = max(1, -(-n // 20)) if progress else max(n, 1)  # 20 slices for the progress line
     t0 = time.perf_counter()
     try:
         for a in range(0, n, step):
-            parts.append(backend.evaluate(genomes[a:a + step], int(evals), int(seed),
-                                          first_index=a))
+            parts.append(backend.evaluate(genomes[a:a + step], n_max, int(seed),
+                                          first_index=a).per_eval)
             if progress:
                 done = min(n, a + step)
                 el = time.perf_counter() - t0
                 sys.stderr.write(f"\rre-evaluating: {done}/{n} elites, "
-                                 f"{done * evals / el:.0f} sims/s, ETA "
+                                 f"{done * n_max / el:.0f} sims/s, ETA "
                                  f"{el * (n - done) / done:.0f} s   ")
                 sys.stderr.flush()
     finally:
@@ -111,21 +141,31 @@ def reevaluate(rep: Repertoire, evals: int, *, seed: int = 1, backend: Backend |
             sys.stderr.write("\n")
         if own:
             backend.close()
-    res = BatchResult(*(np.concatenate([getattr(p, f) for p in parts]) if parts
-                        else np.zeros((0, 3) if f != "fitness" else (0,))
-                        for f in ("descriptors", "descriptor_std", "fitness")))
-    new_cells = scn.archive.index_of(res.descriptors).reshape(-1, 3)
+    per_eval = np.concatenate(parts) if parts else np.zeros((0, n_max, 3))
+    return [_refile(rep, per_eval[:, :int(R)], int(R), int(seed)) for R in counts]
+
+
+def _refile(rep: Repertoire, per_eval: np.ndarray, evals: int,
+            seed: int) -> tuple[Repertoire, ReevaluationReport]:
+    """Re-file ``rep``'s elites by the mean of ``per_eval`` ((n, evals, 3), flat-index order)."""
+    scn = rep.scenario
+    e = rep.elites
+    n = len(rep)
+    if n:
+        mean, std = summarize_evals(per_eval)
+    else:
+        mean, std = np.zeros((0, 3)), np.zeros((0, 3))
+    new_cells = scn.archive.index_of(mean).reshape(-1, 3)
     new_flat = scn.archive.flat_index(new_cells).astype(np.int64)
     retained = int(np.sum(new_flat == e.index))
     archive = ScenarioArchive(scn)
     if n:
-        archive.add(np.asarray(e.genome), np.asarray(e.fitness), res.descriptors,
-                    descriptor_std=res.descriptor_std,
-                    n_evals=np.full(n, int(evals), dtype=np.int64))
+        archive.add(np.asarray(e.genome), np.asarray(e.fitness), mean,
+                    descriptor_std=std, n_evals=np.full(n, evals, dtype=np.int64))
     d = archive.elites_sorted()
     p = rep.provenance
     extra = dict(p.extra)
-    extra["reevaluation"] = {"evals": int(evals), "seed": int(seed),
+    extra["reevaluation"] = {"evals": evals, "seed": seed,
                              "source_repertoire_id": rep.repertoire_id,
                              "retained": retained, "elites_before": n,
                              "training_evals": sorted({int(x) for x in e.n_evals})}
@@ -135,10 +175,10 @@ def reevaluate(rep: Repertoire, evals: int, *, seed: int = 1, backend: Backend |
     new = Repertoire(scenario=scn, index=d["index"], genome=d["solution"],
                      descriptor_mean=d["measures"], descriptor_std=d["descriptor_std"],
                      fitness=d["objective"], n_evals=d["n_evals"], provenance=prov)
-    shift = (tuple(float(x) for x in np.mean(np.abs(res.descriptors - e.descriptor), axis=0))
+    shift = (tuple(float(x) for x in np.mean(np.abs(mean - e.descriptor), axis=0))
              if n else (0.0, 0.0, 0.0))
     report = ReevaluationReport(elites_before=n, elites_after=len(new), retained=retained,
                                 retained_pct=100.0 * retained / n if n else 0.0,
-                                qd_before=rep.qd_score, qd_after=new.qd_score, evals=int(evals),
-                                seed=int(seed), mean_shift=shift)  # type: ignore[arg-type]
+                                qd_before=rep.qd_score, qd_after=new.qd_score, evals=evals,
+                                seed=seed, mean_shift=shift)  # type: ignore[arg-type]
     return new, report

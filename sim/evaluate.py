@@ -81,9 +81,26 @@ def evaluate(genomes: np.ndarray, scenario: Scenario | str = "default", evals: i
     if B:
         simulate_batch(g, int(evals), mask, emitters, np.uint64(int(seed) % 2**64),
                        np.uint64(int(first_index)), P, ctrl, out, snaps)
-    total = np.zeros((B, 3))
-    for e in range(int(evals)):
-        total += out[:, e, :]
-    mean = total / evals
-    return Evaluation(descriptors=mean, descriptor_std=out.std(axis=1), per_eval=out,
+    mean, std = summarize_evals(out)
+    return Evaluation(descriptors=mean, descriptor_std=std, per_eval=out,
                       fitness=_fitness(g) if B else np.zeros(0), snapshots=snaps, seed=int(seed))
+
+
+def summarize_evals(per_eval: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-genome descriptor mean and std over evaluations, the one way mfswarm computes them.
+
+    Args:
+        per_eval: (B, evals, 3) float64, every simulation's descriptors.
+    Returns:
+        (mean (B, 3), std (B, 3)) float64: the mean accumulated in evaluation order and divided
+        by ``evals`` (MODEL 6.5), the population std (ddof = 0). Because simulation (b, e) draws
+        from stream (seed, b, e) whatever ``evals`` is, ``summarize_evals(per_eval[:, :R])`` of
+        an ``evals = N`` run is bit-identical to an ``evals = R`` run, for R <= N.
+    """
+    x = np.ascontiguousarray(per_eval, dtype=np.float64)
+    if x.ndim != 3 or x.shape[2] != 3 or x.shape[1] < 1:
+        raise ValueError(f"per_eval must be (B, evals >= 1, 3), got {x.shape}")
+    total = np.zeros((x.shape[0], 3))
+    for e in range(x.shape[1]):
+        total += x[:, e, :]
+    return total / x.shape[1], x.std(axis=1)

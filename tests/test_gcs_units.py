@@ -31,13 +31,14 @@ from onboard.geo import area_to_latlon
 ])
 def test_parse_url_accepts_pymavlink_forms(url: str, kind: str, host: str, port: int) -> None:
     ep = parse_url(url)
-    assert (ep.kind, ep.host, ep.port) == (kind, host, port)
+    assert (ep.kind, ep.host, ep.baud if kind == "serial" else ep.port) == (kind, host, port)
+    assert ep.url == url
 
 
 @pytest.mark.parametrize("url,needle", [
     ("", "empty"), ("tcp:1.2.3.4:5", "unknown scheme"), ("udpin:14550", "HOST:PORT"),
     ("udp:host:port", "not a number"), ("udp:1.2.3.4:70000", "outside"),
-    ("/dev/ttyUSB0:12345", "baud"),
+    ("/dev/ttyUSB0:12345", "baud"), ("udpmcast:239.1.2.3:14600", "multicast"),
 ])
 def test_parse_url_rejects_malformed_with_a_clear_message(url: str, needle: str) -> None:
     with pytest.raises(MfswarmError, match=needle):

@@ -8,11 +8,13 @@ import numpy as np
 import pytest
 from test_evolve import BUDGET, small  # tests/ is on sys.path (rootdir)
 
+from onboard.errors import MfswarmError
 from repertoires.backends import LocalBackend
 from repertoires.cli_evolve import main
 from repertoires.evolve import evolve
-from repertoires.reevaluate import reevaluate
+from repertoires.reevaluate import reevaluate, reevaluate_many
 from repertoires.repertoire import Repertoire
+from sim.evaluate import evaluate, summarize_evals
 
 
 @pytest.fixture(scope="module")
@@ -49,6 +51,34 @@ def test_reevaluate_refiles_and_counts(run: Path) -> None:
     assert report.retained < len(rep)
     again, rep2 = reevaluate(rep, 4, seed=3, progress=True)  # in slices: same streams
     assert again.repertoire_id == new.repertoire_id and rep2 == report
+
+
+def test_fewer_evaluations_are_a_prefix_of_more(run: Path) -> None:
+    """Simulation (b, e) does not depend on the number of evaluations: the first R of N
+    simulations summarise to exactly the R-evaluation result (what reevaluate_many relies on)."""
+    rep = Repertoire.load(run)
+    g = np.array(rep.elites.genome[:3])
+    few, many = evaluate(g, rep.scenario, 3, seed=7), evaluate(g, rep.scenario, 6, seed=7)
+    np.testing.assert_array_equal(many.per_eval[:, :3], few.per_eval)
+    mean, std = summarize_evals(many.per_eval[:, :3])
+    np.testing.assert_array_equal(mean, few.descriptors)
+    np.testing.assert_array_equal(std, few.descriptor_std)
+    assert not np.array_equal(many.descriptors, few.descriptors)  # more simulations differ
+    with pytest.raises(ValueError, match="per_eval"):
+        summarize_evals(np.zeros((2, 0, 3)))
+
+
+def test_reevaluate_many_equals_separate_reevaluations(run: Path) -> None:
+    rep = Repertoire.load(run)
+    both = reevaluate_many(rep, (2, 5, 3), seed=3)
+    assert [r.evals for _, r in both] == [2, 5, 3]
+    for R, (new, report) in zip((2, 5, 3), both, strict=True):
+        alone, alone_report = reevaluate(rep, R, seed=3)
+        assert new.repertoire_id == alone.repertoire_id and report == alone_report
+    with pytest.raises(MfswarmError, match="positive integer"):
+        reevaluate_many(rep, (2, 0))
+    with pytest.raises(MfswarmError, match="at least one"):
+        reevaluate_many(rep, ())
 
 
 def test_reevaluate_cli(run: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

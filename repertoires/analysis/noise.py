@@ -2,9 +2,10 @@
 
 For each ``E`` in ``budget.noise_evals`` (paper: 1, 5, 10) a repertoire is evolved with ``E``
 simulations per genome (sizes ``budget.noise_evolution``, seed ``--seed``), then re-evaluated
-(:func:`repertoires.reevaluate.reevaluate`, seed ``--seed + 1``) with each ``R`` in
-``budget.reevals`` (paper: 20, 50, 100) simulations per elite. An elite is *retained* if its new
-mean lies in its old cell.
+(:func:`repertoires.reevaluate.reevaluate_many`, seed ``--seed + 1``) with each ``R`` in
+``budget.reevals`` (paper: 20, 50, 100) simulations per elite; the R-simulation estimate is the
+first R of the largest R's simulations, which is exactly ``reevaluate(rep, R)``.
+An elite is *retained* if its new mean lies in its old cell.
 
 Files: ``table1.csv`` (evolve_evals, elites, reeval_evals, retained, retained_pct,
 elites_after, qd_before, qd_after), ``table1.png`` (retained % against R, one line per E),
@@ -21,7 +22,7 @@ from repertoires.analysis.budgets import Budget
 from repertoires.analysis.evolution import run_evolution
 from repertoires.analysis.figures_extra import draw_many
 from repertoires.analysis.io import new_figure, save_figure, write_csv, write_json
-from repertoires.reevaluate import reevaluate
+from repertoires.reevaluate import reevaluate_many
 from repertoires.repertoire import Repertoire
 from sim import Scenario
 
@@ -35,8 +36,10 @@ def run_noise(scn: Scenario, out: Path, budget: Budget, *, seed: int = 0) -> dic
         rep, _ = run_evolution(out / "runs" / f"{budget.name}-evals{E}-seed{seed}", scn,
                                budget.noise_evolution, seed=seed, evals=E)
         after: Repertoire | None = None
-        for R in budget.reevals:
-            new, report = reevaluate(rep, R, seed=seed + 1)
+        # one simulation run per elite serves every R (bit-identical to separate runs)
+        for R, (new, report) in zip(budget.reevals,
+                                    reevaluate_many(rep, budget.reevals, seed=seed + 1),
+                                    strict=True):
             after = new
             row = {"evolve_evals": E, "elites": len(rep), "reeval_evals": R,
                    "retained": report.retained, "retained_pct": report.retained_pct,
