@@ -16,6 +16,7 @@ import time
 from collections import Counter
 from pathlib import Path
 
+from onboard.cliutil import stop_event_on_signals
 from onboard.errors import MfswarmError
 
 REPERTOIRE_DIR = Path(__file__).resolve().parents[1] / "repertoires"
@@ -346,10 +347,7 @@ async def _headless(endpoint, swarm, rep, tlog: Path, audit: Path,  # noqa: ANN0
     links = [MavLink(endpoint, lambda m, f, a: fleet.handle(m), tl, on_frame=fleet.track_seq),
              MavLink(swarm, lambda m, f, a: fleet.handle(m), tl, on_frame=fleet.track_seq,
                      name="swarm")]
-    stop = asyncio.Event()
-    loop = asyncio.get_running_loop()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        loop.add_signal_handler(sig, stop.set)
+    stop = stop_event_on_signals()
     try:
         for link in links:
             await link.open()

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import signal
 from pathlib import Path
 
+from onboard.cliutil import stop_event_on_signals
 from onboard.errors import MfswarmError
 
 
@@ -115,13 +115,8 @@ async def _main(args: argparse.Namespace) -> int:
     from onboard.node import run_nodes
 
     nodes = build_nodes(args)
-    stop = asyncio.Event()
+    stop = stop_event_on_signals()
     loop = asyncio.get_running_loop()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        try:
-            loop.add_signal_handler(sig, stop.set)
-        except (NotImplementedError, RuntimeError):
-            pass
     if args.duration is not None:
         loop.call_later(args.duration / args.speed, stop.set)
     if args.engage:

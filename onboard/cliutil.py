@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import asyncio
 import importlib
+import signal
 
 
 def register_modules(sub: argparse._SubParsersAction, names: tuple[str, ...]) -> None:
@@ -51,3 +53,18 @@ def standalone(register, argv: list[str] | None, command: str | None = None) -> 
     register(sub)
     argv = list(sys.argv[1:] if argv is None else argv)
     return run_command(parser, parser.parse_args([command, *argv] if command else argv))
+
+
+def stop_event_on_signals(loop: asyncio.AbstractEventLoop | None = None) -> asyncio.Event:
+    """An event set by SIGINT or SIGTERM, for the asyncio services (simulator, onboard node,
+    headless ground station) to shut down cleanly instead of dying mid-write. Where the loop
+    cannot take signal handlers (not the main thread, Windows) the event is only set by the
+    caller. Call from inside the running loop."""
+    loop = loop or asyncio.get_running_loop()
+    stop = asyncio.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        try:
+            loop.add_signal_handler(sig, stop.set)
+        except (NotImplementedError, RuntimeError, ValueError):
+            pass
+    return stop

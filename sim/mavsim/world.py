@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from onboard.cliutil import stop_event_on_signals
 from onboard.mavcodec import FrameDecoder, RxStats
 from onboard.ports import autopilot_port, swarm_port
 from sim.dynamics import step_point_masses
@@ -380,13 +381,8 @@ async def serve(cfg: SimConfig, ready_line: bool = True) -> dict:
             f"cannot bind the simulator's UDP ports {cfg.bind}:{cfg.port_base}.."
             f"{cfg.port_base + cfg.vehicles} ({exc.strerror or exc}); is another simulator "
             "running? choose another --port-base") from exc
-    stop = asyncio.Event()
+    stop = stop_event_on_signals()
     loop = asyncio.get_running_loop()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        try:
-            loop.add_signal_handler(sig, stop.set)
-        except (NotImplementedError, RuntimeError):
-            pass
     if cfg.stats_path is not None:
         try:
             loop.add_signal_handler(signal.SIGUSR1, world.write_stats, cfg.stats_path)
