@@ -96,24 +96,38 @@ def cmd_evolve(args: argparse.Namespace) -> int:
     return 0
 
 
+def _evals_list(text: str) -> tuple[int, ...]:
+    """``20`` or ``20,50,100`` -> the evaluation counts (each >= 1, no repeats)."""
+    out = tuple(_positive(part.strip()) for part in text.split(","))
+    if len(set(out)) != len(out):
+        raise argparse.ArgumentTypeError(f"repeated count in {text!r}")
+    return out
+
+
 def cmd_reevaluate(args: argparse.Namespace) -> int:
     """``mfswarm reevaluate``."""
-    from repertoires.reevaluate import reevaluate
+    from repertoires.reevaluate import reevaluate_many
     from repertoires.repertoire import Repertoire
 
-    if Path(args.out).resolve() == Path(args.file).resolve():
-        raise MfswarmError(f"--out {args.out} is the input file; write the re-evaluated "
-                           "repertoire to a new file")
+    counts: tuple[int, ...] = args.evals
+    if len(counts) > 1 and "{evals}" not in args.out:
+        raise MfswarmError(f"--evals {','.join(map(str, counts))} writes one file per count: "
+                           "put {evals} in --out, e.g. --out 'reeval{evals}.npz'")
+    outs = [Path(args.out.replace("{evals}", str(R))) for R in counts]
+    for out in outs:
+        if out.resolve() == Path(args.file).resolve():
+            raise MfswarmError(f"--out {out} is the input file; write the re-evaluated "
+                               "repertoire to a new file")
     rep = Repertoire.load(args.file)
-    new, report = reevaluate(rep, args.evals, seed=args.seed, dask=args.dask,
-                             workers=args.workers,
-                             progress=not args.quiet and sys.stderr.isatty())
-    new.save(args.out)
-    if args.json:
-        print(json.dumps(report.as_dict(), sort_keys=True))
-    elif not args.quiet:
-        print(report.text())
-        print(f"written {args.out}")
+    results = reevaluate_many(rep, counts, seed=args.seed, dask=args.dask, workers=args.workers,
+                              progress=not args.quiet and sys.stderr.isatty())
+    for out, (new, report) in zip(outs, results, strict=True):
+        new.save(out)
+        if args.json:
+            print(json.dumps(report.as_dict(), sort_keys=True))
+        elif not args.quiet:
+            print(report.text())
+            print(f"written {out}")
     return 0
 
 
@@ -168,9 +182,13 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "many elites stayed in their cell ('retained') and the corrected QD-score.",
         epilog=_SCALE_HELP)
     r.add_argument("file", metavar="FILE", help="repertoire file (.npz)")
-    r.add_argument("--evals", type=_positive, required=True,
-                   help="simulations per elite, e.g. 20, 50 or 100")
-    r.add_argument("--out", required=True, metavar="FILE2", help="re-evaluated repertoire")
+    r.add_argument("--evals", type=_evals_list, required=True, metavar="N[,N...]",
+                   help="simulations per elite, e.g. 20; several (20,50,100) cost as much as "
+                        "the largest: the first 20 of 100 simulations are the 20-simulation "
+                        "re-evaluation")
+    r.add_argument("--out", required=True, metavar="FILE2",
+                   help="re-evaluated repertoire; with several --evals a pattern with {evals}, "
+                        "e.g. 'reeval{evals}.npz'")
     r.add_argument("--seed", type=_nonneg, default=1, help="simulation seed (default 1)")
     r.add_argument("--json", action="store_true", help="print the report as one JSON line")
     _add_backend_args(r)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -90,6 +91,17 @@ def test_reevaluate_cli(run: Path, tmp_path: Path, capsys: pytest.CaptureFixture
     assert set(rep.elites.n_evals.tolist()) == {3}
     assert main(["reevaluate", str(run), "--evals", "3", "--out", str(run)]) == 2
     assert "input file" in capsys.readouterr().err
+    # several counts in one run, one file each, identical to separate runs
+    pattern = str(tmp_path / "r{evals}.npz")
+    assert main(["reevaluate", str(run), "--evals", "3,2", "--out", pattern, "--json"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert [json.loads(x)["evals"] for x in lines] == [3, 2]
+    assert Repertoire.load(tmp_path / "r3.npz").repertoire_id == rep.repertoire_id
+    assert main(["reevaluate", str(run), "--evals", "3,2", "--out", str(out)]) == 2
+    assert "{evals}" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["reevaluate", str(run), "--evals", "3,3", "--out", pattern])
+    assert "repeated" in capsys.readouterr().err
     bad = tmp_path / "bad.npz"
     bad.write_bytes(b"nope")
     assert main(["reevaluate", str(bad), "--evals", "3", "--out", str(tmp_path / "x.npz")]) == 2
