@@ -216,6 +216,18 @@ def test_ablation(default_scn: Scenario, tmp_path: Path) -> None:
     assert (tmp_path / "params_a100.png").stat().st_size > 1000
 
 
+def test_rank_sum_test_is_exact_for_small_samples() -> None:
+    # 8 runs vs 8, fully separated: exact two-sided p = 2 / C(16, 8)
+    u, p = ablation.rank_sum_test(np.arange(8), np.arange(8) + 100)
+    assert u == 0.0 and p == pytest.approx(2 / 12870)
+    # 2 vs 2 can never reach 0.05 (exact 1/3; the normal approximation would say 0.12)
+    assert ablation.rank_sum_test(np.array([1, 2]), np.array([5, 6]))[1] == pytest.approx(1 / 3)
+    assert ablation.rank_sum_test(np.array([3, 3]), np.array([3, 3])) == (2.0, 1.0)
+    # ties: the tie-corrected normal approximation, still a probability
+    u, p = ablation.rank_sum_test(np.array([1, 1, 2, 9]), np.array([1, 4, 4, 8]))
+    assert 0.0 < p <= 1.0 and 0.0 <= u <= 16.0
+
+
 def test_force_at_matches_the_force_law() -> None:
     from onboard.controller import controller_constants
 

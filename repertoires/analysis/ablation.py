@@ -4,9 +4,11 @@ Conditions: ``all`` (every input enabled) and ``no{i}`` for each selected input 
 0-5 neighbours by distance rank, 6 least-visited cell, 7 emitter estimate) disabled during the
 whole evolution. Each condition is evolved ``budget.ablation_runs`` times (seeds ``seed ..
 seed + k - 1``; the same seeds in every condition) at ``budget.ablation_evolution``. Per
-condition: the elite count of each run, and a two-sided Wilcoxon rank-sum test
-(:func:`scipy.stats.ranksums`) of its counts against ``all``; p-values are Bonferroni-corrected
-by the number of ablated conditions (``p_bonferroni = min(1, p * m)``).
+condition: the elite count of each run, and a two-sided Wilcoxon rank-sum (Mann-Whitney U) test
+of its counts against ``all`` (:func:`rank_sum_test`: exact p-values for the small samples of
+this study, where the normal approximation of :func:`scipy.stats.ranksums` is optimistic; e.g.
+2 runs vs 2 can never give p < 0.33); p-values are Bonferroni-corrected by the number of ablated
+conditions (``p_bonferroni = min(1, p * m)``).
 
 Parameter heatmaps: per condition (elites of its runs pooled) and localization slice, the mean
 force magnitude a_i(100) = Sigmoid-Well(r = 100 m; k_i, t_i, c_i, sigma_i) of each input after the
@@ -32,6 +34,24 @@ from sim import Scenario
 from sim.kernel import kernel_params
 
 RANGE_M = 100.0
+
+
+def rank_sum_test(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
+    """Two-sided Wilcoxon rank-sum / Mann-Whitney U test of samples ``x`` and ``y`` (1-D).
+
+    Returns:
+        (U statistic of ``x``, p-value): exact when a sample has at most 8 values and there are
+        no ties (scipy's ``method="auto"``), else the normal approximation with tie correction;
+        p = 1 when the samples are identical constants (no evidence of a difference).
+    """
+    from scipy.stats import mannwhitneyu
+
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    if np.ptp(np.concatenate([x, y])) == 0:
+        return float(len(x) * len(y) / 2), 1.0
+    res = mannwhitneyu(x, y, alternative="two-sided", method="auto")
+    p = float(res.pvalue)
+    return float(res.statistic), min(1.0, p) if np.isfinite(p) else 1.0
 
 
 def force_at(genomes: np.ndarray, ctrl: np.ndarray, r: float = RANGE_M) -> np.ndarray:
@@ -78,8 +98,6 @@ def run_ablation(scn: Scenario, out: Path, budget: Budget, *, seed: int = 0,
                  inputs: tuple[int, ...] = tuple(range(8)),
                  runs: int | None = None) -> dict[str, Any]:
     """Evolve every condition, test and plot (module docstring)."""
-    from scipy.stats import ranksums
-
     if inputs and not supports_disabled_inputs():
         raise MfswarmError("analyze ablation needs repertoires.evolve.evolve(..., "
                            "disabled_inputs=...), which this mfswarm does not have yet")
@@ -104,12 +122,11 @@ def run_ablation(scn: Scenario, out: Path, budget: Budget, *, seed: int = 0,
     test_rows = []
     tests: dict[str, dict[str, float]] = {}
     for name, dis in conds[1:]:
-        stat, p = ranksums(counts[name], counts["all"])
-        p = float(p) if np.isfinite(p) else 1.0
+        stat, p = rank_sum_test(counts[name], counts["all"])
         pb = float(bonferroni(np.array([p]), m)[0])
         tests[name] = {"disabled_input": dis[0], "input_name": INPUT_NAMES[dis[0]],
                        "mean_elites": float(counts[name].mean()),
-                       "statistic": float(stat) if np.isfinite(stat) else 0.0,
+                       "statistic": stat,
                        "p": p, "p_bonferroni": pb, "significant_0.05": pb < 0.05}
         test_rows.append([name, dis[0], INPUT_NAMES[dis[0]], float(counts[name].mean()),
                           float(counts["all"].mean()), tests[name]["statistic"], p, pb])
