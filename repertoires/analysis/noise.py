@@ -55,17 +55,7 @@ def run_noise(scn: Scenario, out: Path, budget: Budget, *, seed: int = 0) -> dic
     header = ["evolve_evals", "elites", "reeval_evals", "retained", "retained_pct",
               "elites_after", "qd_before", "qd_after"]
     write_csv(out / "table1.csv", header, rows)
-    fig = new_figure((5.0, 3.4))
-    ax = fig.subplots()
-    for E in budget.noise_evals:
-        pts = [(r["reeval_evals"], r["retained_pct"]) for r in table if r["evolve_evals"] == E]
-        ax.plot([p[0] for p in pts], [p[1] for p in pts], "o-", label=f"evolved with {E}")
-    ax.set_xlabel("re-evaluations per elite")
-    ax.set_ylabel("retained elites [%]")
-    ax.set_ylim(0, 100)
-    ax.legend(fontsize=8)
-    ax.set_title(f"{scn.name}: elites staying in their cell", fontsize=9)
-    save_figure(fig, out / "table1.png")
+    plot_table1(table, out / "table1.png", scn.name)
     summary = {"analysis": "noise", "budget": budget.name, "seed": seed,
                "scenario": scn.name, "evolution": budget.noise_evolution.__dict__,
                "table1": table,
@@ -73,3 +63,29 @@ def run_noise(scn: Scenario, out: Path, budget: Budget, *, seed: int = 0) -> dic
                         [f"before_after_E{E}.png" for E in budget.noise_evals]}
     write_json(out / "summary.json", summary)
     return summary
+
+
+def plot_table1(table: list[dict[str, Any]], path: Path, scenario: str) -> None:
+    """Two panels against the re-evaluation count, one line per training evaluation count:
+    the elites that stay in their cell, and the size of the re-filed repertoire, both as % of
+    the elites before (``table``: the rows of ``table1.csv`` as dicts)."""
+    fig = new_figure((8.0, 3.4))
+    left, right = fig.subplots(1, 2)
+    top = 0.0
+    for E in sorted({int(r["evolve_evals"]) for r in table}):
+        pts = sorted((int(r["reeval_evals"]), float(r["retained_pct"]),
+                      100.0 * float(r["elites_after"]) / max(1.0, float(r["elites"])))
+                     for r in table if int(r["evolve_evals"]) == E)
+        x = [p[0] for p in pts]
+        left.plot(x, [p[1] for p in pts], "o-", label=f"evolved with {E}")
+        right.plot(x, [p[2] for p in pts], "o-", label=f"evolved with {E}")
+        top = max(top, *(p[1] for p in pts))
+    left.set_ylim(0, max(1.0, 1.25 * top))
+    left.set_ylabel("elites staying in their cell [%]")
+    right.set_ylim(0, 100)
+    right.set_ylabel("elites after re-filing [% of before]")
+    for ax in (left, right):
+        ax.set_xlabel("simulations per elite in the re-evaluation")
+        ax.legend(fontsize=8)
+    fig.suptitle(f"{scenario}: noise study (Table 1)", fontsize=9)
+    save_figure(fig, path)
