@@ -66,7 +66,8 @@ def run_one(name: str, args: argparse.Namespace, out: Path, budget: Budget) -> d
 
         return run_repertoire(_repertoire(args), out, budget, seed=seed,
                               scenario=_scenario(args),
-                              evolve_runs=not getattr(args, "no_evolve", False))
+                              evolve_runs=not getattr(args, "no_evolve", False),
+                              runs=getattr(args, "runs", None))
     if name == "noise":
         from repertoires.analysis.noise import run_noise
 
@@ -167,9 +168,10 @@ def register(sub: argparse._SubParsersAction) -> None:
             q.add_argument("--labels", default=None,
                            help="comma-separated primitive labels (default: the 16 boundary "
                                 "labels LLL..HHH with localization L/4/7/H)")
-        if name in ("uncertainty", "transitions", "ablation"):
+        if name in ("repertoire", "uncertainty", "transitions", "ablation"):
             q.add_argument("--runs", type=_positive, default=None,
-                           help="runs (per primitive / pair / condition); default from budget")
+                           help="runs (combined / per primitive / pair / condition); default "
+                                "from budget")
         if name == "transitions":
             q.add_argument("--pairs", default=None,
                            help="FROM:TO label pairs, comma-separated (default "

@@ -157,6 +157,12 @@ def test_repertoire_figures(published: Repertoire, default_scn: Scenario,
     assert len(rows(tmp_path / "curve.csv")) == QUICK.evolution.generations + 1
     for f in ("heatmap.png", "progression.png", "combined.png"):
         assert (tmp_path / f).stat().st_size > 1000
+    # --runs 3: the two runs are reused, a third (seed 2) is evolved and merged
+    s3 = figures_extra.run_repertoire(None, tmp_path, QUICK, seed=0, scenario=default_scn,
+                                      runs=3)
+    assert [r["elites"] for r in s3["runs"][:2]] == per_run and len(s3["runs"]) == 3
+    assert (tmp_path / "runs" / "quick-seed2" / "repertoire.npz").exists()
+    assert s3["combined"]["elites"] >= max(per_run)
 
 
 def test_combine_keeps_the_fittest(published: Repertoire) -> None:

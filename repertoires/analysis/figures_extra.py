@@ -51,13 +51,15 @@ def draw_many(path: Path, reps: list[Repertoire], titles: list[str], title: str)
 
 
 def run_repertoire(rep: Repertoire | None, out: Path, budget: Budget, *, seed: int = 0,
-                   scenario: Scenario | None = None, evolve_runs: bool = True) -> dict[str, Any]:
+                   scenario: Scenario | None = None, evolve_runs: bool = True,
+                   runs: int | None = None) -> dict[str, Any]:
     """Write the repertoire figures (module docstring).
 
     Args:
         rep: repertoire for ``heatmap.png`` (None: skip it).
         scenario: the world of the evolutions (default: ``rep``'s, else ``default``).
         evolve_runs: run the progression / combined evolutions.
+        runs: runs merged into the combined repertoire (default ``budget.combined_runs``).
     """
     out.mkdir(parents=True, exist_ok=True)
     summary: dict[str, Any] = {"analysis": "repertoire", "budget": budget.name, "seed": seed,
@@ -85,23 +87,24 @@ def run_repertoire(rep: Repertoire | None, out: Path, budget: Budget, *, seed: i
     with open(run_dir / "log.csv", newline="") as f:
         log = list(csv.reader(f))
     write_csv(out / "curve.csv", log[0], log[1:])
-    runs = [final]
-    for k in range(1, budget.combined_runs):
+    n_runs = int(runs or budget.combined_runs)
+    finals = [final]
+    for k in range(1, n_runs):
         r, _ = run_evolution(out / "runs" / f"{budget.name}-seed{seed + k}", scn, eb,
                              seed=seed + k)
-        runs.append(r)
-    comb = combine(runs)
+        finals.append(r)
+    comb = combine(finals)
     comb.save(out / "combined.npz")
     save_repertoire_figure(comb, out / "combined.png",
-                           title=f"{scn.name}: combined repertoire of {len(runs)} runs, "
+                           title=f"{scn.name}: combined repertoire of {len(finals)} runs, "
                                  f"{len(comb)} elites ({100 * comb.coverage:.1f} %)")
-    rows = [[f"seed{seed + k}", *stats(r).values()] for k, r in enumerate(runs)]
+    rows = [[f"seed{seed + k}", *stats(r).values()] for k, r in enumerate(finals)]
     rows.append(["combined", *stats(comb).values()])
     write_csv(out / "combined.csv", ["run", "elites", "coverage_pct", "qd_score",
                                      "max_fitness"], rows)
     summary.update({"scenario": scn.name, "evolution": eb.__dict__,
                     "progression": {str(g): stats(stages[g]) for g in gens},
-                    "runs": [stats(r) for r in runs], "combined": stats(comb)})
+                    "runs": [stats(r) for r in finals], "combined": stats(comb)})
     summary["files"] += ["progression.png", "progression.csv", "curve.csv", "combined.png",
                          "combined.csv", "combined.npz"]
     write_json(out / "summary.json", summary)
