@@ -13,7 +13,8 @@ Connection URLs, pymavlink style:
 * ``udpout:HOST:PORT``: send to HOST:PORT from an ephemeral port (and listen there).
 * ``/dev/ttyUSB0:57600`` or ``serial:/dev/ttyUSB0:57600``: a serial port at that baud rate.
 
-(:func:`parse_url` is :func:`onboard.links.parse_url`, the parser of every mfswarm command.)
+(:func:`parse_url` delegates to :func:`onboard.links.parse_url`, the parser the onboard node
+uses too.)
 """
 
 from __future__ import annotations
@@ -62,7 +63,7 @@ def parse_url(url: str) -> Endpoint:
     ep = _parse_url(url, "--connect")
     if ep.kind == "udpmcast":
         raise MfswarmError(f"--connect {url!r}: the ground station does not join multicast "
-                           f"groups; use udpin:HOST:PORT, udpout:HOST:PORT or a serial device")
+                           "groups; use udpin:HOST:PORT, udpout:HOST:PORT or a serial device")
     return ep
 
 

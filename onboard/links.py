@@ -12,8 +12,8 @@ thread feeding the event loop), addressed by pymavlink-style connection strings.
 * ``serial:DEVICE[:BAUD]`` or ``/dev/tty...[:BAUD]``, ``/dev/tty...[,BAUD]`` / ``COM3[,BAUD]``: a
   serial port (default 57600 baud), read by a thread so the event loop never blocks.
 
-One parser (:func:`parse_url`) serves every command: the onboard node, the simulator's and the
-ground station's ``--connect``.
+One parser (:func:`parse_url`) serves the onboard node's links and the ground station's
+``--connect`` / ``--swarm``.
 
 Every datagram or serial chunk is decoded by :class:`onboard.mavcodec.FrameDecoder`; garbage is
 dropped and counted in ``link.stats``.
