@@ -151,10 +151,7 @@ def _refile(rep: Repertoire, per_eval: np.ndarray, evals: int,
     scn = rep.scenario
     e = rep.elites
     n = len(rep)
-    if n:
-        mean, std = summarize_evals(per_eval)
-    else:
-        mean, std = np.zeros((0, 3)), np.zeros((0, 3))
+    mean, std = summarize_evals(per_eval)  # (0, 3) each for an empty repertoire
     new_cells = scn.archive.index_of(mean).reshape(-1, 3)
     new_flat = scn.archive.flat_index(new_cells).astype(np.int64)
     retained = int(np.sum(new_flat == e.index))
