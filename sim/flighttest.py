@@ -13,10 +13,41 @@ import time
 from contextlib import contextmanager
 from pathlib import Path
 
+import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 ROOT = Path(__file__).resolve().parents[1]
 M = mavlink
+
+
+# Pass/fail thresholds of the closed-loop flight tests (tests/test_closed_loop.py). A flight is
+# one random draw (the nodes' timing is not deterministic), so each threshold is set from the
+# batch simulator's distribution of single runs of the same behaviour, far enough out that a
+# correct system fails about never; bench/flight_test_calibration.py measures the rates and
+# docs/closed_loop.md quotes them.
+FLIES_OFF_MPS = 1.5  # HHH: swarm mean speed [m/s] over the first 200 s must exceed this
+SWITCH_FROM, SWITCH_TO, SWITCH_AT_S, SWITCH_END_S = "LHL", "HLH", 400.0, 600.0
+WEB_MIN = 0.35  # LHL: best network coverage over 200-400 s must reach this
+BROKEN_MAX = 0.55  # HLH: mean network coverage over 500-600 s (after the switch) at most this
+KEEPS_FLYING_MPS = 0.5  # swarm mean speed [m/s] over 500-600 s must exceed this
+
+
+def network_series(pos: np.ndarray, scn) -> np.ndarray:  # noqa: ANN001
+    """Network coverage of each sampled swarm state, under ``scn``'s descriptor rules.
+
+    pos: (T, n, 2) float64 [m], area frame. Returns (T,) float64 (fraction of the normaliser).
+    """
+    from sim.descriptors import network_percent
+
+    d = scn.descriptors
+    return np.array([network_percent(np.ascontiguousarray(p), scn.comm_radius_m,
+                                     d.network_grouping == "ffi2020",
+                                     d.network_disc == "polygon64", d.network_pi) for p in pos])
+
+
+def mean_speed_mps(pos: np.ndarray) -> float:
+    """Swarm mean speed [m/s] from positions sampled once a second: pos (T, n, 2) [m]."""
+    return float(np.linalg.norm(np.diff(pos, axis=0), axis=2).mean())
 
 
 def free_port_block(n: int) -> int:
@@ -295,6 +326,15 @@ def engage_all(gcs: Gcs, n: int, timeout: float = 60.0) -> None:
     sweep(gcs, n, 31011, 1, timeout=timeout, since=len(gcs.log))
 
 
+def sim_time_s(log: list) -> float:
+    """The simulator's clock [s]: ``time_boot_ms`` of the newest vehicle position in ``log``
+    (a :attr:`Gcs.log`); 0 before any. One simulator process stamps every vehicle."""
+    for _wall, _src, m in reversed(log):
+        if m.get_type() == "GLOBAL_POSITION_INT" and m.get_srcComponent() == 1:
+            return m.time_boot_ms / 1000.0
+    return 0.0
+
+
 def fly(n: int, speed: float, repertoire: str, primitive: str, *, seed: int = 0,
         emitter: int = 0, duration_s: float = 800.0, scenario: str | None = None,
         switch_to: str | None = None, switch_at_s: float | None = None,
@@ -302,8 +342,9 @@ def fly(n: int, speed: float, repertoire: str, primitive: str, *, seed: int = 0,
     """Fly ``primitive`` of ``repertoire`` with ``n`` simulated vehicles for ``duration_s``
     simulated seconds after every vehicle is in OFFBOARD, and return the record.
 
-    Returns a dict with ``log`` (:class:`sim.flightlog.FlightLog`, times from the start of the
-    behaviour), ``acks`` and ``gcs`` (the :class:`Gcs`, closed).
+    Returns a dict with ``log`` (:class:`sim.flightlog.FlightLog`, the simulator's time [s] from
+    the moment every vehicle was in OFFBOARD), ``acks`` and ``gcs`` (the :class:`Gcs`, closed).
+    ``switch_at_s`` is on the same clock.
     """
     from onboard.repfile import read_flight_repertoire
     from onboard.scenario import Scenario
@@ -329,28 +370,34 @@ def fly(n: int, speed: float, repertoire: str, primitive: str, *, seed: int = 0,
                        & 0xFF == 6 for s in range(1, n + 1))
 
         gcs.wait(offboard, 30, "every vehicle in OFFBOARD")
-        t0 = time.time()
+        # Times are the simulator's own (GLOBAL_POSITION_INT.time_boot_ms), not this process's
+        # receive time x speed: a busy test process reads late, and that must not shift the log.
+        t0 = sim_time_s(gcs.log)
         start = len(gcs.log)
         switched = False
-        wall_end = t0 + duration_s / speed
         last_hb = 0.0
-        while time.time() < wall_end:
+        wall_limit = time.time() + 5.0 * duration_s / speed + 30.0
+        while (now := sim_time_s(gcs.log)) - t0 < duration_s:
+            if time.time() > wall_limit:
+                raise AssertionError(f"simulated time stopped at {now - t0:.0f} of "
+                                     f"{duration_s:.0f} s (no vehicle telemetry?)")
             if time.time() - last_hb > 0.5:
                 gcs.heartbeat()
                 last_hb = time.time()
-            if (switch_to is not None and not switched
-                    and (time.time() - t0) * speed >= switch_at_s):
+            if (switch_to is not None and not switched and switch_at_s is not None
+                    and now - t0 >= switch_at_s):
                 gcs.command_swarm(0, 191, 31010, rep.resolve(switch_to), rep.repertoire_id)
                 switched = True
             gcs.poll(0.02)
         log = FlightLog()
-        for wall, _src, m in gcs.log[start:]:
-            t = (wall - t0) * speed
+        t = t0
+        for _wall, _src, m in gcs.log[start:]:
             kind = m.get_type()
             if kind == "GLOBAL_POSITION_INT" and m.get_srcComponent() == 1:
-                log.add_position(m.get_srcSystem(), t, *_pos_of(m, scn))
+                t = m.time_boot_ms / 1000.0
+                log.add_position(m.get_srcSystem(), t - t0, *_pos_of(m, scn))
             elif (kind == "DEBUG_VECT" and m.get_srcComponent() == 191
                   and str(m.name).rstrip("\x00") == "EMIT"):
-                log.add_prediction(m.get_srcSystem(), t, m.y, m.x)
+                log.add_prediction(m.get_srcSystem(), t - t0, m.y, m.x)  # as heard then
         return {"log": log, "scenario": scn, "flat": flat, "gcs": gcs,
                 "select_acks": gcs.acks(31010, 191)}

@@ -10,9 +10,24 @@ from pymavlink.dialects.v20 import common as M
 
 from onboard.repfile import read_flight_repertoire
 from sim import evaluate
-from sim.descriptors import network_percent
 from sim.flightlog import flight_descriptors
-from sim.flighttest import engage_all, fly, swarm, sweep, takeoff_all
+from sim.flighttest import (
+    BROKEN_MAX,
+    FLIES_OFF_MPS,
+    KEEPS_FLYING_MPS,
+    SWITCH_AT_S,
+    SWITCH_END_S,
+    SWITCH_FROM,
+    SWITCH_TO,
+    WEB_MIN,
+    engage_all,
+    fly,
+    mean_speed_mps,
+    network_series,
+    swarm,
+    sweep,
+    takeoff_all,
+)
 
 REP_PATH = str(Path(__file__).resolve().parents[1] / "repertoires/frontiers2020-published.npz")
 REP = read_flight_repertoire(REP_PATH)
@@ -20,49 +35,62 @@ REP = read_flight_repertoire(REP_PATH)
 pytestmark = pytest.mark.timeout(400)
 
 
-def mean_speed(log, t0, t1):
-    p = log.sampled_positions(np.arange(t0, t1, 1.0))
-    return float(np.linalg.norm(np.diff(p, axis=0), axis=2).mean())
+def speed(log, t0: float, t1: float) -> float:
+    """Swarm mean speed [m/s] over [t0, t1) s of a flight."""
+    return mean_speed_mps(log.sampled_positions(np.arange(t0, t1, 1.0)))
+
+
+def network(log, scn, t0: float, t1: float) -> np.ndarray:
+    """Network coverage every 5 s over [t0, t1) s of a flight."""
+    return network_series(log.sampled_positions(np.arange(t0, t1, 5.0)), scn)
 
 
 def test_primitive_flies_as_the_batch_simulator_predicts():
     """HHH (exploring, high network, high localization spread) flown for the scenario's 800 s
     of evaluation: the flight's descriptors lie within the batch simulator's run-to-run spread
-    of the same genome, and it explores as predicted (a swarm that stalls scores 0)."""
+    of the same genome, and the swarm flies off (hovering vehicles would pass the band on
+    exploration, whose lower edge is below 0).
+
+    A flight is one random draw, so the thresholds come from the batch simulator's single runs
+    (bench/flight_test_calibration.py; figures in docs/closed_loop.md). An earlier check,
+    exploration >= 0.1, failed 1 % of correct runs: HHH genuinely stalls that often."""
     r = fly(10, 12.0, REP_PATH, "HHH", seed=3, emitter=3)
     d = flight_descriptors(r["log"], r["scenario"])
     ev = evaluate(REP.genome_of(r["flat"]), r["scenario"], evals=60, seed=1)
     mean, std = ev.descriptors[0], ev.descriptor_std[0]
     assert np.all(np.abs(d - mean) <= 3.0 * std + 0.03), (d, mean, std)
-    assert d[0] >= 0.1, d
+    v = speed(r["log"], 0, 200)
+    assert v > FLIES_OFF_MPS, f"the swarm did not fly off: mean speed {v:.2f} m/s in 0-200 s"
     problems = [m.text for _, _, m in r["gcs"].log if m.get_type() == "STATUSTEXT"
                 and any(w in m.text for w in ("LOST", "left OFFBOARD", "Failsafe"))]
     assert not problems, problems
 
 
 def test_switching_primitive_in_flight_reorganises_the_swarm():
-    """LHL (a still, spread-out network) switched to HLH (roaming) in flight, as in the
-    paper's transition study (there at 900 s; here at 200 s to keep the test short): the swarm
-    starts moving without a stop in the setpoint stream."""
-    r = fly(10, 12.0, REP_PATH, "LHL", seed=5, emitter=1, duration_s=400.0,
-            switch_to="HLH", switch_at_s=200.0)
-    log = r["log"]
-    scn = r["scenario"]
+    """LHL (spreads into a wide connected web) switched to HLH (roams apart) in flight at
+    400 s, the scenario's middle snapshot (the paper's transition study switches at 900 s):
+    the web forms, every node takes the new primitive, the web breaks up, and the swarm keeps
+    flying through the switch.
 
-    def network(t0, t1):  # mean network coverage over [t0, t1) s, the scenario's rules
-        pos = log.sampled_positions(np.arange(t0, t1, 5.0))
-        return float(np.mean([network_percent(np.ascontiguousarray(p), scn.comm_radius_m,
-                                              True, True, scn.descriptors.network_pi)
-                              for p in pos]))
-
-    # LHL holds a wide connected web (network ~0.96 in the repertoire), HLH roams apart (~0.22)
-    net_before, net_after = network(150, 200), network(350, 400)
-    assert net_before > net_after + 0.3, (net_before, net_after)
-    assert mean_speed(log, 350, 400) > mean_speed(log, 150, 200), "the swarm starts roaming"
-    acks = [m for _, _, m in r["gcs"].log if m.get_type() == "COMMAND_ACK"
-            and m.command == 31010 and m.get_srcComponent() == 191 and m.result == 0]
-    assert {m.get_srcSystem() for m in acks} == set(range(1, 11))
-    problems = [m.text for _, _, m in r["gcs"].log if m.get_type() == "STATUSTEXT"
+    Thresholds from the batch simulator's single runs of the same switch
+    (bench/flight_test_calibration.py, docs/closed_loop.md). The first version compared
+    150-200 s with 350-400 s after a switch at 200 s; LHL's web has not always formed by then,
+    and it failed 8 % of correct runs. Without the switch, LHL would stay under BROKEN_MAX in
+    about 1 % of runs: the test sees a switch that did not happen."""
+    r = fly(10, 12.0, REP_PATH, SWITCH_FROM, seed=5, emitter=1, duration_s=SWITCH_END_S,
+            switch_to=SWITCH_TO, switch_at_s=SWITCH_AT_S)
+    log, scn, gcs = r["log"], r["scenario"], r["gcs"]
+    web = network(log, scn, SWITCH_AT_S - 200, SWITCH_AT_S).max()
+    after = network(log, scn, SWITCH_AT_S + 100, SWITCH_AT_S + 200).mean()
+    assert web >= WEB_MIN, f"LHL never spread into a web: best network {web:.2f} in 200-400 s"
+    new = f"primitive {REP.resolve(SWITCH_TO)} active"
+    took = {m.get_srcSystem() for _, _, m in gcs.log if m.get_type() == "STATUSTEXT"
+            and m.get_srcComponent() == 191 and m.text == new}
+    assert took == set(range(1, 11)), f"nodes that took {SWITCH_TO}: {sorted(took)}"
+    assert after <= BROKEN_MAX, f"the web did not break up after the switch: network {after:.2f}"
+    v = speed(log, SWITCH_AT_S + 100, SWITCH_AT_S + 200)
+    assert v > KEEPS_FLYING_MPS, f"the swarm stopped: mean speed {v:.2f} m/s"
+    problems = [m.text for _, _, m in gcs.log if m.get_type() == "STATUSTEXT"
                 and ("left OFFBOARD" in m.text or "Failsafe" in m.text)]
     assert not problems, problems
 
