@@ -226,6 +226,24 @@ def is_mode(m: M.MAVLink_message, sysid: int, mode: tuple[int, int]) -> bool:
 # ------------------------------------------------------------------------------------ unit tests
 
 
+def test_gcs_destination_parsing() -> None:
+    """--gcs goes through the one connection-string parser; only UDP destinations pass, and
+    each refusal names the text and the form to use."""
+    from onboard.errors import MfswarmError
+    from sim.mavsim.config import parse_endpoint
+
+    assert parse_endpoint("udp:127.0.0.1:14550") == ("127.0.0.1", 14550)
+    assert parse_endpoint("udpout:10.0.0.2:14551") == ("10.0.0.2", 14551)
+    assert parse_endpoint(" localhost:14550 ") == ("localhost", 14550)
+    for bad, why in (("udp:nohost", "missing HOST:PORT"), ("udp::14550", "no HOST"),
+                     ("localhost:x", "'x' is not a number"), ("udp:h:99999", "outside 1..65535"),
+                     ("udpin:0.0.0.0:14550", "sends telemetry there"),
+                     ("serial:/dev/ttyS0", "sends telemetry there")):
+        with pytest.raises(MfswarmError) as e:
+            parse_endpoint(bad)
+        assert why in str(e.value) and repr(bad) in str(e.value) and "udp:HOST:PORT" in str(e.value)
+
+
 def test_port_plan_has_no_collisions_up_to_250() -> None:
     ports = {autopilot_port(s) for s in range(1, 251)} | {swarm_port()}
     assert len(ports) == 251

@@ -78,20 +78,27 @@ def parse_sysids(text: str, vehicles: int) -> tuple[int, ...]:
 
 
 def parse_endpoint(text: str) -> tuple[str, int]:
-    """``udp:HOST:PORT`` (or ``HOST:PORT``) -> (host, port)."""
+    """A ``--gcs`` destination: ``udp:HOST:PORT``, ``udpout:HOST:PORT`` or bare ``HOST:PORT``
+    -> (host, port), parsed by the project's one connection-string parser
+    (:func:`onboard.links.parse_url`). The simulator sends to it, as PX4 SITL sends to QGC, so
+    ``udp:`` names the destination here; listening, multicast and serial forms are refused."""
+    from onboard.links import parse_url
+
     s = text.strip()
-    if s.startswith("udp:"):
-        s = s[4:]
-    elif s.startswith("udpout:"):
-        s = s[7:]
-    host, _, port = s.rpartition(":")
+    scheme = s.partition(":")[0].lower()
+    if scheme not in ("udp", "udpin", "udpout", "udpmcast", "serial") and not s.startswith("/"):
+        s = f"udpout:{s}"  # bare HOST:PORT
+    forms = "expected a UDP destination udp:HOST:PORT, e.g. udp:127.0.0.1:14550"
     try:
-        p = int(port)
-    except ValueError:
-        p = -1
-    if not host or not 1 <= p <= 65535:
-        raise MfswarmError(f"--gcs {text!r}: expected udp:HOST:PORT, e.g. udp:127.0.0.1:14550")
-    return host, p
+        ep = parse_url(s, "--gcs")
+    except MfswarmError as exc:  # keep the parser's diagnosis, name the forms --gcs takes
+        problem = str(exc).split("; expected")[0].replace(repr(s), repr(text))
+        raise MfswarmError(f"{problem}; {forms}") from None
+    if scheme in ("udpin", "udpmcast", "serial") or s.startswith("/"):
+        raise MfswarmError(f"--gcs {text!r}: the simulator sends telemetry there; {forms}")
+    if not s.partition(":")[2].rpartition(":")[0]:
+        raise MfswarmError(f"--gcs {text!r}: no HOST; {forms}")
+    return ep.host, ep.port
 
 
 DEFAULT_RATES_HZ: dict[str, float] = {
