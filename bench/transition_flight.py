@@ -32,8 +32,7 @@ def main() -> int:
     import matplotlib.pyplot as plt
 
     from onboard.coverage import coverage_cell
-    from sim.descriptors import network_percent
-    from sim.flighttest import fly
+    from sim.flighttest import fly, network_series
 
     rep = str(ROOT / "repertoires/frontiers2020-published.npz")
     # a 60-minute battery: the default 30-minute pack would call RTL before 1800 s of flight
@@ -41,10 +40,9 @@ def main() -> int:
             switch_to=a.second, switch_at_s=a.switch_at, sim_args=("--battery-minutes", "60"))
     scn = r["scenario"]
     t = np.arange(0.0, a.duration - 1.0, 1.0)
-    pos = r["log"].sampled_positions(t)
+    pos = r["log"].sampled_positions(t, interpolate=True)  # speeds from telemetry
     speed = np.linalg.norm(np.diff(pos, axis=0), axis=2).mean(axis=1)
-    net = np.array([network_percent(np.ascontiguousarray(p), scn.comm_radius_m, False, False,
-                                    np.pi) for p in pos[::10]])
+    net = network_series(pos[::10], scn)  # the scenario's descriptor rules
     nx, ny = scn.grid_shape
     counts = np.zeros((nx, ny), dtype=np.int64)
     prev = [(-1, -1)] * pos.shape[1]

@@ -35,15 +35,25 @@ class FlightLog:
     def add_prediction(self, sysid: int, t: float, x: float, y: float) -> None:
         self.predictions.setdefault(sysid, []).append((t, x, y))
 
-    def sampled_positions(self, times: np.ndarray) -> np.ndarray:
-        """(T, n, 2) positions at ``times`` (last value heard at or before each time; the first
-        value before the first report), vehicles in sysid order."""
+    def sampled_positions(self, times: np.ndarray, interpolate: bool = False) -> np.ndarray:
+        """(T, n, 2) positions [m] at ``times`` [s], vehicles in sysid order.
+
+        By default the last value heard at or before each time (the first value before the
+        first report), which is what a node acting at that time knew. ``interpolate=True``
+        joins the reports linearly instead (held constant outside them): the better estimate
+        of where a vehicle *was*, e.g. for speeds from telemetry, where a late or missing 2 Hz
+        report would otherwise read as a stop followed by a jump."""
         ids = sorted(self.positions)
+        times = np.asarray(times, dtype=np.float64)
         out = np.zeros((len(times), len(ids), 2))
         for k, s in enumerate(ids):
             a = np.array(sorted(self.positions[s]))
-            idx = np.clip(np.searchsorted(a[:, 0], times, side="right") - 1, 0, len(a) - 1)
-            out[:, k, :] = a[idx, 1:3]
+            if interpolate:
+                out[:, k, 0] = np.interp(times, a[:, 0], a[:, 1])
+                out[:, k, 1] = np.interp(times, a[:, 0], a[:, 2])
+            else:
+                idx = np.clip(np.searchsorted(a[:, 0], times, side="right") - 1, 0, len(a) - 1)
+                out[:, k, :] = a[idx, 1:3]
         return out
 
 

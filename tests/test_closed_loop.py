@@ -37,7 +37,7 @@ pytestmark = pytest.mark.timeout(400)
 
 def speed(log, t0: float, t1: float) -> float:
     """Swarm mean speed [m/s] over [t0, t1) s of a flight."""
-    return mean_speed_mps(log.sampled_positions(np.arange(t0, t1, 1.0)))
+    return mean_speed_mps(log.sampled_positions(np.arange(t0, t1, 1.0), interpolate=True))
 
 
 def network(log, scn, t0: float, t1: float) -> np.ndarray:

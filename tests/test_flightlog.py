@@ -27,3 +27,19 @@ def test_log_of_a_trace_gives_the_trace_descriptors(name):
                 if t % scn.localization.prediction_period_steps == 0:
                     log.add_prediction(a + 1, t + 0.01, *tr.predictions[t, a])
         np.testing.assert_allclose(flight_descriptors(log, scn), tr.descriptors, rtol=1e-12)
+
+
+def test_sampling_last_heard_or_interpolated():
+    """Last heard: what a node knew then (a missing report reads as a stop). Interpolated:
+    where the vehicle was (straight flight at 5 m/s reads as 5 m/s across a gap)."""
+    log = FlightLog()
+    for t in (0.0, 0.5, 1.0, 2.5, 3.0):  # reports at 1.5 and 2.0 s lost
+        log.add_position(1, t, 5.0 * t, 0.0)
+    log.add_position(2, 1.0, 7.0, 8.0)  # one report only
+    times = np.arange(0.0, 4.0, 1.0)
+    held = log.sampled_positions(times)
+    np.testing.assert_array_equal(held[:, 0, 0], [0.0, 5.0, 5.0, 15.0])
+    lin = log.sampled_positions(times, interpolate=True)
+    np.testing.assert_allclose(lin[:, 0, 0], [0.0, 5.0, 10.0, 15.0])
+    np.testing.assert_array_equal(lin[:, 1], [[7.0, 8.0]] * 4)
+    np.testing.assert_array_equal(held[:, 1], [[7.0, 8.0]] * 4)
