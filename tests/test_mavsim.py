@@ -721,11 +721,31 @@ def test_world_is_seeded_and_rss_follows_model_4_3() -> None:
     assert rb == [b2.rss(b2.vehicles[0]) for _ in range(3)]
 
 
+def flight_state(link: Link, sysid: int = 1) -> str:
+    """What a failed wait should report: the vehicle's mode, position and its STATUSTEXTs."""
+    hb = link.last.get((sysid, "HEARTBEAT"))
+    lp = link.last.get((sysid, "LOCAL_POSITION_NED"))
+    texts = [m.text for m in link.log if m.get_type() == "STATUSTEXT"][-6:]
+    mode = px4.decode_custom_mode(hb.custom_mode) if hb else None
+    where = (round(lp.x, 2), round(lp.y, 2), round(lp.z, 2)) if lp else None
+    return f"mode {mode}, local position {where}, STATUSTEXT {texts}"
+
+
 @pytest.mark.timeout(60)
 def test_offboard_position_setpoint_local_ned() -> None:
+    """Position setpoints in LOCAL_NED, then GLOBAL_INT (relative altitude), flown to within
+    0.5 m. COM_OF_LOSS_T is raised to 5 s here (625 ms of wall time at --speed 8): this test is
+    about position control; the offboard-loss failsafe at its default 1 s is tested by
+    test_pymavlink_flight_offboard_failsafe_params_mission, and a loaded machine must not turn
+    this one into a test of its scheduler."""
     gcs = Link()
     with SimProcess("--speed", "8", vehicles=1, gcs_port=gcs.port), Streamer(gcs) as streamer:
         gcs.wait(lambda m: m.get_type() == "HEARTBEAT")
+        gcs.send(M.MAVLink_param_set_message(1, 1, b"COM_OF_LOSS_T", 5.0,
+                                             M.MAV_PARAM_TYPE_REAL32), gcs.addr[1])
+        pv = gcs.wait(lambda m: m.get_type() == "PARAM_VALUE"
+                      and m.param_id.rstrip("\x00") == "COM_OF_LOSS_T")
+        assert pv.param_value == pytest.approx(5.0)
         assert gcs.command(1, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
         # offboard take-off by setpoint: 12 m north, 5 m west, 6 m up, from home
         streamer.set(M.MAVLink_set_position_target_local_ned_message(
@@ -733,9 +753,12 @@ def test_offboard_position_setpoint_local_ned() -> None:
             gcs.addr[1])
         gcs.pump(0.05)
         assert gcs.command(1, M.MAV_CMD_DO_SET_MODE, 1, px4.MAIN_OFFBOARD, 0) == 0
-        lp = gcs.wait(lambda m: m.get_type() == "LOCAL_POSITION_NED"
-                      and math.dist((m.x, m.y, m.z), (12.0, -5.0, -6.0)) < 0.5
-                      and math.hypot(m.vx, m.vy) < 0.3, timeout=15)
+        try:
+            lp = gcs.wait(lambda m: m.get_type() == "LOCAL_POSITION_NED"
+                          and math.dist((m.x, m.y, m.z), (12.0, -5.0, -6.0)) < 0.5
+                          and math.hypot(m.vx, m.vy) < 0.3, timeout=15)
+        except AssertionError:
+            raise AssertionError(f"never reached (12, -5, -6): {flight_state(gcs)}") from None
         assert lp.z == pytest.approx(-6.0, abs=0.5)
         ptl = gcs.last[(1, "POSITION_TARGET_LOCAL_NED")]
         assert (ptl.x, ptl.y, ptl.z) == pytest.approx((12.0, -5.0, -6.0))
@@ -744,8 +767,11 @@ def test_offboard_position_setpoint_local_ned() -> None:
         streamer.set(M.MAVLink_set_position_target_global_int_message(
             0, 1, 1, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 0b110111111000, home.latitude,
             home.longitude, 3.0, *[0.0] * 8))
-        gcs.wait(lambda m: m.get_type() == "LOCAL_POSITION_NED"
-                 and math.dist((m.x, m.y, m.z), (0.0, 0.0, -3.0)) < 0.5, timeout=15)
+        try:
+            gcs.wait(lambda m: m.get_type() == "LOCAL_POSITION_NED"
+                     and math.dist((m.x, m.y, m.z), (0.0, 0.0, -3.0)) < 0.5, timeout=15)
+        except AssertionError:
+            raise AssertionError(f"never got back over home: {flight_state(gcs)}") from None
         # still under offboard control: the stream never lapsed
         assert is_mode(gcs.wait(lambda m: m.get_type() == "HEARTBEAT"), 1, px4.OFFBOARD)
     gcs.close()
@@ -762,15 +788,23 @@ def test_fast_clock_runs_the_900_s_scenario_on_simulated_time(tmp_path: Path) ->
                     "LOCAL_POSITION_NED=1", vehicles=10, gcs_port=sink.port,
                     stats=tmp_path / "s.json") as sim:
         last = 0
-        while sim.proc.poll() is None and time.monotonic() - t0 < 40:
-            for m in sink.pump(0.2):
+        while time.monotonic() - t0 < 40:
+            running = sim.proc.poll() is None
+            for m in sink.pump(0.2):  # after the exit too: what is still queued in the socket
                 if m.get_type() == "GLOBAL_POSITION_INT":
                     last = max(last, m.time_boot_ms)
             sink.log.clear()
+            if not running:
+                break
         assert sim.proc.wait(5) == 0
         st = sim.read_stats()
+        wall = time.monotonic() - t0
     assert st["sim_time_s"] >= 900
-    assert last >= 890_000  # MAVLink timestamps are on the simulated clock
+    # MAVLink timestamps are on the simulated clock: the newest one heard is far beyond the
+    # wall time since start, and never beyond the simulated time. Not ">= 890 s": at 120x the
+    # telemetry is ~1 MB/s and a loaded test process can lose the last datagrams to a full
+    # socket buffer (CI did once: 876 s).
+    assert 10 * wall * 1000 < last <= st["sim_time_s"] * 1000 + 1, (last, wall)
     sink.close()
 
 
