@@ -29,11 +29,27 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", default=None, help="result file (default bench/results/NAME.json)")
     p.add_argument("rest", nargs=argparse.REMAINDER,
                    help="evolve / mavsim: further flags passed to bench/bench_NAME.py")
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, bench_parser=p)
 
 
 def run(args: argparse.Namespace) -> int:
     if args.name == "sim":
+        # REMAINDER swallows everything after the name: parse it here, so that
+        # `bench sim --out F` (or --help) does what it says instead of running the default
+        # benchmark and overwriting bench/results/sim.json
+        if args.rest:
+            sim_p = argparse.ArgumentParser(prog="mfswarm bench sim",
+                                            description="batch simulator throughput")
+            for flag in ("--scenario", "--genomes", "--evals", "--out"):
+                action = next(a for a in args.bench_parser._actions if flag in a.option_strings)
+                sim_p.add_argument(flag, type=action.type, help=action.help,
+                                   default=getattr(args, action.dest))
+            known, unknown = sim_p.parse_known_args(args.rest)
+            if unknown:
+                raise MfswarmError(f"bench sim: unrecognised arguments {' '.join(unknown)} "
+                                   "(sim takes --scenario, --genomes, --evals, --out)")
+            for k, v in vars(known).items():
+                setattr(args, k, v)
         from sim.bench import format_result, run_bench
 
         r = run_bench(args.scenario, genomes=args.genomes, evals=args.evals,
