@@ -4,27 +4,18 @@ they must be honoured or refused, never ignored while the default benchmark over
 
 from __future__ import annotations
 
-import argparse
 import json
-import sys
 from pathlib import Path
 
 import pytest
 
-from onboard.errors import MfswarmError
+from onboard.cliutil import standalone
 from sim import cli_bench
 
 
 def run(argv: list[str]) -> int:
-    """Like the mfswarm dispatcher: parse, call func, MfswarmError -> exit code 2."""
-    parser = argparse.ArgumentParser(prog="mfswarm")
-    cli_bench.register(parser.add_subparsers(dest="command"))
-    args = parser.parse_args(argv)
-    try:
-        return int(args.func(args) or 0)
-    except MfswarmError as exc:
-        print(f"mfswarm {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+    """As the mfswarm dispatcher runs it (MfswarmError -> one line, exit code 2)."""
+    return standalone(cli_bench.register, argv)
 
 
 @pytest.fixture()

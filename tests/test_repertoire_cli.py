@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import shutil
 import subprocess
 import sys
@@ -11,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from onboard.errors import MfswarmError
+from onboard.cliutil import standalone
 from repertoires import Repertoire
 from repertoires.cli_repertoire import main, register
 from repertoires.published import SHIPPED_NPZ, published_csv_path
@@ -20,15 +19,8 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def run(argv: list[str]) -> int:
-    """Like the mfswarm dispatcher: parse, call func, MfswarmError -> exit code 2."""
-    parser = argparse.ArgumentParser(prog="mfswarm")
-    register(parser.add_subparsers(dest="command"))
-    args = parser.parse_args(argv)
-    try:
-        return int(args.func(args) or 0)
-    except MfswarmError as exc:
-        print(f"mfswarm {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+    """As the mfswarm dispatcher runs it (MfswarmError -> one line, exit code 2)."""
+    return standalone(register, argv)
 
 
 @pytest.fixture()
