@@ -23,13 +23,21 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "(pass its flags after the name).")
     p.add_argument("name", choices=("sim", "evolve", "mavsim", "onboard", "gcs"),
                    help="which benchmark")
+    _sim_flags(p)
+    p.add_argument("rest", nargs=argparse.REMAINDER,
+                   help="evolve / mavsim: further flags passed to bench/bench_NAME.py")
+    p.set_defaults(func=run)
+
+
+SIM_FLAGS = ("scenario", "genomes", "evals", "out")
+
+
+def _sim_flags(p: argparse.ArgumentParser) -> None:
+    """The sim benchmark's flags, accepted before the name and (see ``run``) after it."""
     p.add_argument("--scenario", default="default", help="scenario (default: default)")
     p.add_argument("--genomes", type=int, default=200, help="sim: genomes per batch (200)")
     p.add_argument("--evals", type=int, default=5, help="sim: evaluations per genome (5)")
     p.add_argument("--out", default=None, help="result file (default bench/results/NAME.json)")
-    p.add_argument("rest", nargs=argparse.REMAINDER,
-                   help="evolve / mavsim: further flags passed to bench/bench_NAME.py")
-    p.set_defaults(func=run, bench_parser=p)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -40,10 +48,8 @@ def run(args: argparse.Namespace) -> int:
         if args.rest:
             sim_p = argparse.ArgumentParser(prog="mfswarm bench sim",
                                             description="batch simulator throughput")
-            for flag in ("--scenario", "--genomes", "--evals", "--out"):
-                action = next(a for a in args.bench_parser._actions if flag in a.option_strings)
-                sim_p.add_argument(flag, type=action.type, help=action.help,
-                                   default=getattr(args, action.dest))
+            _sim_flags(sim_p)
+            sim_p.set_defaults(**{k: getattr(args, k) for k in SIM_FLAGS})
             known, unknown = sim_p.parse_known_args(args.rest)
             if unknown:
                 raise MfswarmError(f"bench sim: unrecognised arguments {' '.join(unknown)} "
