@@ -33,6 +33,8 @@ class RxStats:
     unknown_msgid: int = 0
     unsigned_rejected: int = 0
     bad_signature_rejected: int = 0
+    #: well-formed frames passed on undecoded (not in the decoder's ``decode_ids``)
+    skipped: int = 0
     by_type: dict[str, int] = field(default_factory=dict)
 
     def as_dict(self) -> dict:
@@ -42,29 +44,40 @@ class RxStats:
 
 
 class FrameDecoder:
-    """Splits datagrams into MAVLink messages.
+    """Splits datagrams into MAVLink messages: the one MAVLink frame splitter of mfswarm (the
+    simulator, the onboard nodes and the ground station all use it).
 
     Args:
         signing_key: 32-byte secret; when given, every incoming message must carry a valid
             MAVLink 2 signature (monotonic timestamps per link/sysid/compid, replay-protected)
             except ``RADIO_STATUS``; others are rejected and counted.
         stats: counters to update.
+        decode_ids: message ids to decode (None: all). Frames with other ids are returned
+            undecoded, as ``(None, frame)``, and counted in ``stats.skipped``: a receiver that
+            only records them (the ground station's .tlog with hundreds of vehicles) saves the
+            decode. Their CRC is not checked (pymavlink checks it while decoding); their
+            signature is, when ``signing_key`` is given.
     """
 
-    def __init__(self, signing_key: bytes | None, stats: RxStats) -> None:
+    def __init__(self, signing_key: bytes | None, stats: RxStats,
+                 decode_ids: frozenset[int] | None = None) -> None:
         self.mav = mavlink.MAVLink(None, 0, 0)
         self.mav.robust_parsing = True
         self.stats = stats
         self.signing_key = signing_key
+        self.decode_ids = decode_ids
         self.streams: dict[tuple[int, int, int], int] = {}  # (link, sysid, compid) -> timestamp
         self.newest = 0
 
-    def decode(self, data: bytes) -> list[tuple[mavlink.MAVLink_message, bytes]]:
-        """All valid messages in ``data`` with their raw frame bytes, in order."""
+    def decode(self, data: bytes) -> list[tuple[mavlink.MAVLink_message | None, bytes]]:
+        """All well-formed frames in ``data`` with their raw bytes, in order: the decoded
+        message, ``None`` for a frame outside ``decode_ids``, or the rejected marker (drop those
+        with :func:`valid`)."""
         st = self.stats
         st.datagrams += 1
         st.bytes += len(data)
-        out: list[tuple[mavlink.MAVLink_message, bytes]] = []
+        out: list[tuple[mavlink.MAVLink_message | None, bytes]] = []
+        ids = self.decode_ids
         n = len(data)
         i = 0
         garbage = 0
@@ -74,12 +87,18 @@ class FrameDecoder:
                 flen = 12 + data[i + 1] + (13 if data[i + 2] & IFLAG_SIGNED else 0)
                 if data[i + 2] & ~IFLAG_SIGNED:
                     flen = 0
+                msgid = data[i + 7] | (data[i + 8] << 8) | (data[i + 9] << 16)
             elif b == V1 and n - i >= 8:
                 flen = 8 + data[i + 1]
+                msgid = data[i + 5]
             else:
                 flen = 0
             if flen and i + flen <= n:
                 frame = data[i:i + flen]
+                if ids is not None and msgid not in ids:
+                    out.append((self._skip_frame(frame), frame))
+                    i += flen
+                    continue
                 msg = self._decode_frame(frame)
                 if msg is not None:
                     out.append((msg, frame))
@@ -89,6 +108,20 @@ class FrameDecoder:
             i += 1
         st.garbage_bytes += garbage
         return out
+
+    def _skip_frame(self, frame: bytes) -> None | _Rejected:
+        """None (pass on undecoded), or the rejected marker if signing refuses ``frame``."""
+        st = self.stats
+        if self.signing_key is not None:
+            verdict = self._check_signature(frame, frame_header(frame)[3])
+            if verdict is not None:
+                if verdict == "unsigned":
+                    st.unsigned_rejected += 1
+                else:
+                    st.bad_signature_rejected += 1
+                return _REJECTED
+        st.skipped += 1
+        return None
 
     def _decode_frame(self, frame: bytes) -> mavlink.MAVLink_message | None:
         st = self.stats
@@ -147,6 +180,14 @@ class _Rejected(mavlink.MAVLink_message):
 
 
 _REJECTED = _Rejected()
+
+
+def frame_header(frame: bytes) -> tuple[int, int, int, int]:
+    """(seq, sysid, compid, msgid) of a MAVLink 2 or 1 frame as split by :class:`FrameDecoder`
+    (no validation: the frame's length and magic byte are already checked)."""
+    if frame[0] == V2:
+        return frame[4], frame[5], frame[6], frame[7] | (frame[8] << 8) | (frame[9] << 16)
+    return frame[2], frame[3], frame[4], frame[5]
 
 
 def valid(messages: list[tuple[mavlink.MAVLink_message, bytes]]) -> list:

@@ -897,3 +897,31 @@ def test_frame_decoder_survives_any_bytes_and_finds_valid_frames() -> None:
                        for m, _ in got)
 
     check()
+
+
+def test_frame_decoder_skips_undecoded_ids_but_still_checks_signatures() -> None:
+    """decode_ids: a frame of another id comes back undecoded (None) and counted as skipped;
+    with a signing key an unsigned or forged frame is refused even though it is not decoded."""
+    from onboard.mavcodec import FrameDecoder, RxStats, valid
+
+    key = bytes(range(32))
+    signed = M.MAVLink(None, 4, 1)
+    signed.signing.secret_key = key
+    signed.signing.sign_outgoing = True
+    signed.signing.timestamp = 10**9
+    plain = M.MAVLink(None, 4, 1)
+
+    def att(mav: M.MAVLink) -> bytes:
+        return bytes(M.MAVLink_attitude_message(1, 0.1, 0.2, 0.3, 0, 0, 0).pack(mav))
+
+    def hb(mav: M.MAVLink) -> bytes:
+        return bytes(M.MAVLink_heartbeat_message(2, 12, 0, 0, 4, 3).pack(mav))
+
+    forged = bytearray(att(signed))
+    forged[-1] ^= 0xFF  # last signature byte
+    stats = RxStats()
+    dec = FrameDecoder(key, stats, frozenset({M.MAVLINK_MSG_ID_HEARTBEAT}))
+    got = valid(dec.decode(hb(signed) + att(signed) + att(plain) + bytes(forged)))
+    assert [m.get_type() if m is not None else None for m, _ in got] == ["HEARTBEAT", None]
+    assert (stats.packets, stats.skipped, stats.unsigned_rejected,
+            stats.bad_signature_rejected, stats.garbage_bytes) == (1, 1, 1, 1, 0)
