@@ -111,16 +111,9 @@ class FrameDecoder:
 
     def _skip_frame(self, frame: bytes) -> None | _Rejected:
         """None (pass on undecoded), or the rejected marker if signing refuses ``frame``."""
-        st = self.stats
-        if self.signing_key is not None:
-            verdict = self._check_signature(frame, frame_header(frame)[3])
-            if verdict is not None:
-                if verdict == "unsigned":
-                    st.unsigned_rejected += 1
-                else:
-                    st.bad_signature_rejected += 1
-                return _REJECTED
-        st.skipped += 1
+        if self._refused(frame, frame_header(frame)[3]):
+            return _REJECTED
+        self.stats.skipped += 1
         return None
 
     def _decode_frame(self, frame: bytes) -> mavlink.MAVLink_message | None:
@@ -133,20 +126,27 @@ class FrameDecoder:
         if isinstance(msg, mavlink.MAVLink_unknown):
             st.unknown_msgid += 1
             return _REJECTED
-        if self.signing_key is not None:
-            verdict = self._check_signature(frame, msg.get_msgId())
-            if verdict is not None:
-                # a well-formed but refused frame is not garbage: it is consumed and counted
-                if verdict == "unsigned":
-                    st.unsigned_rejected += 1
-                else:
-                    st.bad_signature_rejected += 1
-                return _REJECTED
+        if self._refused(frame, msg.get_msgId()):
+            return _REJECTED
         st.packets += 1
         t = msg.get_type()
         st.by_type[t] = st.by_type.get(t, 0) + 1
         return msg
 
+
+    def _refused(self, frame: bytes, msg_id: int) -> bool:
+        """True (and counted) if signing is on and refuses ``frame``. A well-formed but refused
+        frame is not garbage: it is consumed."""
+        if self.signing_key is None:
+            return False
+        verdict = self._check_signature(frame, msg_id)
+        if verdict is None:
+            return False
+        if verdict == "unsigned":
+            self.stats.unsigned_rejected += 1
+        else:
+            self.stats.bad_signature_rejected += 1
+        return True
 
     def _check_signature(self, frame: bytes, msg_id: int) -> str | None:
         """None if ``frame`` is acceptable under signing, else ``unsigned``/``bad``/``replay``.
