@@ -10,7 +10,15 @@ import numpy as np
 import pytest
 
 from onboard.errors import MfswarmError
-from repertoires.analysis import ablation, evolution, figures_extra, noise, traces, transitions
+from repertoires.analysis import (
+    ablation,
+    evolution,
+    figures_extra,
+    noise,
+    report,
+    traces,
+    transitions,
+)
 from repertoires.analysis import uncertainty as unc
 from repertoires.analysis.budgets import BUDGETS, get_budget
 from repertoires.published import load_shipped
@@ -155,7 +163,12 @@ def test_repertoire_figures(published: Repertoire, default_scn: Scenario,
     assert comb[-1]["run"] == "combined" and int(comb[-1]["elites"]) == len(c)
     assert max(per_run) <= len(c) <= sum(per_run)
     assert len(rows(tmp_path / "curve.csv")) == QUICK.evolution.generations + 1
-    for f in ("heatmap.png", "progression.png", "combined.png"):
+    cum = rows(tmp_path / "cumulative.csv")
+    assert [int(x["runs_combined"]) for x in cum] == [1, 2]
+    assert int(cum[0]["elites"]) == per_run[0] and int(cum[-1]["elites"]) == len(c)
+    assert float(cum[-1]["qd_score"]) == pytest.approx(float(c.qd_score))
+    assert s["reference"] is None  # the published repertoire is not of the `default` world
+    for f in ("heatmap.png", "progression.png", "combined.png", "cumulative.png"):
         assert (tmp_path / f).stat().st_size > 1000
     # --runs 3: the two runs are reused, a third (seed 2) is evolved and merged
     s3 = figures_extra.run_repertoire(None, tmp_path, QUICK, seed=0, scenario=default_scn,
@@ -163,6 +176,13 @@ def test_repertoire_figures(published: Repertoire, default_scn: Scenario,
     assert [r["elites"] for r in s3["runs"][:2]] == per_run and len(s3["runs"]) == 3
     assert (tmp_path / "runs" / "quick-seed2" / "repertoire.npz").exists()
     assert s3["combined"]["elites"] >= max(per_run)
+    cum3 = [c["elites"] for c in s3["cumulative"]]
+    assert cum3[:2] == [int(x["elites"]) for x in cum] and cum3 == sorted(cum3)
+    # a reference repertoire of the evolutions' world is drawn and reported
+    s4 = figures_extra.run_repertoire(final, tmp_path, QUICK, seed=0, scenario=default_scn,
+                                      runs=3)
+    assert s4["reference"]["elites"] == len(final)
+    assert "reference (--repertoire)" in report.section(tmp_path)
 
 
 def test_combine_keeps_the_fittest(published: Repertoire) -> None:

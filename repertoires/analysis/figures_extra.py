@@ -8,7 +8,10 @@
   log;
 * ``budget.combined_runs`` runs (seeds ``seed .. seed + k - 1``, the first is the progression
   run) merged cell by cell (fittest wins): ``combined.png``, ``combined.csv`` (elites per run and
-  combined), ``combined.npz``.
+  combined), ``combined.npz``; and how the merge grows run by run: ``cumulative.csv`` /
+  ``cumulative.png`` (elites and QD-score of the first 1, 2, ..., k runs merged, with
+  ``--repertoire`` as a reference line when it is of the same scenario: by default the
+  published 8-run repertoire, for ``--scenario frontiers2020``).
 """
 
 from __future__ import annotations
@@ -48,6 +51,27 @@ def draw_many(path: Path, reps: list[Repertoire], titles: list[str], title: str)
     fig.suptitle(f"{title}\none panel per localization bin (top = lowest); network on x, "
                  "exploration on y within a panel; blank = empty cell", fontsize=9)
     save_figure(fig, path, dpi=90)
+
+
+def draw_cumulative(path: Path, cum: list[dict[str, float]], reference: Repertoire | None,
+                    title: str) -> None:
+    """Elites and QD-score of the first k runs merged, k = 1..len(cum), with ``reference``'s
+    (None: no reference) as dashed lines."""
+    fig = new_figure((9.0, 3.4))
+    axes = fig.subplots(1, 2)
+    k = list(range(1, len(cum) + 1))
+    for ax, key, name in zip(axes, ("elites", "qd_score"), ("elites", "QD-score"), strict=True):
+        ax.plot(k, [c[key] for c in cum], "o-", label="our runs merged")
+        if reference is not None:
+            ax.axhline(stats(reference)[key], ls="--", color="gray",
+                       label=f"reference ({len(reference)} elites)")
+        ax.set_xlabel("runs merged")
+        ax.set_ylabel(name)
+        ax.set_xticks(k)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8, loc="best")
+    fig.suptitle(title, fontsize=10)
+    save_figure(fig, path)
 
 
 def run_repertoire(rep: Repertoire | None, out: Path, budget: Budget, *, seed: int = 0,
@@ -102,10 +126,20 @@ def run_repertoire(rep: Repertoire | None, out: Path, budget: Budget, *, seed: i
     rows.append(["combined", *stats(comb).values()])
     write_csv(out / "combined.csv", ["run", "elites", "coverage_pct", "qd_score",
                                      "max_fitness"], rows)
+    cum = [stats(combine(finals[:k])) for k in range(1, len(finals))] + [stats(comb)]
+    write_csv(out / "cumulative.csv", ["runs_combined", "elites", "coverage_pct", "qd_score",
+                                       "max_fitness"],
+              [[k, *c.values()] for k, c in enumerate(cum, 1)])
+    same_world = rep is not None and rep.scenario == scn
+    draw_cumulative(out / "cumulative.png", cum, rep if same_world else None,
+                    f"{scn.name}: the combined repertoire run by run (seeds {seed}.."
+                    f"{seed + len(finals) - 1})")
     summary.update({"scenario": scn.name, "evolution": eb.__dict__,
                     "progression": {str(g): stats(stages[g]) for g in gens},
-                    "runs": [stats(r) for r in finals], "combined": stats(comb)})
+                    "runs": [stats(r) for r in finals], "combined": stats(comb),
+                    "cumulative": cum,
+                    "reference": stats(rep) if same_world else None})
     summary["files"] += ["progression.png", "progression.csv", "curve.csv", "combined.png",
-                         "combined.csv", "combined.npz"]
+                         "combined.csv", "combined.npz", "cumulative.csv", "cumulative.png"]
     write_json(out / "summary.json", summary)
     return summary

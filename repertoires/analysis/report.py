@@ -84,6 +84,17 @@ def section(d: Path) -> str:
                                 [[r["run"], r["elites"], _f(r["coverage_pct"], 2),
                                   _f(r["qd_score"], 1), _f(r["max_fitness"])]
                                  for r in _rows(d / "combined.csv")]))
+        if (d / "cumulative.csv").exists():
+            ref = s.get("reference")
+            rows = [[r["runs_combined"], r["elites"], _f(r["coverage_pct"], 2),
+                     _f(r["qd_score"], 1), _f(r["max_fitness"])]
+                    for r in _rows(d / "cumulative.csv")]
+            if ref:
+                rows.append(["reference (--repertoire)", ref["elites"],
+                             _f(ref["coverage_pct"], 2), _f(ref["qd_score"], 1),
+                             _f(ref["max_fitness"])])
+            parts.append("\n\n" + _table(["runs merged", "elites", "coverage %", "QD-score",
+                                           "max fitness"], rows))
         return "".join(parts)
     if kind == "ablation":
         rows = [[r["condition"], r["input_name"], _f(r["mean_elites"], 1),
