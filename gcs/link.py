@@ -34,7 +34,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from onboard.errors import MfswarmError
 from onboard.links import Endpoint
 from onboard.links import parse_url as _parse_url
-from onboard.mavcodec import FrameDecoder, RxStats, frame_header, valid
+from onboard.mavcodec import FrameDecoder, RxStats, StreamDecoder, frame_header, valid
 
 GCS_SYSID = 255
 GCS_COMPID = 190
@@ -157,8 +157,8 @@ class MavLink:
         self.tlog = tlog
         self.stats = LinkStats()
         self._decoder = FrameDecoder(None, self.stats.rx, decode_ids)
-        self._mav = mavlink.MAVLink(None, GCS_SYSID, GCS_COMPID)
-        self._mav.robust_parsing = True
+        self._stream = StreamDecoder(self.stats.rx)  # serial links
+        self._mav = mavlink.MAVLink(None, GCS_SYSID, GCS_COMPID)  # the sender (seq, ids)
         self._transport: Any = None
         self._serial_fd: int | None = None
         self._remote: Addr | None = None
@@ -231,21 +231,8 @@ class MavLink:
             self.stats.send_errors += 1
             return
         now = time.time()
-        rx = self.stats.rx
-        rx.bytes += len(data)
-        # a serial stream has no packet boundaries: pymavlink's streaming parser keeps partial
-        # frames between reads (the datagram splitter cannot)
-        try:
-            msgs = self._mav.parse_buffer(data) or []
-        except Exception:  # noqa: BLE001 - corrupt bytes on a serial line
-            rx.bad_frames += 1
-            msgs = []
-        for msg in msgs:
-            if msg.get_type() == "BAD_DATA":
-                rx.garbage_bytes += len(msg.get_msgbuf() or b"")
-                continue
-            rx.packets += 1
-            self._deliver(msg, bytes(msg.get_msgbuf()), None, now)
+        for msg, frame in self._stream.decode(data):
+            self._deliver(msg, frame, None, now)
 
     def close(self) -> None:
         """Close the transport (idempotent)."""

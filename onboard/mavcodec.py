@@ -172,6 +172,37 @@ class FrameDecoder:
         return None
 
 
+class StreamDecoder:
+    """MAVLink messages from a byte stream (a serial port), which has no packet boundaries:
+    pymavlink's streaming parser keeps partial frames between chunks, which
+    :class:`FrameDecoder` (one datagram at a time) cannot. Counts into ``stats`` like it."""
+
+    def __init__(self, stats: RxStats) -> None:
+        self._parser = mavlink.MAVLink(None, 0, 0)
+        self._parser.robust_parsing = True
+        self.stats = stats
+
+    def decode(self, chunk: bytes) -> list[tuple[mavlink.MAVLink_message, bytes]]:
+        """The messages completed by ``chunk``, with their raw frame bytes, in order."""
+        st = self.stats
+        st.bytes += len(chunk)
+        try:
+            msgs = self._parser.parse_buffer(chunk) or []
+        except Exception:  # noqa: BLE001 - hostile bytes
+            st.bad_frames += 1
+            return []
+        out = []
+        for msg in msgs:
+            if msg.get_type() == "BAD_DATA":
+                st.garbage_bytes += len(msg.get_msgbuf() or b"")
+                continue
+            st.packets += 1
+            t = msg.get_type()
+            st.by_type[t] = st.by_type.get(t, 0) + 1
+            out.append((msg, bytes(msg.get_msgbuf())))
+        return out
+
+
 class _Rejected(mavlink.MAVLink_message):
     """Marker for a well-formed frame that is refused (bad signature, unknown id)."""
 

@@ -925,3 +925,33 @@ def test_frame_decoder_skips_undecoded_ids_but_still_checks_signatures() -> None
     assert [m.get_type() if m is not None else None for m, _ in got] == ["HEARTBEAT", None]
     assert (stats.packets, stats.skipped, stats.unsigned_rejected,
             stats.bad_signature_rejected, stats.garbage_bytes) == (1, 1, 1, 1, 0)
+
+
+def test_stream_decoder_reassembles_frames_split_anywhere() -> None:
+    """A serial byte stream cut into arbitrary chunks (frames split across reads, junk between
+    them): every frame comes out once, in order, with its exact bytes; the junk is counted."""
+    from hypothesis import given, settings
+    from hypothesis import strategies as hs
+
+    from onboard.mavcodec import RxStats, StreamDecoder
+
+    enc = M.MAVLink(None, 9, 1)
+    frames = []
+    for i in range(6):
+        enc.seq = i
+        frames.append(bytes(M.MAVLink_heartbeat_message(2, 12, 0, i, 4, 3).pack(enc)))
+    stream = b"\x00\x01junk".join(frames)
+
+    @settings(max_examples=100, deadline=None)
+    @given(hs.lists(hs.integers(0, len(stream)), max_size=12))
+    def check(cuts: list[int]) -> None:
+        stats = RxStats()
+        dec = StreamDecoder(stats)
+        edges = [0, *sorted(cuts), len(stream)]
+        got = [f for a, b in zip(edges, edges[1:], strict=False)
+               for _, f in dec.decode(stream[a:b])]
+        assert got == frames
+        assert stats.packets == 6 and stats.bytes == len(stream)
+        assert stats.garbage_bytes == 5 * len(b"\x00\x01junk")
+
+    check()
