@@ -37,6 +37,12 @@ class RxStats:
     skipped: int = 0
     by_type: dict[str, int] = field(default_factory=dict)
 
+    def count(self, msg: mavlink.MAVLink_message) -> None:
+        """Count one accepted, decoded message (``packets`` and ``by_type``)."""
+        self.packets += 1
+        t = msg.get_type()
+        self.by_type[t] = self.by_type.get(t, 0) + 1
+
     def as_dict(self) -> dict:
         d = dict(self.__dict__)
         d["by_type"] = dict(sorted(self.by_type.items()))
@@ -96,7 +102,7 @@ class FrameDecoder:
             if flen and i + flen <= n:
                 frame = data[i:i + flen]
                 if ids is not None and msgid not in ids:
-                    out.append((self._skip_frame(frame), frame))
+                    out.append((self._skip_frame(frame, msgid), frame))
                     i += flen
                     continue
                 msg = self._decode_frame(frame)
@@ -109,9 +115,9 @@ class FrameDecoder:
         st.garbage_bytes += garbage
         return out
 
-    def _skip_frame(self, frame: bytes) -> None | _Rejected:
+    def _skip_frame(self, frame: bytes, msgid: int) -> None | _Rejected:
         """None (pass on undecoded), or the rejected marker if signing refuses ``frame``."""
-        if self._refused(frame, frame_header(frame)[3]):
+        if self._refused(frame, msgid):
             return _REJECTED
         self.stats.skipped += 1
         return None
@@ -128,11 +134,8 @@ class FrameDecoder:
             return _REJECTED
         if self._refused(frame, msg.get_msgId()):
             return _REJECTED
-        st.packets += 1
-        t = msg.get_type()
-        st.by_type[t] = st.by_type.get(t, 0) + 1
+        st.count(msg)
         return msg
-
 
     def _refused(self, frame: bytes, msg_id: int) -> bool:
         """True (and counted) if signing is on and refuses ``frame``. A well-formed but refused
@@ -196,9 +199,7 @@ class StreamDecoder:
             if msg.get_type() == "BAD_DATA":
                 st.garbage_bytes += len(msg.get_msgbuf() or b"")
                 continue
-            st.packets += 1
-            t = msg.get_type()
-            st.by_type[t] = st.by_type.get(t, 0) + 1
+            st.count(msg)
             out.append((msg, bytes(msg.get_msgbuf())))
         return out
 
@@ -221,7 +222,7 @@ def frame_header(frame: bytes) -> tuple[int, int, int, int]:
     return frame[2], frame[3], frame[4], frame[5]
 
 
-def valid(messages: list[tuple[mavlink.MAVLink_message, bytes]]) -> list:
+def valid(messages: list[tuple[mavlink.MAVLink_message | None, bytes]]) -> list:
     """Drop rejected frames from :meth:`FrameDecoder.decode`'s output."""
     return [(m, f) for m, f in messages if m is not _REJECTED]
 
