@@ -53,18 +53,18 @@ def draw_many(path: Path, reps: list[Repertoire], titles: list[str], title: str)
     save_figure(fig, path, dpi=90)
 
 
-def draw_cumulative(path: Path, cum: list[dict[str, float]], reference: Repertoire | None,
-                    title: str) -> None:
-    """Elites and QD-score of the first k runs merged, k = 1..len(cum), with ``reference``'s
-    (None: no reference) as dashed lines."""
+def draw_cumulative(path: Path, cum: list[dict[str, float]],
+                    reference: dict[str, float] | None, title: str) -> None:
+    """Elites and QD-score of the first k runs merged, k = 1..len(cum), with a reference
+    repertoire's (its :func:`stats`; None: no reference) as dashed lines."""
     fig = new_figure((9.0, 3.4))
     axes = fig.subplots(1, 2)
     k = list(range(1, len(cum) + 1))
     for ax, key, name in zip(axes, ("elites", "qd_score"), ("elites", "QD-score"), strict=True):
         ax.plot(k, [c[key] for c in cum], "o-", label="our runs merged")
         if reference is not None:
-            ax.axhline(stats(reference)[key], ls="--", color="gray",
-                       label=f"reference ({len(reference)} elites)")
+            ax.axhline(reference[key], ls="--", color="gray",
+                       label=f"reference ({reference['elites']} elites)")
         ax.set_xlabel("runs merged")
         ax.set_ylabel(name)
         ax.set_xticks(k)
@@ -130,15 +130,15 @@ def run_repertoire(rep: Repertoire | None, out: Path, budget: Budget, *, seed: i
     write_csv(out / "cumulative.csv", ["runs_combined", "elites", "coverage_pct", "qd_score",
                                        "max_fitness"],
               [[k, *c.values()] for k, c in enumerate(cum, 1)])
-    same_world = rep is not None and rep.scenario == scn
-    draw_cumulative(out / "cumulative.png", cum, rep if same_world else None,
+    ref = stats(rep) if rep is not None and rep.scenario == scn else None
+    draw_cumulative(out / "cumulative.png", cum, ref,
                     f"{scn.name}: the combined repertoire run by run (seeds {seed}.."
                     f"{seed + len(finals) - 1})")
     summary.update({"scenario": scn.name, "evolution": eb.__dict__,
                     "progression": {str(g): stats(stages[g]) for g in gens},
                     "runs": [stats(r) for r in finals], "combined": stats(comb),
                     "cumulative": cum,
-                    "reference": stats(rep) if same_world else None})
+                    "reference": ref})
     summary["files"] += ["progression.png", "progression.csv", "curve.csv", "combined.png",
                          "combined.csv", "combined.npz", "cumulative.csv", "cumulative.png"]
     write_json(out / "summary.json", summary)
