@@ -25,7 +25,7 @@ import socket
 import struct
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -34,7 +34,6 @@ from pymavlink.dialects.v20 import common as mavlink
 from onboard.errors import MfswarmError
 from onboard.links import Endpoint
 from onboard.links import parse_url as _parse_url
-from onboard.mavcodec import FrameDecoder, RxStats, StreamDecoder, frame_header, valid
 
 GCS_SYSID = 255
 GCS_COMPID = 190
@@ -109,18 +108,16 @@ class TlogWriter:
 
 @dataclass
 class LinkStats:
-    """Counters of the link (cumulative): receive counters of the shared frame splitter
-    (:class:`onboard.mavcodec.RxStats`) and the send side."""
+    """Counters of the link (cumulative)."""
 
-    rx: RxStats = field(default_factory=RxStats)
+    rx_packets: int = 0
     tx_packets: int = 0
+    rx_bytes: int = 0
     tx_bytes: int = 0
     send_errors: int = 0
-
-    @property
-    def rx_packets(self) -> int:
-        """Frames received, decoded or only recorded."""
-        return self.rx.packets + self.rx.skipped
+    bad_frames: int = 0
+    garbage_bytes: int = 0
+    skipped: int = 0
 
 
 class _UdpProtocol(asyncio.DatagramProtocol):
@@ -142,8 +139,7 @@ class MavLink:
         on_message: called for every valid received message (on the event loop).
         tlog: packets in both directions are recorded there if given.
         on_frame: called for every received frame (decoded or not), for link-quality tracking.
-        decode_ids: message ids to decode (None: every known one; frames of unknown ids are
-            then dropped); the others are only recorded (tlog, link quality).
+        decode_ids: message ids to decode (None: all); the others are only recorded.
         name: ``primary`` or ``swarm`` (for messages).
     """
 
@@ -153,12 +149,12 @@ class MavLink:
         self.endpoint = endpoint
         self.on_message = on_message
         self.on_frame = on_frame
+        self.decode_ids = decode_ids
         self.name = name
         self.tlog = tlog
         self.stats = LinkStats()
-        self._decoder = FrameDecoder(None, self.stats.rx, decode_ids)
-        self._stream = StreamDecoder(self.stats.rx)  # serial links
-        self._mav = mavlink.MAVLink(None, GCS_SYSID, GCS_COMPID)  # the sender (seq, ids)
+        self._mav = mavlink.MAVLink(None, GCS_SYSID, GCS_COMPID)
+        self._mav.robust_parsing = True
         self._transport: Any = None
         self._serial_fd: int | None = None
         self._remote: Addr | None = None
@@ -231,7 +227,14 @@ class MavLink:
             self.stats.send_errors += 1
             return
         now = time.time()
-        for msg, frame in self._stream.decode(data):
+        try:
+            msgs = self._mav.parse_buffer(data) or []
+        except Exception:  # noqa: BLE001 - corrupt bytes on a serial line
+            msgs = []
+        for msg in msgs:
+            if msg.get_type() == "BAD_DATA":
+                continue
+            frame = bytes(msg.get_msgbuf())
             self._deliver(msg, frame, None, now)
 
     def close(self) -> None:
@@ -256,25 +259,62 @@ class MavLink:
 
     # ------------------------------------------------------------------ receive
     def _datagram(self, data: bytes, addr: Addr) -> None:
-        """Split a datagram into MAVLink frames with the shared splitter
-        (:class:`onboard.mavcodec.FrameDecoder`); decode the used ones, record all."""
+        """Split a datagram into MAVLink frames (v2 and v1); decode the used ones."""
         now = time.time()
-        for msg, frame in valid(self._decoder.decode(data)):
-            self._deliver(msg, frame, addr, now)
+        st = self.stats
+        st.rx_bytes += len(data)
+        n = len(data)
+        i = 0
+        ids = self.decode_ids
+        on_frame = self.on_frame
+        tlog = self.tlog
+        while i < n:
+            b = data[i]
+            if b == 0xFD and n - i >= 12:
+                flen = 12 + data[i + 1] + (13 if data[i + 2] & 1 else 0)
+                seq, sysid, compid = data[i + 4], data[i + 5], data[i + 6]
+                msgid = data[i + 7] | (data[i + 8] << 8) | (data[i + 9] << 16)
+            elif b == 0xFE and n - i >= 8:
+                flen = 8 + data[i + 1]
+                seq, sysid, compid, msgid = data[i + 2], data[i + 3], data[i + 4], data[i + 5]
+            else:
+                st.garbage_bytes += 1
+                i += 1
+                continue
+            if i + flen > n:
+                st.garbage_bytes += 1
+                i += 1
+                continue
+            frame = data[i:i + flen]
+            if ids is None or msgid in ids:
+                try:
+                    msg = self._mav.decode(bytearray(frame))
+                except Exception:  # noqa: BLE001 - corrupt or hostile bytes are not a crash
+                    st.bad_frames += 1
+                    i += 1
+                    continue
+            else:
+                msg = None
+                st.skipped += 1
+            i += flen
+            if 1 <= sysid <= 250:
+                self.addr_of[sysid] = addr
+            st.rx_packets += 1
+            if tlog is not None:
+                tlog.write(frame, now)
+            if on_frame is not None:
+                on_frame(sysid, compid, seq, msgid)
+            if msg is not None:
+                self.on_message(msg, frame, addr)
 
-    def _deliver(self, msg: mavlink.MAVLink_message | None, frame: bytes, addr: Any,
-                 now: float) -> None:
-        """Record one received frame (tlog, link quality, the vehicle's address) and hand the
-        decoded message, if any, to ``on_message``."""
-        seq, sysid, compid, msgid = frame_header(frame)
-        if addr is not None and 1 <= sysid <= 250:
-            self.addr_of[sysid] = addr
+    def _deliver(self, msg: mavlink.MAVLink_message, frame: bytes, addr: Any, now: float) -> None:
+        self.stats.rx_packets += 1
         if self.tlog is not None:
             self.tlog.write(frame, now)
         if self.on_frame is not None:
-            self.on_frame(sysid, compid, seq, msgid)
-        if msg is not None:
-            self.on_message(msg, frame, addr)
+            self.on_frame(msg.get_srcSystem(), msg.get_srcComponent(), msg.get_seq(),
+                          msg.get_msgId())
+        self.on_message(msg, frame, addr)
 
     # ------------------------------------------------------------------ send
     def pack(self, msg: mavlink.MAVLink_message) -> bytes:

@@ -15,8 +15,8 @@ thread feeding the event loop), addressed by pymavlink-style connection strings.
 One parser (:func:`parse_url`) serves the onboard node's links and the ground station's
 ``--connect`` / ``--swarm``.
 
-Every datagram is decoded by :class:`onboard.mavcodec.FrameDecoder`, a serial byte stream by
-:class:`onboard.mavcodec.StreamDecoder`; garbage is dropped and counted in ``link.stats``.
+Every datagram or serial chunk is decoded by :class:`onboard.mavcodec.FrameDecoder`; garbage is
+dropped and counted in ``link.stats``.
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from onboard.errors import MfswarmError
-from onboard.mavcodec import FrameDecoder, RxStats, StreamDecoder, valid
+from onboard.mavcodec import FrameDecoder, RxStats, valid
 
 Handler = Callable[[object, bytes], None]
 
@@ -340,10 +340,28 @@ class SerialLink(Link):
         super().__init__(endpoint, handler, name)
         self._port = None
         self._stop = threading.Event()
-        self._stream = StreamDecoder(self.stats)
+        from pymavlink.dialects.v20 import common as mavlink
 
-    def _decode(self, data: bytes) -> list:
-        return self._stream.decode(data)
+        # a serial stream has no packet boundaries: pymavlink's streaming parser keeps partial
+        # frames between chunks
+        self._parser = mavlink.MAVLink(None, 0, 0)
+        self._parser.robust_parsing = True
+
+    def _feed(self, data: bytes) -> None:
+        try:
+            msgs = self._parser.parse_buffer(data) or []
+        except Exception:  # noqa: BLE001 - hostile bytes
+            self.stats.bad_frames += 1
+            return
+        for msg in msgs:
+            if msg.get_type() == "BAD_DATA":
+                self.stats.garbage_bytes += len(msg.get_msgbuf() or b"")
+                continue
+            self.stats.packets += 1
+            try:
+                self.handler(msg, bytes(msg.get_msgbuf()))
+            except Exception:  # noqa: BLE001
+                self.stats.bad_frames += 1
 
     async def open(self) -> None:
         try:

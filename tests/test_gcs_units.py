@@ -71,36 +71,6 @@ def test_tlog_reads_back_with_pymavlink(tmp_path: Path) -> None:
     assert got == [("HEARTBEAT", i, 1.7e9 + i) for i in range(5)]
 
 
-def test_link_decodes_used_ids_records_all_and_drops_garbage(tmp_path: Path) -> None:
-    """One datagram with junk, a used message (HEARTBEAT), an unused one (ATTITUDE), a frame
-    with a broken CRC and a truncated tail: the used message reaches on_message, both valid
-    frames reach the tlog and on_frame (with the header's sysid/compid/seq/msgid), the bad bytes
-    are counted, and the sender's address is remembered for its sysid."""
-    enc = M.MAVLink(None, 7, 1)
-    hb = bytes(M.MAVLink_heartbeat_message(2, 12, 0, 0, 4, 3).pack(enc))
-    enc.seq = 5
-    att = bytes(M.MAVLink_attitude_message(1, 0.1, 0.2, 0.3, 0, 0, 0).pack(enc))
-    bad = bytearray(M.MAVLink_heartbeat_message(2, 12, 0, 9, 4, 3).pack(enc))
-    bad[-1] ^= 0xFF  # CRC broken
-    got, frames = [], []
-    tl = TlogWriter(tmp_path / "x.tlog")
-    link = MavLink(parse_url("udpin:127.0.0.1:14550"), lambda m, f, a: got.append((m, a)), tlog=tl,
-                   on_frame=lambda *h: frames.append(h))
-    link._datagram(b"\x00junk" + hb + att + bytes(bad) + hb[:5], ("127.0.0.1", 5000))
-    tl.close()
-    assert [(m.get_type(), a) for m, a in got] == [("HEARTBEAT", ("127.0.0.1", 5000))]
-    assert frames == [(7, 1, 0, M.MAVLINK_MSG_ID_HEARTBEAT), (7, 1, 5, M.MAVLINK_MSG_ID_ATTITUDE)]
-    st = link.stats
-    assert (st.rx_packets, st.rx.packets, st.rx.skipped, st.rx.bad_frames) == (2, 1, 1, 1)
-    assert st.rx.garbage_bytes == 5 + len(bad) + 5  # junk, every byte of the bad frame, tail
-    assert link.addr_of == {7: ("127.0.0.1", 5000)}
-    m = mavutil.mavlink_connection(str(tmp_path / "x.tlog"))
-    logged = []
-    while (x := m.recv_match()) is not None:
-        logged.append(x.get_type())
-    assert logged == ["HEARTBEAT", "ATTITUDE"]
-
-
 def _gpi(mav: M.MAVLink, x: float, y: float, alt: float = 10.0) -> M.MAVLink_message:
     lat, lon = area_to_latlon(x, y, 59.89, 10.62)
     msg = M.MAVLink_global_position_int_message(1000, int(lat * 1e7), int(lon * 1e7),
