@@ -1,7 +1,8 @@
 """The published repertoire of Engebraaten et al. (2020), converted to an mfswarm repertoire.
 
-Source: ``../shared/reference/ffi2020_repertoire.csv`` (2742 elites of the authors'
-``combined.chkpt``; MODEL.md section 12). Its cell columns ``i_expl, i_loc, i_net`` are the
+Source: ``repertoires/data/ffi2020_repertoire.csv``, shipped in the repository with its
+provenance and licence (``repertoires/data/README.md``): the 2742 elites of the authors'
+``combined.chkpt`` (MODEL.md section 12). Its cell columns ``i_expl, i_loc, i_net`` are the
 original code's grid order (11 x 11 x 101); mfswarm's order is (exploration, network,
 localization), so a CSV cell ``(a, b, c)`` is our cell ``(a, c, b)`` in the ``frontiers2020``
 scenario's 11 x 101 x 11 grid. :func:`load_published` checks that the scenario's binning
@@ -39,8 +40,9 @@ from sim.scenario import Scenario
 
 #: Environment variable that overrides the default CSV path.
 ENV_CSV = "MFSWARM_PUBLISHED_CSV"
-#: Default CSV path: ``<repo>/../shared/reference/ffi2020_repertoire.csv``.
-DEFAULT_CSV = Path(__file__).resolve().parents[2] / "shared/reference/ffi2020_repertoire.csv"
+#: Default CSV path: the copy shipped in the package, ``repertoires/data/ffi2020_repertoire.csv``
+#: (provenance and licence in ``repertoires/data/README.md``).
+DEFAULT_CSV = Path(__file__).with_name("data") / "ffi2020_repertoire.csv"
 #: The shipped conversion.
 SHIPPED_NPZ = Path(__file__).with_name("frontiers2020-published.npz")
 #: Number of elites in the published repertoire.
@@ -79,10 +81,9 @@ def published_csv_path(csv_path: str | os.PathLike[str] | None = None) -> Path:
     p = Path(csv_path) if csv_path is not None else Path(os.environ.get(ENV_CSV) or DEFAULT_CSV)
     if not p.is_file():
         raise RepertoireError(
-            f"published repertoire CSV {p}: no such file; it lives in "
-            f"../shared/reference/ffi2020_repertoire.csv beside the repository, or set "
-            f"{ENV_CSV}; the converted copy {SHIPPED_NPZ.name} ships with mfswarm "
-            "(repertoires.published.load_shipped())")
+            f"published repertoire CSV {p}: no such file; mfswarm ships it as {DEFAULT_CSV} "
+            f"(unset {ENV_CSV} to use it, or reinstall mfswarm); the converted copy "
+            f"{SHIPPED_NPZ.name} ships too (repertoires.published.load_shipped())")
     return p
 
 

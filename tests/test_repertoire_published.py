@@ -1,8 +1,8 @@
 """The published FFI 2020 repertoire: conversion, shipped copy, automatic labels.
 
-These tests read ``../shared/reference/ffi2020_repertoire.csv`` (or ``$MFSWARM_PUBLISHED_CSV``),
-which is beside the repository on every developer machine and in CI; they fail, not skip, if it
-is missing.
+These tests read the CSV shipped in the repository, ``repertoires/data/ffi2020_repertoire.csv``
+(or ``$MFSWARM_PUBLISHED_CSV``); they fail, not skip, if it is missing. Nothing here may read
+outside the repository: a user's clone has nothing beside it.
 """
 
 from __future__ import annotations
@@ -100,6 +100,21 @@ def test_published_genomes(csv_rows) -> None:
     assert np.array_equal(d, a[:, 3:6]) and np.array_equal(g, a[:, 7:])
     g2, d2, c2 = published_genomes(published_csv_path())
     assert np.array_equal(g, g2) and np.array_equal(d, d2) and np.array_equal(c, c2)
+
+
+def test_csv_ships_inside_the_repository() -> None:
+    """Issue 15: a clone with nothing beside it has the CSV, byte-identical to the source."""
+    import hashlib
+
+    from repertoires.published import DEFAULT_CSV
+
+    repo = Path(__file__).resolve().parents[1]
+    assert DEFAULT_CSV.resolve().is_relative_to(repo / "repertoires" / "data")
+    assert DEFAULT_CSV.is_file()
+    readme = (DEFAULT_CSV.parent / "README.md").read_text()
+    assert "7f76d27" in readme and "GPL-3.0" in readme
+    digest = hashlib.sha256(DEFAULT_CSV.read_bytes()).hexdigest()
+    assert digest in readme, "CSV changed: it must stay the published file (see its README)"
 
 
 def test_missing_csv_is_a_clear_error(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
