@@ -259,6 +259,49 @@ def make_backend(scenario: Scenario, *, dask: str | None = None, workers: int | 
     return LocalBackend(scenario, disabled_inputs=disabled_inputs)
 
 
+def evaluate_in_slices(backend: Backend, genomes: np.ndarray, evals: int, seed: int, *,
+                       slice_rows: int, start: int = 0, progress: str | None = None,
+                       on_slice: Any = None) -> np.ndarray:
+    """Every simulation's descriptors of ``genomes[start:]``, evaluated ``slice_rows`` genomes
+    at a time (row i keeps stream ``(seed, i, e)``, so the result does not depend on the slicing).
+
+    Args:
+        genomes: (B, 32) float64. evals: simulations per genome. seed: simulation seed.
+        slice_rows: genomes per backend call (>= 1).
+        start: first row to simulate (rows before it were done earlier, e.g. a resumed run).
+        progress: a verb for a progress line on stderr (``"re-evaluating"``), None for quiet.
+        on_slice: ``on_slice(stop, per_eval)`` after each slice with the rows done so far,
+            ``start..stop``, e.g. to checkpoint them.
+    Returns:
+        (B - start, evals, 3) float64.
+    """
+    import sys
+    import time
+
+    n = int(genomes.shape[0])
+    step = max(1, int(slice_rows))
+    parts: list[np.ndarray] = []
+    t0 = time.perf_counter()
+    try:
+        for a in range(int(start), n, step):
+            parts.append(backend.evaluate(genomes[a:a + step], int(evals), int(seed),
+                                          first_index=a).per_eval)
+            done = min(n, a + step)
+            if on_slice is not None:
+                on_slice(done, np.concatenate(parts))
+            if progress:
+                el = time.perf_counter() - t0
+                rate = (done - start) * evals / el if el > 0 else 0.0
+                eta = el * (n - done) / (done - start)
+                sys.stderr.write(f"\r{progress}: {done}/{n} elites, {rate:.0f} sims/s, ETA "
+                                 f"{eta:.0f} s   ")
+                sys.stderr.flush()
+    finally:
+        if progress and n > start:
+            sys.stderr.write("\n")
+    return np.concatenate(parts) if parts else np.zeros((0, int(evals), 3))
+
+
 def sims_per_second(n_sims: int, seconds: float) -> float:
     """Simulations per second (0 if no time elapsed)."""
     return n_sims / seconds if seconds > 0 and math.isfinite(seconds) else 0.0

@@ -11,8 +11,6 @@ QD-score is the sum of fitness over the re-filed archive.
 
 from __future__ import annotations
 
-import sys
-import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
@@ -20,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from repertoires.archive import ScenarioArchive
-from repertoires.backends import Backend, make_backend
+from repertoires.backends import Backend, evaluate_in_slices, make_backend
 from repertoires.repertoire import Provenance, Repertoire
 from sim.evaluate import summarize_evals
 
@@ -121,27 +119,14 @@ def reevaluate_many(rep: Repertoire, evals: Sequence[int], *, seed: int = 1,
     if backend is None:
         backend = make_backend(scn, dask=dask, workers=workers)
     genomes = np.array(rep.elites.genome)
-    parts = []
     n = len(rep)
     step = max(1, -(-n // 20)) if progress else max(n, 1)  # 20 slices for the progress line
-    t0 = time.perf_counter()
     try:
-        for a in range(0, n, step):
-            parts.append(backend.evaluate(genomes[a:a + step], n_max, int(seed),
-                                          first_index=a).per_eval)
-            if progress:
-                done = min(n, a + step)
-                el = time.perf_counter() - t0
-                sys.stderr.write(f"\rre-evaluating: {done}/{n} elites, "
-                                 f"{done * n_max / el:.0f} sims/s, ETA "
-                                 f"{el * (n - done) / done:.0f} s   ")
-                sys.stderr.flush()
+        per_eval = evaluate_in_slices(backend, genomes, n_max, int(seed), slice_rows=step,
+                                      progress="re-evaluating" if progress else None)
     finally:
-        if progress and n:
-            sys.stderr.write("\n")
         if own:
             backend.close()
-    per_eval = np.concatenate(parts) if parts else np.zeros((0, n_max, 3))
     return [_refile(rep, per_eval[:, :int(R)], int(R), int(seed)) for R in counts]
 
 
