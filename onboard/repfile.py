@@ -6,6 +6,11 @@ on this module): a ``.npz`` with, among others, ``format``, ``schema_version``,
 ``genome`` (E, 32) and ``label`` (E,). The drone needs only the genomes by cell, the labels, the
 scenario and the id, and checks the id against the content so that a corrupt copy is refused
 before it flies.
+
+Schema 2 added the optional single-flight prediction block (:data:`PREDICTION_FIELDS`). It is not
+flight-relevant, so it is not part of the id (:func:`content_digest`) and this reader ignores it:
+a schema-1 file and the same file with predictions added have the same id, and a drone holding
+either flies exactly the same genomes.
 """
 
 from __future__ import annotations
@@ -25,9 +30,13 @@ import yaml
 from onboard.errors import MfswarmError
 
 FORMAT_TAG = "mfswarm-repertoire"
-SCHEMA_VERSION = 1
+#: 1: the original layout; 2: adds the optional prediction block (readers of 2 read 1 as well).
+SCHEMA_VERSION = 2
 ID_DOMAIN = b"mfswarm-repertoire-id/1\x00"
 ARRAY_FIELDS = ("index", "genome", "descriptor_mean", "descriptor_std", "fitness", "n_evals")
+#: The optional prediction block (schema >= 2): all present or all absent. Not part of the id.
+PREDICTION_FIELDS = ("prediction_mean", "prediction_q10", "prediction_q90", "prediction_evals",
+                     "prediction_seed")
 #: Flat-index value meaning "no primitive" (HEARTBEAT custom_mode of an idle node).
 NO_PRIMITIVE = 0xFFFFFFFF
 
@@ -55,8 +64,8 @@ def content_digest(scenario_yaml: str, dims: np.ndarray, ranges: np.ndarray,
                    arrays: Mapping[str, np.ndarray]) -> bytes:
     """SHA-256 over the flight-relevant content of a repertoire: the scenario's values, dims
     (3,), ranges (3, 2) and the per-elite arrays named in :data:`ARRAY_FIELDS`, sorted by flat
-    index (dtype-normalised little-endian bytes, NaN canonicalised). Labels and provenance are
-    metadata and do not count."""
+    index (dtype-normalised little-endian bytes, NaN canonicalised). Labels, provenance and the
+    prediction block are metadata about the same genomes and do not count."""
     h = hashlib.sha256(ID_DOMAIN)
 
     def put(name: str, payload: bytes) -> None:

@@ -5,7 +5,13 @@ high), letter 2 = network (``L``, ``M`` mid, ``H``), character 3 = localization 
 digit ``d`` for the descriptor interval [(d - 1) / 10, d / 10), e.g. ``7`` = [0.6, 0.7)). The
 paper's named controllers ``HM7``, ``LL4`` ... follow that scheme.
 
-The rule, for any repertoire (:func:`auto_labels`):
+The rule, for any repertoire (:func:`auto_labels`), goes by what one flight of each elite is
+expected to do (:attr:`Repertoire.expected_descriptors`): the **prediction means** when the file
+has a prediction block (``mfswarm repertoire predict``), else the stored evolution means. The
+stored means are optimistic at the edges of a repertoire (the elite of an edge cell is the
+luckiest of many noisy candidates), so labels chosen from them promise extremes that single
+flights do not deliver; with predictions, "LLL" is the least exploring, least connected, most
+precisely localizing primitive *as it flies*.
 
 1. Normalise each descriptor mean to the range the repertoire actually fills:
    ``u = (x - min) / (max - min)`` per axis over all elites (0.5 if the axis has one value).
@@ -46,7 +52,7 @@ LEVELS: tuple[tuple[str, ...], tuple[str, ...], tuple[str, ...]] = (("L", "H"),
 
 def _normalised(rep: Repertoire) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """u (E, 3) in [0, 1], and the per-axis min and span used."""
-    x = np.asarray(rep.elites.descriptor, dtype=np.float64)
+    x = np.asarray(rep.expected_descriptors, dtype=np.float64)
     lo = x.min(axis=0)
     span = x.max(axis=0) - lo
     safe = np.where(span > 0, span, 1.0)
@@ -62,7 +68,8 @@ def _letter_mask(u_axis: np.ndarray, n_levels: int, j: int) -> tuple[np.ndarray,
 
 def auto_labels(rep: Repertoire, digits: Sequence[int] = (), *,
                 keep_existing: bool = False) -> dict[str, tuple[int, int, int]]:
-    """Compute the automatic boundary labels (rule in the module docstring).
+    """Compute the automatic boundary labels (rule in the module docstring), from the prediction
+    means if ``rep`` has predictions, else from the stored means.
 
     Args:
         rep: any repertoire.
@@ -81,7 +88,7 @@ def auto_labels(rep: Repertoire, digits: Sequence[int] = (), *,
     e = rep.elites
     fit = np.asarray(e.fitness)
     flat = np.asarray(e.index)
-    raw_l = np.asarray(e.descriptor)[:, 2]
+    raw_l = np.asarray(rep.expected_descriptors)[:, 2]
     combos: list[tuple[str, np.ndarray, np.ndarray]] = []
     loc_levels: list[tuple[str, np.ndarray, float]] = []
     for j, letter in enumerate(LEVELS[2]):

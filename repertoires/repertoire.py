@@ -21,22 +21,51 @@ field              shape       dtype    meaning
 plus the scenario it was evolved under (its exact YAML text), the archive ``dims`` and descriptor
 ``ranges`` (copied from the scenario for numpy-only readers) and a :class:`Provenance`.
 
+Optionally (schema 2), a *prediction block* (:class:`Predictions`, all fields or none) says what
+**one flight** of each elite does, measured by fresh simulations of its genome that share no
+random stream with evolution (:mod:`repertoires.predictions` computes it):
+
+=====================  ==========  =======  ================================================
+field                  shape       dtype    meaning
+=====================  ==========  =======  ================================================
+``prediction_mean``    (E, 3)      float64  descriptor mean over the prediction simulations
+``prediction_q10``     (E, 3)      float64  10 % quantile of a single simulation's descriptors
+``prediction_q90``     (E, 3)      float64  90 % quantile of a single simulation's descriptors
+``prediction_evals``   (E,)        int64    simulations behind them (>= 1; 100 by default)
+``prediction_seed``    ()          int64    the prediction seed S in [0, 2**63)
+=====================  ==========  =======  ================================================
+
+The stored ``descriptor`` is what evolution filed the elite by (a mean of few simulations, and
+the luckiest of many candidates for its cell); the prediction is what the operator should expect
+from one flight: the mean, and the band q10-q90 that about 80 % of single flights fall in. The
+mean can lie outside the band when a descriptor's distribution is skewed (e.g. 92 % of flights
+at 0.2 and 8 % at 0.9), so that is not an inconsistency; q10 > q90 is. A band wider than
+:data:`WIDE_BAND_FRACTION` of its axis (the archive range) marks a primitive whose single flights
+are hard to predict (:attr:`Prediction.wide`).
+
 File format (``.npz``, schema :data:`SCHEMA_VERSION`): one zip written by ``numpy.savez_compressed``
 and readable with ``np.load(path, allow_pickle=False)`` alone. Members: ``format`` (0-d str,
 ``"mfswarm-repertoire"``), ``schema_version`` (0-d int64), ``repertoire_id`` (0-d int64),
 ``scenario_name``, ``scenario_yaml`` (0-d str), ``dims`` (3,) int64, ``ranges`` (3, 2) float64,
 ``index``, ``genome``, ``descriptor_mean``, ``descriptor_std``, ``fitness``, ``n_evals`` as in the
-table, ``label`` (E,) fixed-width unicode, ``provenance`` (0-d str, JSON). Saving is atomic.
+table, ``label`` (E,) fixed-width unicode, ``provenance`` (0-d str, JSON), and the prediction
+block's five members when it has one. Saving is atomic. Schema 1 files (no prediction block)
+load as repertoires without predictions; files of a newer schema are refused.
 
 Repertoire id: the first 24 bits (big-endian) of the SHA-256 over the *flight-relevant content*
 (:func:`onboard.repfile.content_digest`, the one implementation the drone uses too): the
 scenario's values (its parsed YAML as canonical JSON, so comments and layout do not count), dims,
 ranges and the per-elite arrays ``index, genome, descriptor_mean, descriptor_std, fitness,
 n_evals`` in that order (dtype, shape and little-endian bytes of each; NaN canonicalised; elites
-sorted by flat index). Labels and provenance are metadata and are *not* part of the id, so
-naming a primitive on the ground station does not turn the drones' copy into "another
-repertoire". The id does not depend on file timestamps or zip metadata: re-saving gives the same
-id. It is < 2**24, hence exact in a float32 MAVLink parameter.
+sorted by flat index). Labels, provenance and the prediction block are metadata and are *not*
+part of the id: the id answers "do the ground station and the drones fly the same genomes in the
+same cells?", and naming a primitive or adding predictions on the ground station does not turn
+the drones' copy into "another repertoire" (no re-upload to every vehicle; schema 1 files keep
+their id). What the operator is *shown* does change with predictions (labels chosen from
+prediction means, bands), so the ground station and ``mfswarm repertoire info`` show whether a
+file has predictions and with which seed and number of simulations. The id does not depend on
+file timestamps or zip metadata: re-saving gives the same id. It is < 2**24, hence exact in a
+float32 MAVLink parameter.
 """
 
 from __future__ import annotations
@@ -66,6 +95,7 @@ from onboard.errors import MfswarmError
 from onboard.repfile import (  # noqa: F401  (re-exported)
     ARRAY_FIELDS,
     FORMAT_TAG,
+    PREDICTION_FIELDS,
     SCHEMA_VERSION,
     canonical_scenario,
     content_digest,
@@ -81,6 +111,11 @@ DESCRIPTOR_NAMES = ("exploration", "network", "localization")
 GENOME_COLUMNS = tuple(f"{g}{i}" for g in "ktcs" for i in range(1, 9))
 #: A label: 1 to 32 characters from letters, digits and ``_ . : + -``.
 LABEL_PATTERN = re.compile(r"[A-Za-z0-9_.:+\-]{1,32}")
+#: A prediction band (q90 - q10) wider than this fraction of its axis (the archive range) is
+#: marked as wide: one flight of that primitive may land almost anywhere on that axis.
+WIDE_BAND_FRACTION = 1.0 / 3.0
+#: Largest prediction seed + 1 (seeds are 0-d int64 in the file).
+PREDICTION_SEED_LIMIT = 2**63
 
 _ARRAY_FIELDS = ARRAY_FIELDS
 _REQUIRED_MEMBERS = ("format", "schema_version", "repertoire_id", "scenario_name", "scenario_yaml",
@@ -168,6 +203,26 @@ class Provenance:
 
 
 @dataclass(frozen=True)
+class Prediction:
+    """One elite's single-flight prediction. Arrays are read-only (3,) float64 views.
+
+    Attributes:
+        mean: (3,) descriptor mean over ``evals`` fresh simulations.
+        q10, q90: (3,) the 10 % and 90 % quantiles of one simulation's descriptors: the band
+            that about 80 % of single flights fall in.
+        evals: simulations behind them. seed: the prediction seed.
+        wide: (3,) bool, the band spans more than :data:`WIDE_BAND_FRACTION` of that axis.
+    """
+
+    mean: np.ndarray
+    q10: np.ndarray
+    q90: np.ndarray
+    evals: int
+    seed: int
+    wide: np.ndarray
+
+
+@dataclass(frozen=True)
 class Elite:
     """One elite. Arrays are read-only views into the repertoire.
 
@@ -175,11 +230,12 @@ class Elite:
         index: flat cell index.
         cell: ``(i_exploration, i_network, i_localization)``.
         genome: (32,) float64.
-        descriptor: (3,) float64 mean descriptors.
+        descriptor: (3,) float64 mean descriptors (as filed by evolution).
         descriptor_std: (3,) float64, NaN where unknown.
         fitness: float.
         n_evals: number of simulations behind ``descriptor``.
         label: ``''`` if none.
+        prediction: its single-flight :class:`Prediction`, ``None`` if the file has none.
     """
 
     index: int
@@ -190,6 +246,13 @@ class Elite:
     fitness: float
     n_evals: int
     label: str
+    prediction: Prediction | None = None
+
+    @property
+    def expected(self) -> np.ndarray:
+        """(3,) what one flight is expected to give: the prediction mean if there is one, else
+        the stored (evolution) mean."""
+        return self.prediction.mean if self.prediction is not None else self.descriptor
 
 
 @dataclass(frozen=True)
@@ -215,6 +278,101 @@ def _readonly(a: np.ndarray) -> np.ndarray:
     return v
 
 
+@dataclass(frozen=True, eq=False)
+class Predictions:
+    """The prediction block of a repertoire: per elite, what one flight (one simulation) of its
+    genome does, from ``evals`` fresh simulations (module docstring; computed by
+    :func:`repertoires.predictions.predict`).
+
+    Construct with keyword arguments; the arrays are validated, converted to float64/int64 and
+    made read-only. Errors name the file field (``prediction_q10`` ...), so a corrupt block in a
+    file is reported by the field that is wrong.
+
+    Attributes:
+        mean: (E, 3) float64 descriptor means, finite, >= 0.
+        q10: (E, 3) float64 10 % quantiles of a single simulation's descriptors, finite, >= 0.
+        q90: (E, 3) float64 90 % quantiles, finite, >= q10.
+        evals: (E,) int64 simulations per elite, >= 1.
+        seed: int in [0, 2**63), the prediction seed (:mod:`repertoires.predictions`).
+
+    Rows are in the order of the arrays given; inside a :class:`Repertoire` they follow its
+    elites (sorted by flat index).
+
+    Raises:
+        RepertoireError: naming the first invalid field.
+    """
+
+    mean: np.ndarray
+    q10: np.ndarray
+    q90: np.ndarray
+    evals: np.ndarray
+    seed: int
+
+    def __post_init__(self) -> None:
+        mean = _as_array("prediction_mean", self.mean, np.float64, 2)
+        e = mean.shape[0]
+        if mean.shape != (e, 3):
+            raise RepertoireError(f"prediction_mean: expected shape (E, 3), got {mean.shape}")
+        q10 = _as_array("prediction_q10", self.q10, np.float64, 2, (e, 3))
+        q90 = _as_array("prediction_q90", self.q90, np.float64, 2, (e, 3))
+        evals = _as_array("prediction_evals", self.evals, np.int64, 1, (e,))
+        for name, a in (("prediction_mean", mean), ("prediction_q10", q10),
+                        ("prediction_q90", q90)):
+            if not np.all(np.isfinite(a)):
+                raise RepertoireError(f"{name}: contains NaN or infinite values (elite "
+                                      f"{_first_bad_row(~np.isfinite(a))})")
+            if np.any(a < 0):
+                r, c = (int(x) for x in np.argwhere(a < 0)[0])
+                raise RepertoireError(f"{name}: elite {r} {DESCRIPTOR_NAMES[c]} = "
+                                      f"{float(a[r, c])!r} is negative; descriptors are >= 0")
+        bad = q10 > q90
+        if bad.any():
+            r, c = (int(x) for x in np.argwhere(bad)[0])
+            raise RepertoireError(
+                f"prediction_q10 / prediction_q90: elite {r} {DESCRIPTOR_NAMES[c]}: q10 "
+                f"{float(q10[r, c])!r} > q90 {float(q90[r, c])!r}; a 10 % quantile cannot "
+                "exceed the 90 % one")
+        if e and evals.min() < 1:
+            raise RepertoireError(f"prediction_evals: must be >= 1, got {int(evals.min())} "
+                                  f"(elite {int(np.argmin(evals))})")
+        seed = self.seed
+        if isinstance(seed, np.ndarray):
+            if seed.shape != () or seed.dtype.kind not in "iu":
+                raise RepertoireError(f"prediction_seed: expected a 0-d integer, got shape "
+                                      f"{seed.shape} dtype {seed.dtype}")
+            seed = int(seed)
+        if (not isinstance(seed, int | np.integer) or isinstance(seed, bool)
+                or not 0 <= int(seed) < PREDICTION_SEED_LIMIT):
+            raise RepertoireError(f"prediction_seed: must be an integer in [0, 2**63), got "
+                                  f"{seed!r}")
+        for name, a in (("mean", mean), ("q10", q10), ("q90", q90), ("evals", evals)):
+            object.__setattr__(self, name, _readonly(np.ascontiguousarray(a)))
+        object.__setattr__(self, "seed", int(seed))
+
+    def __len__(self) -> int:
+        return int(self.evals.shape[0])
+
+    def take(self, rows: np.ndarray) -> Predictions:
+        """The block for ``rows`` (an index array into its rows), e.g. to reorder it."""
+        return Predictions(mean=self.mean[rows], q10=self.q10[rows], q90=self.q90[rows],
+                           evals=self.evals[rows], seed=self.seed)
+
+    def same_as(self, other: Predictions | None) -> bool:
+        """Bit-identical content (used by ``Repertoire.__eq__``)."""
+        if other is None:
+            return False
+        return self.seed == other.seed and all(
+            np.array_equal(getattr(self, n), getattr(other, n)) for n in ("mean", "q10", "q90",
+                                                                          "evals"))
+
+    def members(self) -> dict[str, np.ndarray]:
+        """The five file members (:data:`onboard.repfile.PREDICTION_FIELDS`)."""
+        return {"prediction_mean": np.asarray(self.mean), "prediction_q10": np.asarray(self.q10),
+                "prediction_q90": np.asarray(self.q90),
+                "prediction_evals": np.asarray(self.evals),
+                "prediction_seed": np.array(self.seed, dtype=np.int64)}
+
+
 # --------------------------------------------------------------------------------------------
 # The repertoire
 
@@ -236,6 +394,8 @@ class Repertoire:
         labels: (E,) str, ``''`` for none; non-empty ones unique and matching
             :data:`LABEL_PATTERN`. Default: no labels.
         provenance: default ``Provenance()`` (today, this software version).
+        predictions: the single-flight :class:`Predictions` of these elites, rows in the same
+            order as the other arrays; default none.
 
     The elites are stored sorted by flat index, whatever order they are given in.
 
@@ -246,7 +406,8 @@ class Repertoire:
     def __init__(self, *, scenario: Scenario, index: np.ndarray, genome: np.ndarray,
                  descriptor_mean: np.ndarray, fitness: np.ndarray, n_evals: np.ndarray,
                  descriptor_std: np.ndarray | None = None, labels: Any = None,
-                 provenance: Provenance | None = None) -> None:
+                 provenance: Provenance | None = None,
+                 predictions: Predictions | None = None) -> None:
         if not isinstance(scenario, Scenario):
             raise RepertoireError("scenario: expected a sim.Scenario, got "
                                   f"{type(scenario).__name__}")
@@ -296,6 +457,15 @@ class Repertoire:
                 f"genome: elite {r} gene {GENOME_COLUMNS[c]} = {gen[r, c]!r} lies outside the "
                 f"scenario {scenario.name!r} bounds [{lo[c]}, {hi[c]}]; wrong scenario?")
         _check_labels(lab)
+        if predictions is not None:
+            if not isinstance(predictions, Predictions):
+                raise RepertoireError("predictions: expected a Predictions, got "
+                                      f"{type(predictions).__name__}")
+            if len(predictions) != e:
+                raise RepertoireError(f"prediction_mean: the prediction block has "
+                                      f"{len(predictions)} rows for {e} elites; it belongs to "
+                                      "another repertoire")
+            predictions = predictions.take(order)
         self._scenario = scenario
         self._dims = dims
         self._ranges = tuple((float(a), float(b)) for a, b in scenario.archive.ranges)
@@ -311,19 +481,27 @@ class Repertoire:
         self._by_label = {str(s): i for i, s in enumerate(lab) if s}
         self._id: int | None = None
         self._digest_cache: bytes | None = None
+        self._predictions = predictions
+        self._wide: np.ndarray | None = None
+        if predictions is not None:
+            span = np.array([hi - lo for lo, hi in self._ranges])
+            self._wide = _readonly(np.ascontiguousarray(
+                (predictions.q90 - predictions.q10) > WIDE_BAND_FRACTION * span))
 
     # ----------------------------------------------------------------------------- builders
     @classmethod
     def from_arrays(cls, *, scenario: Scenario, genome: np.ndarray, descriptor_mean: np.ndarray,
                     fitness: np.ndarray, n_evals: np.ndarray | int,
                     descriptor_std: np.ndarray | None = None, labels: Any = None,
-                    provenance: Provenance | None = None) -> Repertoire:
+                    provenance: Provenance | None = None,
+                    predictions: Predictions | None = None) -> Repertoire:
         """Build from per-elite arrays, filing each elite by ``scenario.archive.index_of`` of its
         descriptor mean. Elites must fall in distinct cells (this is not a MAP-Elites insert).
 
         Args:
             genome: (E, 32); descriptor_mean: (E, 3); fitness: (E,); n_evals: (E,) or one int;
-            descriptor_std: (E, 3) or None (unknown); labels: (E,) str or None.
+            descriptor_std: (E, 3) or None (unknown); labels: (E,) str or None;
+            predictions: :class:`Predictions` in the same row order, or None.
         """
         mean = _as_array("descriptor_mean", descriptor_mean, np.float64, 2)
         if mean.shape[1:] != (3,):
@@ -337,14 +515,14 @@ class Repertoire:
             n_evals = np.full(mean.shape[0], int(n_evals), dtype=np.int64)
         return cls(scenario=scenario, index=idx, genome=genome, descriptor_mean=mean,
                    descriptor_std=descriptor_std, fitness=fitness, n_evals=n_evals, labels=labels,
-                   provenance=provenance)
+                   provenance=provenance, predictions=predictions)
 
     def _replace(self, **kw: Any) -> Repertoire:
         e = self._elites
         args = dict(scenario=self._scenario, index=e.index, genome=e.genome,
                     descriptor_mean=e.descriptor, descriptor_std=e.descriptor_std,
                     fitness=e.fitness, n_evals=e.n_evals, labels=e.label,
-                    provenance=self._provenance)
+                    provenance=self._provenance, predictions=self._predictions)
         args.update(kw)
         return Repertoire(**args)
 
@@ -374,6 +552,16 @@ class Repertoire:
         """A copy with another provenance (the id does not change)."""
         return self._replace(provenance=provenance)
 
+    def with_predictions(self, predictions: Predictions | None,
+                         provenance: Provenance | None = None) -> Repertoire:
+        """A copy with this prediction block (rows in flat-index order, as :attr:`elites`), or
+        without one for ``None``; optionally with a new provenance. The id does not change.
+        Labels are kept (relabel with :func:`repertoires.labels.apply_auto_labels`)."""
+        kw: dict[str, Any] = {"predictions": predictions}
+        if provenance is not None:
+            kw["provenance"] = provenance
+        return self._replace(**kw)
+
     # ----------------------------------------------------------------------------- access
     @property
     def elites(self) -> Elites:
@@ -398,6 +586,25 @@ class Repertoire:
     @property
     def provenance(self) -> Provenance:
         return self._provenance
+
+    @property
+    def predictions(self) -> Predictions | None:
+        """The single-flight prediction block (rows as :attr:`elites`), ``None`` if none."""
+        return self._predictions
+
+    @property
+    def wide_bands(self) -> np.ndarray | None:
+        """(E, 3) bool: the elite's prediction band spans more than
+        :data:`WIDE_BAND_FRACTION` of that axis's archive range; ``None`` without predictions."""
+        return self._wide
+
+    @property
+    def expected_descriptors(self) -> np.ndarray:
+        """(E, 3) float64, what one flight of each elite is expected to give: the prediction
+        means if the file has them, else the stored (evolution) means. What labels, queries and
+        the ground station go by."""
+        p = self._predictions
+        return p.mean if p is not None else self._elites.descriptor
 
     @property
     def n_cells(self) -> int:
@@ -508,23 +715,34 @@ class Repertoire:
 
     def _elite(self, i: int) -> Elite:
         e = self._elites
+        p = self._predictions
+        pred = None
+        if p is not None:
+            pred = Prediction(p.mean[i], p.q10[i], p.q90[i], int(p.evals[i]), p.seed,
+                              self._wide[i])  # type: ignore[index]
         return Elite(int(e.index[i]), self._cell_tuple(i), e.genome[i], e.descriptor[i],
-                     e.descriptor_std[i], float(e.fitness[i]), int(e.n_evals[i]), str(e.label[i]))
+                     e.descriptor_std[i], float(e.fitness[i]), int(e.n_evals[i]), str(e.label[i]),
+                     pred)
 
     def __eq__(self, other: object) -> bool:
-        """Equal content (id fields, bit-exact with NaN == NaN), labels and provenance."""
+        """Equal content (id fields, bit-exact with NaN == NaN), labels, provenance and
+        predictions."""
         if not isinstance(other, Repertoire):
             return NotImplemented
-        return (self._digest() == other._digest()
+        same_pred = (other._predictions is None if self._predictions is None
+                     else self._predictions.same_as(other._predictions))
+        return (self._digest() == other._digest() and same_pred
                 and np.array_equal(self._elites.label, other._elites.label)
                 and self._provenance.to_json() == other._provenance.to_json())
 
     __hash__ = None  # type: ignore[assignment]
 
     def __repr__(self) -> str:
+        pred = ("" if self._predictions is None
+                else f", predictions={int(np.max(self._predictions.evals, initial=0))} sims")
         return (f"Repertoire(id=0x{self.repertoire_id:06x}, scenario={self._scenario.name!r}, "
                 f"elites={len(self)}, coverage={100 * self.coverage:.1f}%, "
-                f"qd_score={self.qd_score:.1f})")
+                f"qd_score={self.qd_score:.1f}{pred})")
 
     # ----------------------------------------------------------------------------- file I/O
     def _members(self) -> dict[str, np.ndarray]:
@@ -543,6 +761,7 @@ class Repertoire:
             "fitness": np.asarray(e.fitness), "n_evals": np.asarray(e.n_evals),
             "label": np.asarray(e.label),
             "provenance": np.array(self._provenance.to_json()),
+            **(self._predictions.members() if self._predictions is not None else {}),
         }
 
     def save(self, path: str | os.PathLike[str]) -> Path:
@@ -594,6 +813,14 @@ class Repertoire:
                                           f"{', '.join(missing)}; write it again with "
                                           "'mfswarm repertoire import' or 'mfswarm evolve'")
                 m = {k: npz[k] for k in _REQUIRED_MEMBERS}
+                present = [k for k in PREDICTION_FIELDS if k in names]
+                if present and len(present) < len(PREDICTION_FIELDS):
+                    absent = [k for k in PREDICTION_FIELDS if k not in names]
+                    raise RepertoireError(
+                        f"{where}: incomplete prediction block: has {', '.join(present)} but "
+                        f"not {', '.join(absent)}; add the predictions again with 'mfswarm "
+                        "repertoire predict'")
+                pm = {k: npz[k] for k in present}
         except RepertoireError:
             raise
         except (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError, KeyError) as exc:
@@ -610,11 +837,21 @@ class Repertoire:
             raise RepertoireError(f"{where}: field dims {m['dims'].tolist()} does not match its "
                                   f"scenario's archive dims {list(scn.archive.dims)}{redo}")
         try:
+            pred = None
+            if pm:
+                try:
+                    pred = Predictions(mean=pm["prediction_mean"], q10=pm["prediction_q10"],
+                                       q90=pm["prediction_q90"], evals=pm["prediction_evals"],
+                                       seed=pm["prediction_seed"])
+                except RepertoireError as exc:
+                    raise RepertoireError(f"{exc}; add the predictions again with 'mfswarm "
+                                          "repertoire predict'") from None
             rep = cls(scenario=scn, index=m["index"], genome=m["genome"],
                       descriptor_mean=m["descriptor_mean"], descriptor_std=m["descriptor_std"],
                       fitness=m["fitness"], n_evals=m["n_evals"], labels=m["label"],
                       provenance=Provenance.from_json(_scalar_str(m["provenance"]),
-                                                      f"{where}: field provenance"))
+                                                      f"{where}: field provenance"),
+                      predictions=pred)
         except RepertoireError as exc:
             raise RepertoireError(f"{where}: {exc}") from None
         stored = int(np.asarray(m["repertoire_id"]))
@@ -634,7 +871,10 @@ class Repertoire:
         string), then the header ``index,i_e,i_n,i_l,exploration,network,localization,
         exploration_std,network_std,localization_std,fitness,n_evals,label,k1..k8,t1..t8,c1..c8,
         s1..s8``. Columns: flat cell index; cell (exploration, network, localization); descriptor
-        means and stds; fitness; evaluations; label (empty if none); the genome as stored.
+        means and stds; fitness; evaluations; label (empty if none); the genome as stored. With
+        a prediction block, :data:`CSV_PREDICTION_COLUMNS` follow (``pred_mean_exploration`` ..
+        ``pred_q10_*``, ``pred_q90_*``, ``pred_evals``) and a ``# prediction_seed:`` line
+        precedes the header.
 
         Read with ``pandas.read_csv(path, comment="#", keep_default_na=False,
         na_values=["nan"])``. A pyribs archive::
@@ -655,14 +895,19 @@ class Repertoire:
         buf.write(f"# scenario_name: {json.dumps(self._scenario.name)}\n")
         buf.write(f"# scenario_yaml: {json.dumps(self._scenario.yaml_text)}\n")
         buf.write(f"# provenance: {json.dumps(self._provenance.to_json())}\n")
+        p = self._predictions
+        if p is not None:
+            buf.write(f"# prediction_seed: {p.seed}\n")
         w = csv.writer(buf, lineterminator="\n")
-        w.writerow(CSV_COLUMNS)
+        w.writerow(CSV_COLUMNS + (CSV_PREDICTION_COLUMNS if p is not None else ()))
         for i in range(len(self)):
+            pred = [] if p is None else [*(repr(float(x)) for a in (p.mean, p.q10, p.q90)
+                                           for x in a[i]), int(p.evals[i])]
             w.writerow([int(e.index[i]), *(int(c) for c in e.cells[i]),
                         *(repr(float(x)) for x in e.descriptor[i]),
                         *(repr(float(x)) for x in e.descriptor_std[i]),
                         repr(float(e.fitness[i])), int(e.n_evals[i]), str(e.label[i]),
-                        *(repr(float(x)) for x in e.genome[i])])
+                        *(repr(float(x)) for x in e.genome[i]), *pred])
         data = buf.getvalue().encode("utf-8")
         atomic_write(path, lambda f: f.write(data))
         return path
@@ -674,7 +919,9 @@ class Repertoire:
         ``exploration, network, localization, fitness, k1..s8``.
 
         Optional columns: ``index`` and/or ``i_e, i_n, i_l`` (else cells are computed from the
-        descriptors), ``*_std`` (default NaN), ``n_evals`` (default 1), ``label``.
+        descriptors), ``*_std`` (default NaN), ``n_evals`` (default 1), ``label``, and the
+        prediction block (all of :data:`CSV_PREDICTION_COLUMNS` and a ``# prediction_seed:``
+        line, or none of them).
 
         Args:
             scenario: required if the CSV has no ``# scenario_yaml:`` line; overrides it if
@@ -778,10 +1025,29 @@ class Repertoire:
         provenance = (Provenance.from_json(str(prov), f"{where}: provenance line")
                       if prov is not None
                       else Provenance(source=f"imported from {path.name}"))
+        pcols = [c for c in CSV_PREDICTION_COLUMNS if c in col]
+        pred = None
+        if pcols or "prediction_seed" in meta:
+            absent = [c for c in CSV_PREDICTION_COLUMNS if c not in col]
+            if absent:
+                raise RepertoireError(f"{where}: incomplete prediction block: missing column(s) "
+                                      f"{', '.join(absent)}")
+            if "prediction_seed" not in meta:
+                raise RepertoireError(f"{where}: prediction columns but no "
+                                      "'# prediction_seed:' line")
+            vals = [np.array(column(c, float), dtype=np.float64) for c in pcols[:9]]
+            try:
+                pred = Predictions(mean=np.stack(vals[0:3], axis=-1).reshape(e, 3),
+                                   q10=np.stack(vals[3:6], axis=-1).reshape(e, 3),
+                                   q90=np.stack(vals[6:9], axis=-1).reshape(e, 3),
+                                   evals=np.array(column("pred_evals", int), dtype=np.int64),
+                                   seed=meta["prediction_seed"])
+            except RepertoireError as exc:
+                raise RepertoireError(f"{where}: {exc}") from None
         try:
             return cls(scenario=scn, index=idx, genome=genome, descriptor_mean=mean,
                        descriptor_std=std, fitness=fit, n_evals=nev, labels=lab,
-                       provenance=provenance)
+                       provenance=provenance, predictions=pred)
         except RepertoireError as exc:
             raise RepertoireError(f"{where}: {exc}") from None
 
@@ -791,6 +1057,9 @@ CELL_COLUMNS = ("i_e", "i_n", "i_l")
 CSV_COLUMNS = ("index", *CELL_COLUMNS, *DESCRIPTOR_NAMES,
                *(f"{d}_std" for d in DESCRIPTOR_NAMES), "fitness", "n_evals", "label",
                *GENOME_COLUMNS)
+#: Columns after :data:`CSV_COLUMNS` when the repertoire has a prediction block.
+CSV_PREDICTION_COLUMNS = (*(f"pred_{q}_{d}" for q in ("mean", "q10", "q90")
+                            for d in DESCRIPTOR_NAMES), "pred_evals")
 
 
 # --------------------------------------------------------------------------------------------
