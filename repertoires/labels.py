@@ -37,8 +37,10 @@ next-best qualifying elite is chosen). Manual labels set with
 
 from __future__ import annotations
 
+import re
 from collections.abc import Sequence
 from itertools import product
+from typing import Any
 
 import numpy as np
 
@@ -122,6 +124,36 @@ def auto_labels(rep: Repertoire, digits: Sequence[int] = (), *,
         taken[best] = True
         out[name] = tuple(int(c) for c in e.cells[best])  # type: ignore[assignment]
     return out
+
+
+#: Names the automatic rule produces: exploration L/H, network L/M/H, localization L/H or 1-9.
+AUTO_NAME = re.compile(r"[LH][LMH][LH1-9]")
+
+
+def refresh_auto_labels(rep: Repertoire,
+                        digits: Sequence[int] | None = None) -> tuple[Repertoire,
+                                                                      dict[str, tuple[Any, Any]]]:
+    """Recompute the automatic labels, e.g. after predictions were added: labels named like
+    automatic ones (:data:`AUTO_NAME`: ``LLL``, ``HM7`` ...) are removed and the rule is applied
+    again (from the prediction means if there are any); other labels are kept and still win.
+
+    Args:
+        digits: localization digits to label; ``None`` = the digits the removed labels used
+            (so a file labelled with digits 4 and 7 keeps them).
+    Returns:
+        (relabelled repertoire, moves): label -> (old cell or None, new cell or None) for every
+        automatic label that appeared, disappeared or went to another elite.
+    """
+    old = rep.labels
+    auto = {k: c for k, c in old.items() if AUTO_NAME.fullmatch(k)}
+    if digits is None:
+        digits = sorted({int(k[2]) for k in auto if k[2].isdigit()})
+    cleared = rep.with_labels(dict.fromkeys(auto))
+    new_rep = apply_auto_labels(cleared, digits)
+    new = {k: c for k, c in new_rep.labels.items() if AUTO_NAME.fullmatch(k)}
+    moves = {k: (auto.get(k), new.get(k)) for k in sorted(set(auto) | set(new))
+             if auto.get(k) != new.get(k)}
+    return new_rep, moves
 
 
 def apply_auto_labels(rep: Repertoire, digits: Sequence[int] = ()) -> Repertoire:

@@ -37,7 +37,7 @@ def test_info(pubfile: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert f"0x{rid:06x} ({rid})" in out
     for text in ("frontiers2020", "elites:       2742", "22.44 %", "QD-score:     1311.3",
                  "exploration:  0 .. 0.8", "localization: 0.16861 .. 0.98774", "\"runs\": 8",
-                 "labels (24)", "HM7", "LLL"):
+                 "labels (24; ", "HM7", "LLL"):
         assert text in out, text
 
 
@@ -114,7 +114,9 @@ def test_bad_files_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) ->
 def test_help_explains_every_flag(capsys: pytest.CaptureFixture[str]) -> None:
     for sub, flags in (("info", []), ("export", ["--csv"]),
                        ("import", ["--out", "--scenario", "--auto-labels"]),
-                       ("label", ["--auto", "--digits", "--clear", "--out"])):
+                       ("label", ["--auto", "--digits", "--clear", "--out"]),
+                       ("predict", ["--evals", "--seed", "--out", "--relabel", "--digits",
+                                    "--force", "--dask", "--workers", "2**63"])):
         with pytest.raises(SystemExit) as exc:
             run(["repertoire", sub, "--help"])
         assert exc.value.code == 0
@@ -129,3 +131,67 @@ def test_standalone_main(pubfile: Path, capsys) -> None:
     r = subprocess.run([sys.executable, "-m", "repertoires.cli_repertoire", "info",
                         str(pubfile)], cwd=REPO, capture_output=True, text=True, timeout=60)
     assert r.returncode == 0 and "frontiers2020" in r.stdout
+
+
+SCHEMA1 = REPO / "tests" / "data" / "repertoire-schema1.npz"
+
+
+def test_predict(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """predict adds the block in place (same id), says what it did, skips a repeat, writes
+    --out, relabels with --relabel, and info shows the predictions."""
+    f = tmp_path / "r.npz"
+    shutil.copy(SCHEMA1, f)
+    before = Repertoire.load(f)
+    assert run(["repertoire", "info", str(f)]) == 0
+    assert "predictions:  none" in capsys.readouterr().out
+    assert run(["repertoire", "predict", str(f), "--evals", "4", "--seed", "2"]) == 0
+    out, err = capsys.readouterr()
+    assert "predictions for 24 elites x 4 simulations (seed 2)" in out
+    assert f"id 0x{before.repertoire_id:06x} unchanged" in out
+    assert "fewer than 100" in err  # a note, not an error
+    rep = Repertoire.load(f)
+    assert rep.repertoire_id == before.repertoire_id and rep.labels == before.labels
+    assert rep.predictions.seed == 2 and set(rep.predictions.evals.tolist()) == {4}
+    assert not list(tmp_path.glob(".*predicting*"))  # the checkpoint is gone
+    assert run(["repertoire", "info", str(f)]) == 0
+    info = capsys.readouterr().out
+    assert "predictions:  4 simulations per elite, seed 2 (simulation seed 2**63 + 2)" in info
+    assert "wide bands:" in info and "predicted mean [q10-q90] of one flight" in info
+    el = rep[next(iter(rep.labels))]
+    p = el.prediction
+    assert f"E {p.mean[0]:.2f} [{p.q10[0]:.2f}-{p.q90[0]:.2f}]" in info
+    # the same request again: nothing to simulate
+    stamp = f.read_bytes()
+    assert run(["repertoire", "predict", str(f), "--evals", "4", "--seed", "2"]) == 0
+    assert "nothing to do" in capsys.readouterr().out and f.read_bytes() == stamp
+    # --out, --relabel: automatic labels follow the prediction means, manual ones stay
+    assert run(["repertoire", "label", str(f), "MINE=" + ",".join(map(str, el.cell))]) == 0
+    g = tmp_path / "g.npz"
+    assert run(["repertoire", "predict", str(f), "--evals", "4", "--seed", "2", "--force",
+                "--relabel", "--out", str(g)]) == 0
+    moved = capsys.readouterr().out
+    relab = Repertoire.load(g)
+    assert relab.labels["MINE"] == el.cell and relab.predictions.same_as(rep.predictions)
+    from repertoires.labels import auto_labels
+
+    want = auto_labels(relab.with_labels({k: None for k in relab.labels if k != "MINE"}),
+                       keep_existing=True)
+    assert {k: c for k, c in relab.labels.items() if k != "MINE"} == want
+    assert ("moved" in moved) == (relab.labels != Repertoire.load(f).labels)
+
+
+def test_predict_bad_input_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    junk = tmp_path / "junk.npz"
+    junk.write_bytes(b"PK nothing")
+    f = tmp_path / "r.npz"
+    shutil.copy(SCHEMA1, f)
+    for argv in (["predict", str(junk)], ["predict", str(tmp_path / "missing.npz")],
+                 ["predict", str(f), "--seed", str(2**63)],
+                 ["predict", str(f), "--relabel", "--digits", "x"]):
+        capsys.readouterr()
+        assert run(["repertoire", *argv]) == 2, argv
+        err = capsys.readouterr().err
+        assert err.startswith("mfswarm repertoire: error: ") and err.count("\n") == 1, err
+    assert f.read_bytes() == SCHEMA1.read_bytes()
+    with pytest.raises(SystemExit):
+        run(["repertoire", "predict", str(f), "--evals", "0"])
