@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import asyncio
 import socket
+import sys
 import threading
 from abc import ABC, abstractmethod
 from collections.abc import Callable
@@ -166,6 +167,7 @@ class Link(ABC):
         self.decoder = FrameDecoder(None, self.stats)
         self.send_errors = 0
         self.sent = 0
+        self._handler_errors_seen: set[str] = set()
 
     def _decode(self, data: bytes) -> list:
         st = self.stats
@@ -188,8 +190,19 @@ class Link(ABC):
         for msg, raw in self._decode(data):
             try:
                 self.handler(msg, raw)
-            except Exception:  # noqa: BLE001 - one bad message must not kill the node
-                self.stats.bad_frames += 1
+            except Exception as exc:  # noqa: BLE001 - one bad message must not kill the node
+                self._handler_failed(msg, exc)
+
+    def _handler_failed(self, msg: object, exc: Exception) -> None:
+        """A valid message whose handler raised: a bug or absurd content, not a bad frame.
+        Counted in ``stats.handler_errors``; the first one of each kind is printed."""
+        self.stats.handler_errors += 1
+        kind = f"{getattr(msg, 'get_type', lambda: '?')()}: {type(exc).__name__}"
+        if kind not in self._handler_errors_seen:
+            self._handler_errors_seen.add(kind)
+            print(f"mfswarm onboard: {self.name} link: handling {kind} failed: {exc!r} "
+                  "(message dropped; more are counted in handler_errors)", file=sys.stderr,
+                  flush=True)
 
     @abstractmethod
     async def open(self) -> None:
@@ -291,8 +304,8 @@ class _McastHub(asyncio.DatagramProtocol):
             for msg, raw in msgs:
                 try:
                     link.handler(msg, raw)
-                except Exception:  # noqa: BLE001
-                    st.bad_frames += 1
+                except Exception as exc:  # noqa: BLE001
+                    link._handler_failed(msg, exc)
 
     def remove(self, link: McastLink) -> None:
         if link in self.links:
@@ -360,8 +373,8 @@ class SerialLink(Link):
             self.stats.packets += 1
             try:
                 self.handler(msg, bytes(msg.get_msgbuf()))
-            except Exception:  # noqa: BLE001
-                self.stats.bad_frames += 1
+            except Exception as exc:  # noqa: BLE001
+                self._handler_failed(msg, exc)
 
     async def open(self) -> None:
         try:

@@ -8,6 +8,8 @@ counted. Decoding uses pymavlink's MAVLink 2 ``common`` dialect.
 from __future__ import annotations
 
 import hashlib
+import math
+import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -33,6 +35,8 @@ class RxStats:
     unknown_msgid: int = 0
     unsigned_rejected: int = 0
     bad_signature_rejected: int = 0
+    #: valid messages whose handler raised (a bug or absurd content, not a bad frame)
+    handler_errors: int = 0
     by_type: dict[str, int] = field(default_factory=dict)
 
     def as_dict(self) -> dict:
@@ -154,9 +158,82 @@ def valid(messages: list[tuple[mavlink.MAVLink_message, bytes]]) -> list:
     return [(m, f) for m, f in messages if m is not _REJECTED]
 
 
+#: Range of each MAVLink integer wire type.
+INT_RANGES: dict[str, tuple[int, int]] = {
+    "int8_t": (-(1 << 7), (1 << 7) - 1), "uint8_t": (0, (1 << 8) - 1),
+    "int16_t": (-(1 << 15), (1 << 15) - 1), "uint16_t": (0, (1 << 16) - 1),
+    "int32_t": (-(1 << 31), (1 << 31) - 1), "uint32_t": (0, (1 << 32) - 1),
+    "int64_t": (-(1 << 63), (1 << 63) - 1), "uint64_t": (0, (1 << 64) - 1),
+    "uint8_t_mavlink_version": (0, (1 << 8) - 1),
+}
+#: Largest finite float32 (MAVLink ``float``).
+FLOAT32_MAX = 3.4028234663852886e38
+
+
+def _clamp_value(v: object, ftype: str) -> object:
+    """``v`` made packable as ``ftype``: integers clipped to the type's range (non-integral
+    numbers rounded, NaN -> 0), finite floats beyond float32 to +-FLOAT32_MAX (inf and NaN stay:
+    MAVLink floats carry them)."""
+    rng = INT_RANGES.get(ftype)
+    if rng is not None:
+        if not isinstance(v, int):
+            try:
+                f = float(v)  # type: ignore[arg-type]
+            except (TypeError, ValueError):
+                return 0
+            if math.isnan(f):
+                return 0
+            v = rng[1] if f > rng[1] else rng[0] if f < rng[0] else int(round(f))
+        return min(max(v, rng[0]), rng[1])
+    if ftype == "float":
+        try:
+            f = float(v)  # type: ignore[arg-type]
+        except (TypeError, ValueError):
+            return 0.0
+        if math.isfinite(f) and abs(f) > FLOAT32_MAX:
+            return math.copysign(FLOAT32_MAX, f)
+        return f
+    return v
+
+
+def clamp_fields(msg: mavlink.MAVLink_message) -> list[str]:
+    """Clip every field of ``msg`` to its wire type, in place (see :func:`_clamp_value`).
+
+    The one place that makes an out-of-range value packable: a simulated vehicle climbing at an
+    absurd rate must send ``vz = 32767`` cm/s, not die in ``struct.pack``. Returns the names of
+    the fields it changed (``[]``: the message was already packable)."""
+    changed = []
+    for name, ftype in zip(msg.fieldnames, msg.fieldtypes):
+        v = getattr(msg, name)
+        if isinstance(v, (bytes, bytearray, str)):
+            continue
+        if isinstance(v, (list, tuple)):
+            new = [_clamp_value(x, ftype) for x in v]
+            same = all(_same(a, b) for a, b in zip(new, v))
+        else:
+            new = _clamp_value(v, ftype)
+            same = _same(new, v)
+        setattr(msg, name, new)  # even when equal: 3.0 in an integer field becomes 3
+        if not same:
+            changed.append(name)
+    return changed
+
+
+def _same(a: object, b: object) -> bool:
+    """Equal values, NaN equal to NaN."""
+    try:
+        return a == b or (math.isnan(a) and math.isnan(b))  # type: ignore[arg-type]
+    except TypeError:
+        return False
+
+
 class Encoder:
     """Packs messages for one source (sysid, compid) with its own sequence number; signs them
-    when a key is given (link id 0, pymavlink's timestamping)."""
+    when a key is given (link id 0, pymavlink's timestamping).
+
+    A field outside its wire type's range (e.g. ``GLOBAL_POSITION_INT.vz`` beyond int16) is
+    clipped by :func:`clamp_fields` instead of raising; ``clamped`` counts them per
+    ``MESSAGE.field``."""
 
     def __init__(self, sysid: int, compid: int, signing_key: bytes | None = None) -> None:
         self.mav = mavlink.MAVLink(None, sysid, compid)
@@ -166,35 +243,70 @@ class Encoder:
             import time
 
             self.mav.signing.timestamp = int((time.time() - 1420070400) * 100000)
+        self.clamped: dict[str, int] = {}
 
     def pack(self, msg: mavlink.MAVLink_message) -> bytes:
-        """MAVLink 2 bytes of ``msg``; advances the sequence number."""
+        """MAVLink 2 bytes of ``msg``; advances the sequence number. Out-of-range fields are
+        clipped to their wire type (counted in ``clamped``)."""
         mav = self.mav
-        buf = msg.pack(mav)
+        try:
+            buf = msg.pack(mav)
+        except (struct.error, OverflowError, TypeError):
+            # struct.pack runs before pymavlink touches the sequence or signing state
+            for name in clamp_fields(msg):
+                key = f"{msg.get_type()}.{name}"
+                self.clamped[key] = self.clamped.get(key, 0) + 1
+            buf = msg.pack(mav)
         mav.seq = (mav.seq + 1) & 0xFF
         return buf
 
 
-def load_signing_key(path: str | Path) -> bytes:
-    """Read a MAVLink 2 signing key.
+#: The forms of a signing key file, as :func:`read_signing_key` names them.
+KEY_FORMS = ("32 raw bytes", "64 hex digits", "passphrase")
+_KEY_HINT = ("give a file with exactly 32 raw bytes, 64 hex digits, or a text passphrase "
+             "(key = SHA-256 of the stripped text, as MAVProxy's 'signing setup')")
 
-    The file holds either exactly 32 raw bytes, or 64 hexadecimal characters, or a passphrase
-    (any other text; key = SHA-256 of the stripped passphrase, as MAVProxy's ``signing setup``).
+
+def read_signing_key(path: str | Path) -> tuple[bytes, str]:
+    """Read a MAVLink 2 signing key and say which form the file held.
+
+    The file holds exactly 32 raw bytes, or 64 hexadecimal characters (surrounding whitespace
+    allowed), or a passphrase: UTF-8 text without control characters, key = SHA-256 of the
+    stripped text (as MAVProxy's ``signing setup``). Anything else is refused rather than
+    guessed: binary data of another length (a truncated or padded key would silently become
+    a different key) and hex-digit text of the wrong length (a mistyped key).
+
+    Returns:
+        ``(key: 32 bytes, form: one of KEY_FORMS)``.
+    Raises:
+        MfswarmError: unreadable, empty or ambiguous file.
     """
     p = Path(path)
     try:
         raw = p.read_bytes()
     except OSError as exc:
-        raise MfswarmError(f"--signing-key: cannot read {p}: {exc.strerror}; give a file with "
-                           "32 raw bytes, 64 hex digits or a passphrase") from exc
+        raise MfswarmError(f"--signing-key: cannot read {p}: {exc.strerror}; {_KEY_HINT}"
+                           ) from exc
     if len(raw) == 32:
-        return raw
-    text = raw.decode("utf-8", errors="replace").strip()
+        return raw, KEY_FORMS[0]
+    try:
+        text = raw.decode("utf-8").strip()
+    except UnicodeDecodeError:
+        text = None
+    if text is None or any(ord(c) < 32 or ord(c) == 127 for c in text if c not in "\t\n\r"):
+        raise MfswarmError(f"--signing-key: {p} holds {len(raw)} bytes of binary data, not a "
+                           f"key (a truncated or padded raw key?); {_KEY_HINT}")
     if not text:
-        raise MfswarmError(f"--signing-key: {p} is empty; put 64 hex digits or a passphrase in it")
-    if len(text) == 64:
-        try:
-            return bytes.fromhex(text)
-        except ValueError:
-            pass
-    return hashlib.sha256(text.encode()).digest()
+        raise MfswarmError(f"--signing-key: {p} is empty; {_KEY_HINT}")
+    if all(c in "0123456789abcdefABCDEF" for c in text):
+        if len(text) == 64:
+            return bytes.fromhex(text), KEY_FORMS[1]
+        if len(text) >= 32:
+            raise MfswarmError(f"--signing-key: {p} holds {len(text)} hex digits; a hex key "
+                               f"has exactly 64; {_KEY_HINT}")
+    return hashlib.sha256(text.encode()).digest(), KEY_FORMS[2]
+
+
+def load_signing_key(path: str | Path) -> bytes:
+    """The 32-byte key of :func:`read_signing_key` (without the form)."""
+    return read_signing_key(path)[0]

@@ -75,7 +75,8 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                    help="default rate of a telemetry message, e.g. ATTITUDE=20 (0 = off); "
                    f"defaults: {', '.join(f'{k}={v:g}' for k, v in DEFAULT_RATES_HZ.items())}")
     p.add_argument("--signing-key", type=Path, default=None, metavar="FILE",
-                   help="MAVLink 2 signing key (32 raw bytes, 64 hex digits or a passphrase); "
+                   help="MAVLink 2 signing key file: exactly 32 raw bytes, 64 hex digits, or "
+                   "a text passphrase (SHA-256 of it); other binary content is refused; "
                    "unsigned or badly signed packets are then rejected and counted")
     p.add_argument("--stats", type=Path, default=None, metavar="FILE",
                    help="write counters as JSON to FILE every second and on exit (SIGUSR1: now)")
@@ -120,9 +121,12 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
         rates[name] = value
     key = None
     if args.signing_key is not None:
-        from onboard.mavcodec import load_signing_key
+        from onboard.mavcodec import read_signing_key
 
-        key = load_signing_key(args.signing_key)
+        key, form = read_signing_key(args.signing_key)
+        if not args.quiet:
+            print(f"mfswarm sim: signing key: {args.signing_key} read as {form}",
+                  file=sys.stderr, flush=True)
     cfg = SimConfig(
         vehicles=n, scenario=scn, gcs=gcs, speed=args.speed, seed=args.seed, bind=args.bind,
         port_base=args.port_base, emitter=args.emitter, physics_hz=args.physics_hz,
@@ -148,6 +152,8 @@ def run(args: argparse.Namespace) -> int:
     summary.update(rx_packets=rx["packets"], garbage_bytes=rx["garbage_bytes"],
                    bad_frames=rx["bad_frames"], unsigned_rejected=rx["unsigned_rejected"],
                    bad_signature_rejected=rx["bad_signature_rejected"],
-                   radio_garbage_bytes=stats["radio"]["rx"]["garbage_bytes"])
+                   radio_garbage_bytes=stats["radio"]["rx"]["garbage_bytes"],
+                   handler_errors=stats["counters"].get("handler_errors", 0),
+                   fields_clamped=stats["fields_clamped"])
     print(f"mfswarm sim: stopped: {json.dumps(summary)}", file=sys.stderr, flush=True)
     return 0

@@ -234,7 +234,7 @@ def test_gcs_destination_parsing() -> None:
 
     assert parse_endpoint("udp:127.0.0.1:14550") == ("127.0.0.1", 14550)
     assert parse_endpoint("udpout:10.0.0.2:14551") == ("10.0.0.2", 14551)
-    assert parse_endpoint(" localhost:14550 ") == ("localhost", 14550)
+    assert parse_endpoint(" localhost:14550 ") == ("127.0.0.1", 14550)  # resolved once
     for bad, why in (("udp:nohost", "missing HOST:PORT"), ("udp::14550", "no HOST"),
                      ("localhost:x", "'x' is not a number"), ("udp:h:99999", "outside 1..65535"),
                      ("udpin:0.0.0.0:14550", "sends telemetry there"),
@@ -565,6 +565,7 @@ def test_fuzz_garbage_is_dropped_and_counted(tmp_path: Path) -> None:
         sim.stop()
         st = sim.read_stats()
         assert st["rx"]["garbage_bytes"] > 1000 and st["rx"]["bad_frames"] > 10
+        assert st["counters"].get("handler_errors", 0) == 0, st["counters"]
         assert st["radio"]["rx"]["garbage_bytes"] > 100
         fuzz.close()
     gcs.close()

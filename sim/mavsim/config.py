@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import socket
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -98,7 +99,24 @@ def parse_endpoint(text: str) -> tuple[str, int]:
         raise MfswarmError(f"--gcs {text!r}: the simulator sends telemetry there; {forms}")
     if not s.partition(":")[2].rpartition(":")[0]:
         raise MfswarmError(f"--gcs {text!r}: no HOST; {forms}")
-    return ep.host, ep.port
+    return resolve_host(ep.host, ep.port, f"--gcs {text!r}"), ep.port
+
+
+def resolve_host(host: str, port: int, what: str) -> str:
+    """``host`` as an IPv4 address, resolved once now: a name that does not resolve is a
+    mistake to report before the start (the simulator would otherwise send nowhere, and look
+    the name up again, blocking, on every packet)."""
+    try:
+        infos = socket.getaddrinfo(host, port, socket.AF_INET, socket.SOCK_DGRAM)
+    except (socket.gaierror, UnicodeError) as exc:
+        reason = exc.strerror if isinstance(exc, socket.gaierror) else str(exc)
+        raise MfswarmError(f"{what}: cannot resolve host {host!r} ({reason}); give an IPv4 "
+                           "address or a name that resolves, e.g. udp:127.0.0.1:14550") from None
+    return infos[0][4][0]
+
+
+def _loopback(addr: str) -> bool:
+    return addr.startswith("127.")
 
 
 DEFAULT_RATES_HZ: dict[str, float] = {
@@ -148,6 +166,12 @@ class SimConfig:
     def validate(self) -> None:
         """Raise :class:`MfswarmError` naming the first impossible setting."""
         check_plan(self.port_base, self.vehicles, [p for _, p in self.gcs])
+        if _loopback(self.bind):
+            far = [f"{h}:{p}" for h, p in self.gcs if not _loopback(h)]
+            if far:
+                raise MfswarmError(f"--gcs {far[0]}: not reachable from --bind {self.bind} "
+                                   "(a loopback socket cannot send off the machine); add "
+                                   "--bind 0.0.0.0 or an address of this machine's network")
         checks = [
             (self.speed > 0 and math.isfinite(self.speed), "--speed", "must be > 0"),
             (1 <= self.physics_hz <= 1000, "--physics-hz", "must be in 1..1000"),

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import struct
+from typing import NamedTuple
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -53,30 +54,66 @@ def decode_custom_mode(cm: int) -> tuple[int, int]:
 REAL32 = mavlink.MAV_PARAM_TYPE_REAL32
 INT32 = mavlink.MAV_PARAM_TYPE_INT32
 
-#: Parameters every simulated vehicle has: name -> (default, MAV_PARAM_TYPE, description).
-#: ``None`` defaults are filled from the scenario (vehicle limits).
-PARAMS: dict[str, tuple[float | int | None, int, str]] = {
-    "COM_OF_LOSS_T": (1.0, REAL32, "offboard loss timeout [s]; then the vehicle holds"),
-    "COM_DISARM_LAND": (2.0, REAL32, "auto-disarm this long after landing [s]"),
-    "MPC_XY_VEL_MAX": (None, REAL32, "max horizontal speed [m/s] (default: scenario)"),
-    "MPC_ACC_HOR": (None, REAL32, "max horizontal acceleration [m/s^2] (default: scenario)"),
-    "MPC_XY_CRUISE": (None, REAL32, "horizontal cruise speed of auto modes [m/s]"),
-    "MPC_Z_VEL_MAX_UP": (3.0, REAL32, "max climb rate [m/s]"),
-    "MPC_Z_VEL_MAX_DN": (1.5, REAL32, "max descent rate [m/s]"),
-    "MPC_ACC_UP_MAX": (4.0, REAL32, "max upward acceleration [m/s^2]"),
-    "MPC_ACC_DOWN_MAX": (3.0, REAL32, "max downward acceleration [m/s^2]"),
-    "MPC_TKO_SPEED": (1.5, REAL32, "takeoff climb rate [m/s]"),
-    "MPC_LAND_SPEED": (0.7, REAL32, "landing descent rate [m/s]"),
-    "MIS_TAKEOFF_ALT": (2.5, REAL32, "takeoff altitude above home [m]"),
-    "RTL_RETURN_ALT": (30.0, REAL32, "return altitude above home [m]"),
-    "NAV_ACC_RAD": (2.0, REAL32, "mission waypoint acceptance radius [m]"),
-    "BAT_LOW_THR": (0.15, REAL32, "low battery warning threshold [0-1]"),
-    "BAT_CRIT_THR": (0.07, REAL32, "critical battery threshold [0-1]: return"),
-    "BAT_EMERGEN_THR": (0.05, REAL32, "emergency battery threshold [0-1]: land"),
-    "SYS_FAILURE_EN": (1, INT32, "accept MAV_CMD_INJECT_FAILURE (1) or not (0)"),
-    "MAV_SYS_ID": (None, INT32, "MAVLink system id (read-only here)"),
-    "MAV_TYPE": (mavlink.MAV_TYPE_QUADROTOR, INT32, "vehicle type"),
+class ParamSpec(NamedTuple):
+    """One parameter: default (``None``: from the scenario), MAV_PARAM_TYPE, the accepted range
+    ``lo..hi`` (inclusive, PX4's documented min/max unless noted), whether PARAM_SET may change
+    it, and what it means."""
+
+    default: float | int | None
+    ptype: int
+    lo: float
+    hi: float
+    doc: str
+    read_only: bool = False
+
+
+#: Parameters every simulated vehicle has, with PX4's documented ranges (PX4 parameter reference,
+#: v1.14). Where PX4 documents no bound the simulator chooses one (marked "ours"). A scenario
+#: default outside a range (the paper's 1 m/s^2 vehicles under MPC_ACC_HOR's 2..15) widens that
+#: vehicle's range to include it (:func:`param_range`). PARAM_SET outside the range is refused:
+#: PARAM_ERROR VALUE_OUT_OF_RANGE to the sender, the unchanged value echoed in PARAM_VALUE.
+PARAMS: dict[str, ParamSpec] = {
+    "COM_OF_LOSS_T": ParamSpec(1.0, REAL32, 0.0, 60.0,
+                               "offboard loss timeout [s]; then the vehicle holds"),
+    "COM_DISARM_LAND": ParamSpec(2.0, REAL32, -1.0, 20.0,
+                                 "auto-disarm this long after landing [s]; <= 0: never"),
+    "MPC_XY_VEL_MAX": ParamSpec(None, REAL32, 0.0, 20.0,
+                                "max horizontal speed [m/s] (default: scenario)"),
+    "MPC_ACC_HOR": ParamSpec(None, REAL32, 2.0, 15.0,
+                             "max horizontal acceleration [m/s^2] (default: scenario)"),
+    "MPC_XY_CRUISE": ParamSpec(None, REAL32, 3.0, 20.0,
+                               "horizontal cruise speed of auto modes [m/s]"),
+    "MPC_Z_VEL_MAX_UP": ParamSpec(3.0, REAL32, 0.5, 8.0, "max climb rate [m/s]"),
+    "MPC_Z_VEL_MAX_DN": ParamSpec(1.5, REAL32, 0.5, 4.0, "max descent rate [m/s]"),
+    "MPC_ACC_UP_MAX": ParamSpec(4.0, REAL32, 1.0, 15.0, "max upward acceleration [m/s^2]"),
+    "MPC_ACC_DOWN_MAX": ParamSpec(3.0, REAL32, 1.0, 15.0, "max downward acceleration [m/s^2]"),
+    "MPC_TKO_SPEED": ParamSpec(1.5, REAL32, 1.0, 5.0, "takeoff climb rate [m/s]"),
+    "MPC_LAND_SPEED": ParamSpec(0.7, REAL32, 0.6, 4.0,
+                                "landing descent rate [m/s] (max ours: MPC_Z_VEL_MAX_DN's)"),
+    "MIS_TAKEOFF_ALT": ParamSpec(2.5, REAL32, 0.0, 1000.0,
+                                 "takeoff altitude above home [m] (max ours)"),
+    "RTL_RETURN_ALT": ParamSpec(30.0, REAL32, 0.0, 150.0, "return altitude above home [m]"),
+    "NAV_ACC_RAD": ParamSpec(2.0, REAL32, 0.05, 200.0,
+                             "mission waypoint acceptance radius [m]"),
+    "BAT_LOW_THR": ParamSpec(0.15, REAL32, 0.12, 0.5, "low battery warning threshold [0-1]"),
+    "BAT_CRIT_THR": ParamSpec(0.07, REAL32, 0.05, 0.25,
+                              "critical battery threshold [0-1]: return"),
+    "BAT_EMERGEN_THR": ParamSpec(0.05, REAL32, 0.03, 0.1,
+                                 "emergency battery threshold [0-1]: land"),
+    "SYS_FAILURE_EN": ParamSpec(1, INT32, 0, 1,
+                                "accept MAV_CMD_INJECT_FAILURE (1) or not (0)"),
+    "MAV_SYS_ID": ParamSpec(None, INT32, 1, 250, "MAVLink system id (read-only here)",
+                            read_only=True),
+    "MAV_TYPE": ParamSpec(mavlink.MAV_TYPE_QUADROTOR, INT32, 0, 255,
+                          "vehicle type (read-only here)", read_only=True),
 }
+
+
+def param_range(name: str, default: float | int) -> tuple[float, float]:
+    """Accepted range of parameter ``name`` on a vehicle whose default is ``default``: PX4's
+    range, widened to include the default (a scenario may define a vehicle PX4 would not)."""
+    spec = PARAMS[name]
+    return min(spec.lo, default), max(spec.hi, default)
 
 
 def encode_param(value: float | int, ptype: int) -> float:

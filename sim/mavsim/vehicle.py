@@ -31,6 +31,10 @@ INF = float("inf")
 MAX_PEERS = 16
 UPLOAD_RETRY_S = 0.5  # wall seconds before a mission item is asked for again
 UPLOAD_RETRIES = 5
+#: Longest stream interval SET_MESSAGE_INTERVAL accepts [s]; longer is DENIED (use -1: off).
+MAX_INTERVAL_S = 60.0
+#: HEARTBEAT cannot be slowed below 1 Hz nor turned off: it is how every client sees the link.
+MAX_HEARTBEAT_INTERVAL_S = 1.0
 
 # Mask bits of SET_POSITION_TARGET_LOCAL_NED.type_mask
 _IGN_X, _IGN_Y, _IGN_Z = 1, 2, 4
@@ -59,14 +63,17 @@ class Vehicle:
         scn = world.cfg.scenario
         self.params: dict[str, float | int] = {}
         self.param_types: dict[str, int] = {}
-        for name, (default, ptype, _doc) in px4.PARAMS.items():
+        self.param_ranges: dict[str, tuple[float, float]] = {}
+        for name, spec in px4.PARAMS.items():
+            default = spec.default
             if default is None:
                 default = {"MPC_XY_VEL_MAX": scn.vehicle.max_speed_mps,
                            "MPC_ACC_HOR": scn.vehicle.max_accel_mps2,
                            "MPC_XY_CRUISE": scn.vehicle.max_speed_mps,
                            "MAV_SYS_ID": self.sysid}[name]
             self.params[name] = default
-            self.param_types[name] = ptype
+            self.param_types[name] = spec.ptype
+            self.param_ranges[name] = px4.param_range(name, default)
         self.param_names = list(self.params)
         # state
         self.armed = False
@@ -125,7 +132,12 @@ class Vehicle:
         """Pack ``msg`` and send it to ``addr`` (a reply) or to every destination."""
         if self.transport is None or not self.link_up(self.w.sim_t):
             return
-        buf = self.enc.pack(msg)
+        enc = self.enc
+        n_clamped = len(enc.clamped)
+        buf = enc.pack(msg)
+        if len(enc.clamped) != n_clamped:  # first time a field of this kind had to be clipped
+            self.w.log(f"vehicle {self.sysid}: {msg.get_type()}: out-of-range fields clipped "
+                       f"to their wire type ({', '.join(enc.clamped)})")
         st = self.w.tx
         if addr is not None:
             self.transport.sendto(buf, addr)
@@ -211,7 +223,8 @@ class Vehicle:
                 self.touchdown = True
                 self.statustext(M.MAV_SEVERITY_INFO, "Landing detected")
             self.landed_state = "ground"
-            if self.touchdown and t - self.landed_since >= float(self.params["COM_DISARM_LAND"]):
+            disarm_s = float(self.params["COM_DISARM_LAND"])  # <= 0: no auto-disarm (PX4)
+            if self.touchdown and disarm_s > 0 and t - self.landed_since >= disarm_s:
                 self.touchdown = False
                 self.armed = False
                 self.statustext(M.MAV_SEVERITY_INFO, "Disarmed by auto disarm on land")
@@ -536,13 +549,9 @@ class Vehicle:
             msgid = _i(p[0])
             if msgid not in _BUILDERS:
                 return DEN
-            us = p[1]
-            if us == 0:
-                interval = self.w.default_interval(msgid)
-            elif us < 0:
-                interval = -1.0
-            else:
-                interval = max(us * 1e-6, self.w.dt)
+            interval = self._requested_interval(msgid, p[1])
+            if interval is None:
+                return DEN
             self.w.set_interval(self, msgid, interval)
             return A
         if cmd == M.MAV_CMD_GET_MESSAGE_INTERVAL:
@@ -592,6 +601,24 @@ class Vehicle:
                 self.mission_cur = _i(p[0])
             return self._switch(px4.MISSION, t)
         return UNS
+
+    def _requested_interval(self, msgid: int, us: float) -> float | None:
+        """SET_MESSAGE_INTERVAL param2 [us] -> the stream interval [s] (<= 0: off), or None to
+        refuse: 0 = the default, -1 = off, 1 .. MAX_INTERVAL_S * 1e6; faster than the physics
+        step is served at the physics step. HEARTBEAT stays between the physics step and
+        MAX_HEARTBEAT_INTERVAL_S (never off)."""
+        if us == 0:
+            return self.w.default_interval(msgid)
+        hb = msgid == M.MAVLINK_MSG_ID_HEARTBEAT
+        if us == -1 and not hb:
+            return -1.0
+        longest = MAX_HEARTBEAT_INTERVAL_S if hb else MAX_INTERVAL_S
+        if not (_finite(us) and 0 < us <= longest * 1e6):
+            self.statustext(M.MAV_SEVERITY_WARNING,
+                            "HEARTBEAT interval refused: 1 s max, never off" if hb else
+                            f"Interval {us:.3g} us refused: max {longest:g} s, -1 off")
+            return None
+        return max(us * 1e-6, self.w.dt)
 
     def _switch(self, mode: tuple[int, int], t: float) -> int:
         """Mode change by command, with PX4's preconditions."""
@@ -759,17 +786,37 @@ class Vehicle:
             self._param_value(name, addr)
 
     def on_param_set(self, msg: Any, addr: Addr, t: float) -> None:
+        """PARAM_SET: a value inside the parameter's range (:data:`px4.PARAMS`) is taken; one
+        outside it, a non-finite one or a read-only parameter is refused with PARAM_ERROR to the
+        sender and a STATUSTEXT. Either way PARAM_VALUE (new or unchanged value) goes to all
+        links, as PX4 broadcasts it, so a client that knows no PARAM_ERROR sees the refusal."""
         pid = msg.param_id
         name = (pid.decode(errors="replace") if isinstance(pid, bytes) else str(pid)).rstrip("\x00")
         if name not in self.params:
             return  # PX4 stays silent on unknown names
         ptype = self.param_types[name]
         value = px4.decode_param(msg.param_value, ptype)
-        if name not in ("MAV_SYS_ID", "MAV_TYPE") and math.isfinite(value) and value >= 0:
+        lo, hi = self.param_ranges[name]
+        if px4.PARAMS[name].read_only:
+            self._param_error(name, msg, addr, "READ_ONLY", f"Param {name} is read-only")
+        elif not (math.isfinite(value) and lo <= value <= hi):
+            self._param_error(name, msg, addr, "VALUE_OUT_OF_RANGE",
+                              f"Param {name}: {value:.6g} outside {lo:g}..{hi:g}")
+        else:
             self.params[name] = value
             if name == "MPC_XY_CRUISE":
                 self.cruise = float(value)
-        self._param_value(name, None)  # PX4 broadcasts the new value on all links
+        self._param_value(name, None)  # PX4 broadcasts the (new or kept) value on all links
+
+    def _param_error(self, name: str, msg: Any, addr: Addr, error: str, text: str) -> None:
+        """Refuse a PARAM_SET: PARAM_ERROR (when the dialect has it) and a STATUSTEXT."""
+        self.w.counters["param_set_refused"] += 1
+        self.statustext(M.MAV_SEVERITY_WARNING, text)
+        make = getattr(M, "MAVLink_param_error_message", None)
+        if make is not None:
+            self.send(make(msg.get_srcSystem(), msg.get_srcComponent(), name.encode(),
+                           self.param_names.index(name),
+                           getattr(M, f"MAV_PARAM_ERROR_{error}")), addr)
 
     # mission protocol
     def on_mission_request_list(self, msg: Any, addr: Addr, t: float) -> None:
@@ -839,6 +886,14 @@ class Vehicle:
         if msg.seq != len(u["items"]):
             self._request_item()
             return
+        bad = self._bad_item_position(msg)
+        if bad is not None:  # as PX4: refuse the item and end the upload
+            if u.get("timer") is not None:
+                u["timer"].cancel()
+            self.upload = None
+            self.send(M.MAVLink_mission_ack_message(msg.get_srcSystem(), msg.get_srcComponent(),
+                                                    bad, u["type"]), addr)
+            return
         if msg.get_type() == "MISSION_ITEM":  # float lat/lon: convert to the INT form
             msg.x = int(round(msg.x * 1e7)) if msg.frame not in (M.MAV_FRAME_LOCAL_NED,) else msg.x
             msg.y = int(round(msg.y * 1e7)) if msg.frame not in (M.MAV_FRAME_LOCAL_NED,) else msg.y
@@ -858,6 +913,20 @@ class Vehicle:
         self.send(M.MAVLink_mission_ack_message(msg.get_srcSystem(), msg.get_srcComponent(),
                                                 M.MAV_MISSION_ACCEPTED, u["type"]), addr)
 
+    @staticmethod
+    def _bad_item_position(msg: Any) -> int | None:
+        """MAV_MISSION_INVALID_PARAM5_X / _PARAM6_Y for an item whose x / y is not a position
+        (non-finite; latitude beyond +-90 or longitude beyond +-180 deg in global frames), else
+        None."""
+        scale = 1e-7 if msg.get_type() == "MISSION_ITEM_INT" else 1.0
+        local = msg.frame == M.MAV_FRAME_LOCAL_NED
+        for value, limit, error in ((msg.x, 90.0, M.MAV_MISSION_INVALID_PARAM5_X),
+                                    (msg.y, 180.0, M.MAV_MISSION_INVALID_PARAM6_Y)):
+            v = value * scale
+            if not math.isfinite(v) or (not local and abs(v) > limit):
+                return error
+        return None
+
     def on_mission_clear_all(self, msg: Any, addr: Addr, t: float) -> None:
         if msg.mission_type in (M.MAV_MISSION_TYPE_MISSION, M.MAV_MISSION_TYPE_ALL):
             self.mission = []
@@ -871,9 +940,15 @@ class Vehicle:
         self.send(M.MAVLink_mission_current_message(self.mission_cur, len(self.mission)), addr)
 
     def on_timesync(self, msg: Any, addr: Addr, t: float) -> None:
+        """A TIMESYNC request (tc1 = 0) is answered as PX4 does: tc1 = our clock [ns], ts1 = the
+        request's. Newer dialects address the reply (target_system/component)."""
         if msg.tc1 == 0:
-            self.send(M.MAVLink_timesync_message(int(t * 1e9), msg.ts1, msg.get_srcSystem(),
-                                                 msg.get_srcComponent()), addr)
+            fields = {"tc1": int(t * 1e9), "ts1": msg.ts1,
+                      "target_system": msg.get_srcSystem(),
+                      "target_component": msg.get_srcComponent()}
+            names = M.MAVLink_timesync_message.fieldnames
+            self.send(M.MAVLink_timesync_message(**{k: v for k, v in fields.items()
+                                                    if k in names}), addr)
 
     # ------------------------------------------------------------------ telemetry
     def build(self, msgid: int, t: float) -> mavlink.MAVLink_message | None:

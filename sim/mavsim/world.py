@@ -358,6 +358,7 @@ class World:
             "radio": self.radio.stats(),
             "signing": self.cfg.signing_key is not None,
             "vehicles_dead": sum(v.dead for v in self.vehicles),
+            "fields_clamped": sum(sum(v.enc.clamped.values()) for v in self.vehicles),
         }
 
     def write_stats(self, path: Path) -> None:
