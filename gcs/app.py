@@ -35,7 +35,7 @@ from repertoires.repertoire import Repertoire
 from . import commands as cmd
 from .fleet import Fleet
 from .link import Endpoint, MavLink, TlogWriter
-from .live import LiveDescriptors
+from .live import LiveDescriptors, bands_of
 from .repertoire_view import LabelScreen, QueryScreen, RepertoireView
 from .widgets.fleet_table import FleetTable
 from .widgets.panels import DescriptorPanel, HealthBar, StatusLine, health_text
@@ -411,12 +411,12 @@ class GcsApp(App[int]):
         if cell is not None and rep is not None:
             if rep.has_cell(int(cell)):
                 el = rep.flat(int(cell))
-                pred = {n: (float(el.descriptor[k]), float(el.descriptor_std[k]))
-                        for k, n in enumerate(("exploration", "network", "localization"))}
+                pred = bands_of(el)
                 lab = f" {el.label}" if el.label else ""
                 n_on = active.get(cell, 0)
-                title = (f"primitive {cell}{lab} cell {el.cell}: live vs predicted "
-                         f"({n_on} flying it)")
+                vs = ("one flight's q10-q90" if el.prediction is not None
+                      else "filed mean, no prediction")
+                title = f"primitive {cell}{lab} {el.cell}, {n_on} flying: live vs {vs}"
             else:
                 title = (f"primitive {cell} is EMPTY in repertoire 0x{rep.repertoire_id:06x}: "
                          "the drones fly another repertoire?")

@@ -13,6 +13,10 @@ predictions from the onboard nodes' ``DEBUG_VECT`` ``EMIT``), each in [0, 1] lik
   < ``comm_radius``, over ``N pi r^2 / 2``, capped at 1 (a raster estimate, 5 m resolution).
 * **localization** (MODEL 6.4): the mean distance of the latest (up to 20 per vehicle) emitter
   predictions from their mean, over the scenario's normaliser (500 m), capped at 1.
+
+The live panel sets them beside what the repertoire says one flight of the active primitive
+gives (:class:`Band`, :func:`bands_of`): the single-flight band q10-q90 and mean where the file
+has predictions (``mfswarm repertoire predict``), else the stored evolution mean, marked as such.
 """
 
 from __future__ import annotations
@@ -20,10 +24,70 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+if TYPE_CHECKING:
+    from repertoires.repertoire import Elite
+
 HISTORY = 120  # samples kept for the sparklines
+AXES = ("exploration", "network", "localization")
+
+
+@dataclass(frozen=True)
+class Band:
+    """What the repertoire says one flight of a primitive gives on one descriptor: the
+    single-flight prediction (mean and q10-q90) if the file has one, else the stored evolution
+    mean and its std (which is the spread of a mean of few simulations, not of one flight).
+
+    Attributes:
+        mean: predicted (or stored) mean. lo, hi: q10 and q90, None without a prediction.
+        std: the stored std (NaN if unknown). wide: the band spans > 1/3 of the axis.
+        predicted: True if from a prediction block.
+    """
+
+    mean: float
+    lo: float | None = None
+    hi: float | None = None
+    std: float = math.nan
+    wide: bool = False
+    predicted: bool = False
+
+    def where(self, x: float | None) -> str:
+        """``"lo"`` / ``"in"`` / ``"hi"``: a live value against the band; ``""`` without a band
+        or a value."""
+        if x is None or self.lo is None or self.hi is None:
+            return ""
+        return "lo" if x < self.lo else "hi" if x > self.hi else "in"
+
+    def text(self) -> str:
+        """``flight .25-.47 mean .36 !`` (``!``: a wide band), or ``filed 0.53±0.01`` (no
+        prediction: the stored mean and the std of its few simulations)."""
+        if self.predicted and self.lo is not None and self.hi is not None:
+            return (f"flight {compact(self.lo)}-{compact(self.hi)} mean {compact(self.mean)}"
+                    + (" !" if self.wide else ""))
+        sd = f"±{self.std:.2f}" if math.isfinite(self.std) else ""
+        return f"filed {self.mean:.2f}{sd}"
+
+
+def compact(x: float) -> str:
+    """A descriptor in three characters: 0.364 -> '.36', 0.999 -> '1.0', 1.234 -> '1.2'."""
+    v = round(float(x), 2)
+    if 0 <= v < 1:
+        return f"{v:.2f}"[1:]
+    return f"{v:.1f}" if abs(v) < 10 else f"{v:.0f}"
+
+
+def bands_of(el: Elite) -> dict[str, Band]:
+    """Per descriptor name, the :class:`Band` of an elite."""
+    p = el.prediction
+    if p is None:
+        return {n: Band(float(el.descriptor[k]), std=float(el.descriptor_std[k]))
+                for k, n in enumerate(AXES)}
+    return {n: Band(float(p.mean[k]), float(p.q10[k]), float(p.q90[k]),
+                    float(el.descriptor_std[k]), bool(p.wide[k]), True)
+            for k, n in enumerate(AXES)}
 
 
 @dataclass

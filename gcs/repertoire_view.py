@@ -7,7 +7,17 @@ block per localization bin (left to right), and inside each block the network ax
 into a few characters (each shows the best fitness among the network bins it covers). Below it
 the slice under the cursor at full network resolution, then the cell's descriptors, fitness,
 label and genome. Fitness is shown by glyph (``.`` empty, ``-`` ``+`` ``*`` ``#`` by quartile of
-the repertoire's fitness) and by colour, so it reads on a monochrome terminal too.
+the repertoire's fitness) and by colour, so it reads on a monochrome terminal too; ``b`` switches
+the glyphs to the single-flight bands (``!`` an elite whose band is wide on some axis, ``o`` one
+whose bands are all narrower than a third of the axis; a compressed block of network bins shows
+``!`` if at least half of its elites are wide; the slice below it shows every elite).
+
+What an elite does is shown as what **one flight** of it is expected to do: with a prediction
+block in the file (``mfswarm repertoire predict``), per descriptor the prediction mean and the
+single-flight band q10-q90 (``E .35 .22-.48``), with ``!`` (and colour) where the band spans more
+than a third of the axis (one flight may land almost anywhere on it), and the stored evolution
+means below as ``filed``. Without predictions the stored means and their std are shown and the
+view says "no predictions". The label list and the query results show the same.
 """
 
 from __future__ import annotations
@@ -27,14 +37,56 @@ from textual.widget import Widget
 from textual.widgets import Input, Label, OptionList
 from textual.widgets.option_list import Option
 
-from repertoires.repertoire import Repertoire
+from repertoires.repertoire import Elite, Repertoire
 
 from . import query as q
+from .live import compact
 
 GLYPHS = "-+*#"
 EMPTY = "."
 COLOURS = ("blue", "cyan", "yellow", "red")
 AXES = ("exploration", "network", "localization")
+
+
+AXIS_LETTERS = "ENL"
+WIDE_STYLE = Style(color="yellow", bold=True)
+
+
+def axis_band(el: Elite, k: int) -> Text:
+    """Descriptor ``k`` of an elite as one flight is expected to give it: ``.35 .22-.48`` (the
+    prediction mean and band q10-q90, then ``!`` and the wide style if the band spans more than
+    a third of the axis, else a space), or ``0.35`` (the stored mean) without a prediction."""
+    p = el.prediction
+    if p is None:
+        return Text(f"{el.descriptor[k]:.2f}")
+    wide = bool(p.wide[k])
+    return Text(f"{compact(p.mean[k]):<3} {compact(p.q10[k])}-{compact(p.q90[k])}"
+                + ("!" if wide else " "), style=WIDE_STYLE if wide else "")
+
+
+def option_text(prefix: str, el: Elite) -> Text:
+    """One line of the label list and the query results, under :func:`option_header`: prefix,
+    then :func:`axis_band` per descriptor, then fitness."""
+    t = Text(prefix)
+    for k in range(3):
+        t.append_text(axis_band(el, k))
+        t.append(" " if el.prediction is not None else "  ")
+    t.append(f"{el.fitness:.2f}")
+    return t
+
+
+def option_header(prefix: str, predicted: bool) -> str:
+    """The column names above :func:`option_text` lines."""
+    if predicted:
+        return prefix + "".join(f"{n:<4} q10-q90  " for n in ("expl", "net", "loc")) + "fit"
+    return prefix + "expl  net   loc   fit (filed means)"
+
+
+def legend(rep: Repertoire) -> str:
+    """What the numbers of the lists are."""
+    if rep.predictions is None:
+        return "filed evolution means: no predictions in this file"
+    return "one flight: mean and q10-q90; ! = band wider than 1/3 of the axis"
 
 
 class RepertoireGrid:
@@ -54,6 +106,13 @@ class RepertoireGrid:
         else:
             self.quartiles = np.array([0.0, 0.0, 0.0])
         self.label_of = {int(e.index[i]): str(e.label[i]) for i in range(len(e)) if e.label[i]}
+        #: True where the elite's single-flight band is wide on some axis (None: no predictions)
+        self.wide: np.ndarray | None = None
+        if rep.wide_bands is not None:
+            self.wide = np.zeros(self.dims, dtype=bool)
+            if len(e):
+                c = e.cells
+                self.wide[c[:, 0], c[:, 1], c[:, 2]] = rep.wide_bands.any(axis=1)
 
     def level(self, f: float) -> int:
         """0..3 fitness quartile; -1 for empty (NaN)."""
@@ -82,9 +141,12 @@ class RepertoireView(Widget, can_focus=True):
         Binding("g", "jump_label", "Label"),
         Binding("slash", "query", "Query", key_display="/"),
         Binding("enter", "choose", "Fly it"),
+        Binding("b", "toggle_bands", "Bands"),
     ]
 
     cursor: reactive[tuple[int, int, int]] = reactive((0, 0, 0))
+    #: Grid glyphs show the single-flight bands (``!`` wide, ``o`` narrow) instead of fitness.
+    show_bands: reactive[bool] = reactive(False)
 
     class Chosen(Message):
         """The operator chose the elite at ``flat_index`` to fly."""
@@ -166,7 +228,21 @@ class RepertoireView(Widget, can_focus=True):
 
         self.app.push_screen(QueryScreen(self.rep), done)
 
+    def action_toggle_bands(self) -> None:
+        """Grid glyphs: fitness quartiles <-> single-flight bands (needs predictions)."""
+        if self.grid is None:
+            return
+        if self.grid.wide is None:
+            self.post_message(self.Notice("no predictions in this repertoire: no bands to show "
+                                          "(add them with 'mfswarm repertoire predict')",
+                                          "warning"))
+            return
+        self.show_bands = not self.show_bands
+
     def watch_cursor(self) -> None:
+        self.refresh()
+
+    def watch_show_bands(self) -> None:
         self.refresh()
 
     def set_active(self, cells: set[int]) -> None:
@@ -176,11 +252,14 @@ class RepertoireView(Widget, can_focus=True):
             self.refresh()
 
     # ------------------------------------------------------------------ drawing
-    def _cell_text(self, f: float, active: bool, cursor: bool) -> tuple[str, Style]:
+    def _cell_text(self, f: float, active: bool, cursor: bool,
+                   wide: bool = False) -> tuple[str, Style]:
         g = self.grid
         lv = g.level(f)
         ch = EMPTY if lv < 0 else GLYPHS[lv]
         st = Style(color=COLOURS[lv] if lv >= 0 else "grey35", bold=lv >= 2)
+        if self.show_bands and lv >= 0:
+            ch, st = ("!", WIDE_STYLE) if wide else ("o", Style(color="green"))
         if active:
             ch = "@"
             st = Style(color="bright_green", bold=True)
@@ -218,21 +297,29 @@ class RepertoireView(Widget, can_focus=True):
                     f = float(np.nanmax(block)) if np.isfinite(block).any() else math.nan
                     act = any(c[0] == ie and c[2] == il and a <= c[1] < b for c in active_cells)
                     cur = ie == ce and il == cl and a <= cn < b
-                    ch, st = self._cell_text(f, act, cur)
+                    wide = False
+                    if self.show_bands:  # a block is wide if most of its elites are
+                        filled = np.isfinite(block)
+                        wide = 2 * int(g.wide[ie, a:b, il][filled].sum()) >= max(1, filled.sum())
+                    ch, st = self._cell_text(f, act, cur, wide)
                     t.append(ch, style=st)
                 t.append(" ")
             if side:
                 t.append("  ")
                 t.append_text(details[r] if r < len(details) else Text(""))
             t.append("\n")
-        t.append(f"expl ^  slice e={ce} l={cl}, network 0..{dn - 1} (<- -> , .):\n", style="dim")
+        glyphs = ("b:fit !=wide o=narrow" if self.show_bands
+                  else "b: bands" if g.wide is not None else "")
+        t.append(f"expl ^  slice e={ce} l={cl}, network 0..{dn - 1} (<- -> , .) {glyphs}"[:width]
+                 + "\n", style="dim")
         chunk = max(10, width - 6)
         for start in range(0, dn, chunk):
             t.append(f"{start:>4}  ", style="dim")
             for n_ in range(start, min(dn, start + chunk)):
                 flat = g.flat((ce, n_, cl))
                 ch, st = self._cell_text(float(g.fitness[ce, n_, cl]), flat in self.active_cells,
-                                         n_ == cn)
+                                         n_ == cn,
+                                         self.show_bands and bool(g.wide[ce, n_, cl]))
                 t.append(ch, style=st)
             t.append("\n")
         if not side:
@@ -247,21 +334,30 @@ class RepertoireView(Widget, can_focus=True):
         rep = self.rep
         cell = self.cursor
         flat = g.flat(cell)
-        out = [Text(f"cell {cell[0]},{cell[1]},{cell[2]}", style="bold"),
-               Text(f"flat {flat}")]
+        out = [Text(f"cell {cell[0]},{cell[1]},{cell[2]}", style="bold")]
         row = int(g.row[cell])
         if row < 0:
+            out.append(Text(f"flat {flat}"))
             out.append(Text("empty cell", style="dim"))
         else:
-            e = rep.elites
-            lab = str(e.label[row]) or "-"
-            out.append(Text(f"label {lab}", style="bold"))
-            out.append(Text(f"fitness {e.fitness[row]:.3f}"))
-            for k, name in enumerate(("expl", "net ", "loc ")):
-                sd = e.descriptor_std[row, k]
-                sd_s = f"±{sd:.3f}" if math.isfinite(sd) else "±?"
-                out.append(Text(f"{name} {e.descriptor[row, k]:.3f}{sd_s}"))
-            out.append(Text(f"evals {int(e.n_evals[row])}"))
+            el = rep.flat(flat)
+            out.append(Text(f"flat {flat} fit {el.fitness:.3f}"))
+            out.append(Text(f"label {el.label or '-'}", style="bold"))
+            p = el.prediction
+            if p is not None:
+                out.append(Text(f"1 flight q10-q90 {'!' if p.wide.any() else ''}",
+                                style=WIDE_STYLE if p.wide.any() else "dim"))
+                out += [Text(f"{a} ").append_text(axis_band(el, k))
+                        for k, a in enumerate(AXIS_LETTERS)]
+                out.append(Text("filed " + " ".join(compact(x) for x in el.descriptor),
+                                style="dim"))
+            else:
+                for k, a in enumerate(AXIS_LETTERS):
+                    sd = el.descriptor_std[k]
+                    sd_s = f"±{sd:.3f}" if math.isfinite(sd) else "±?"
+                    out.append(Text(f"{a} {el.descriptor[k]:.3f}{sd_s}"))
+                out.append(Text(f"filed, {el.n_evals} evals"))
+                out.append(Text("no predictions", style="bold yellow"))
         out.append(Text(f"{len(rep)} elites {100 * rep.coverage:.0f}%", style="dim"))
         out.append(Text(f"id 0x{rep.repertoire_id:06x}", style="dim"))
         if self.notice:
@@ -296,17 +392,22 @@ class LabelScreen(ModalScreen[int | None]):
 
     def compose(self) -> ComposeResult:
         opts = []
-        for lab, cell in self.rep.labels.items():
+        for cell in self.rep.labels.values():
             el = self.rep.cell(cell)
-            d = el.descriptor
-            opts.append(Option(f"{lab:<8} cell {cell}  E {d[0]:.2f} N {d[1]:.2f} L {d[2]:.2f}  "
-                               f"fit {el.fitness:.2f}", id=str(el.index)))
+            opts.append(Option(option_text(f"{el.label:<5}{','.join(map(str, cell)):<10}", el),
+                               id=str(el.index)))
         with Vertical(id="dialog"):
             yield Label("Jump to label (enter, esc cancels)")
+            yield Label(legend(self.rep), classes="legend")
+            yield Label(option_header(f"{'':5}{'cell':<10}", self.rep.predictions is not None),
+                        classes="header")
             yield OptionList(*opts, id="labels")
 
     def on_option_list_option_selected(self, event: OptionList.OptionSelected) -> None:
         self.dismiss(int(event.option.id))
+
+
+QUERY_PREFIX = f"{'':4}{'cell':<10}{'':4}"
 
 
 class QueryScreen(ModalScreen[int | None]):
@@ -326,6 +427,9 @@ class QueryScreen(ModalScreen[int | None]):
             yield Input(value=self.text, placeholder="network >= 0.7, most exploration",
                         id="query")
             yield Label("", id="query-status")
+            yield Label(legend(self.rep), classes="legend")
+            yield Label(option_header(QUERY_PREFIX, self.rep.predictions is not None),
+                        classes="header")
             yield OptionList(id="results")
 
     def on_input_submitted(self, event: Input.Submitted) -> None:
@@ -341,16 +445,22 @@ class QueryScreen(ModalScreen[int | None]):
         except q.QueryError as exc:
             status.update(Text(str(exc), style="bold red"))
             return []
-        e = self.rep.elites
-        rows = q.run(parsed, e.descriptor, e.fitness, limit=20)
+        rep = self.rep
+        e = rep.elites
+        p = rep.predictions
+        try:
+            rows = q.run(parsed, rep.expected_descriptors, e.fitness, limit=20,
+                         q10=None if p is None else p.q10, q90=None if p is None else p.q90)
+        except q.QueryError as exc:
+            status.update(Text(str(exc), style="bold red"))
+            return []
         status.update(f"{len(rows)} best match(es) for: {parsed.describe()}"
                       if len(rows) else f"no elite matches: {parsed.describe()}")
         for rank, r in enumerate(rows, 1):
-            d = e.descriptor[r]
-            lab = str(e.label[r])
+            el = rep.flat(int(e.index[r]))
             results.add_option(Option(
-                f"{rank:>2}. cell {tuple(int(x) for x in e.cells[r])} {lab:<4} E {d[0]:.2f} "
-                f"N {d[1]:.2f} L {d[2]:.2f} fit {e.fitness[r]:.2f}", id=str(int(e.index[r]))))
+                option_text(f"{rank:>2}. {','.join(map(str, el.cell)):<10}{el.label:<4}", el),
+                id=str(el.index)))
         if len(rows):
             results.highlighted = 0
         return [int(e.index[r]) for r in rows]

@@ -99,7 +99,7 @@ async def test_fly_with_the_real_onboard_nodes(rep: Repertoire, tmp_path: Path) 
                 view = app.query_one(RepertoireView)
                 cell = view.cursor
                 elite = rep.cell(cell)
-                assert elite.descriptor[1] >= 0.7
+                assert elite.expected[1] >= 0.7  # the prediction mean where there is one
                 await pilot.press("enter")  # fly it
                 await wait_for(pilot, lambda: acks_of(app, "SEL") == dict.fromkeys(
                     range(1, n + 1), "ok"), 15, "select acks")

@@ -188,6 +188,43 @@ def test_query_grammar_and_ranking() -> None:
             q.parse(bad)
 
 
+def test_query_on_predictions_and_single_flight_bands() -> None:
+    """With predictions the query goes by the prediction means; 'surely' by the band."""
+    d = np.array([[0.1, 0.8, 0.5], [0.6, 0.75, 0.2], [0.9, 0.5, 0.3]])
+    f = np.array([0.5, 0.4, 0.9])
+    q10 = d - np.array([[0.05, 0.02, 0.1], [0.1, 0.2, 0.1], [0.1, 0.1, 0.1]])
+    q90 = d + 0.1
+    both = q.parse("surely network >= 0.7")
+    assert both.needs_band and both.describe() == "surely network >= 0.7"
+    assert q.run(both, d, f, q10=q10, q90=q90).tolist() == [0]  # row 1's band reaches 0.55
+    assert q.run(q.parse("network >= 0.7"), d, f, q10=q10, q90=q90).tolist() == [0, 1]
+    assert q.run(q.parse("reliably loc < 0.45"), d, f, q10=q10, q90=q90).tolist() == [2, 1]
+    assert q.run(q.parse("surely e = 0.55"), d, f, q10=q10, q90=q90).tolist() == [1]
+    assert q.run(q.parse("surely e > 0.5, most network"), d, f, q10=q10, q90=q90).tolist() \
+        == [2]
+    with pytest.raises(q.QueryError, match="'surely' needs single-flight predictions.*"
+                                           "repertoire predict"):
+        q.run(both, d, f)
+    for bad in ("surely fitness > 0.5", "surely net ~ 0.5"):
+        with pytest.raises(q.QueryError, match="takes a comparison"):
+            q.parse(bad)
+
+
+def test_band_against_live_values() -> None:
+    from gcs.live import Band, compact
+
+    b = Band(0.36, 0.25, 0.47, predicted=True)
+    assert [b.where(x) for x in (0.1, 0.25, 0.4, 0.47, 0.9, None)] == \
+        ["lo", "in", "in", "in", "hi", ""]
+    assert b.text() == "flight .25-.47 mean .36"
+    assert Band(0.5, 0.1, 0.8, wide=True, predicted=True).text().endswith(" !")
+    filed = Band(0.53, std=0.012)
+    assert filed.where(0.2) == "" and filed.text() == "filed 0.53±0.01"
+    assert Band(0.53).text() == "filed 0.53"
+    assert [compact(x) for x in (0.0, 0.364, 0.999, 1.0, 1.234)] == \
+        [".00", ".36", "1.0", "1.0", "1.2"]
+
+
 def test_live_descriptors_match_hand_computed_values() -> None:
     # one vehicle: network = one disc / (1 * pi r^2 / 2) = 2 (capped at 1)
     assert network_coverage(np.array([[500.0, 500.0]]), 200.0) == 1.0

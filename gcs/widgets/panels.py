@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 
 from rich.text import Text
@@ -11,6 +10,7 @@ from textual.containers import Horizontal, Vertical
 from textual.widgets import Label, Sparkline, Static
 
 from ..fleet import BUCKETS
+from ..live import Band
 
 _BUCKET_STYLE = {"OK": "bold green", "WARN": "bold yellow", "CRIT": "bold red", "LOST": "dim"}
 
@@ -53,16 +53,24 @@ class DescriptorRow(Horizontal):
         yield Sparkline([], summary_function=max, classes="dspark")
         yield Label("", classes="dvalue")
 
-    def show(self, values: Sequence[float], predicted: tuple[float, float] | None) -> None:
+    def show(self, values: Sequence[float], predicted: Band | None) -> None:
+        """The live series and, if a primitive is active, its band: ``now 0.55 in | flight
+        .25-.47 mean .36`` (``lo`` / ``in`` / ``hi``: the latest live value against the
+        single-flight band; ``!``: a band wider than a third of the axis)."""
         spark = self.query_one(Sparkline)
         spark.data = list(values)
-        live = f"{values[-1]:.2f}" if len(values) else " -- "
+        last = values[-1] if len(values) else None
+        live = f"{last:.2f}" if last is not None else " -- "
         if predicted is None:
-            pred = "rep  --"
+            text = Text(f" now {live}    | rep  --")
         else:
-            m, s = predicted
-            pred = f"rep {m:.2f}" + (f"±{s:.2f}" if math.isfinite(s) else "")
-        self.query_one(".dvalue", Label).update(f" now {live} | {pred}")
+            where = predicted.where(last)
+            text = Text(f" now {live} ")
+            text.append(f"{where or '  '}", style="bold yellow" if where in ("lo", "hi") else "")
+            text.append(" | ")
+            text.append(predicted.text(), style="bold yellow" if predicted.wide else
+                        "" if predicted.predicted else "dim")
+        self.query_one(".dvalue", Label).update(text)
 
 
 class DescriptorPanel(Vertical):
@@ -74,7 +82,7 @@ class DescriptorPanel(Vertical):
             yield DescriptorRow(name, id=f"d-{name}")
 
     def show(self, title: str, series: dict[str, Sequence[float]],
-             predicted: dict[str, tuple[float, float]] | None) -> None:
+             predicted: dict[str, Band] | None) -> None:
         self.query_one("#dtitle", Label).update(title)
         for name in ("exploration", "network", "localization"):
             self.query_one(f"#d-{name}", DescriptorRow).show(
