@@ -323,3 +323,42 @@ def test_auto_labels_follow_the_prediction_means() -> None:
     pred = Predictions(mean=mean, q10=mean * 0.9, q90=mean * 1.1, evals=np.full(40, 100), seed=0)
     after = auto_labels(rep.with_predictions(pred))
     assert after["LLL"] == hhh.cell and after["HHH"] == lll.cell
+
+
+# ------------------------------------------------------------------------------ the bench
+
+
+def _bench():  # noqa: ANN202
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("bench_predictions",
+                                                  ROOT / "bench" / "bench_predictions.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)  # type: ignore[union-attr]
+    return mod
+
+
+def test_bench_checks_the_file_and_its_in_memory_predictions_are_the_files(
+        small_rep: Repertoire, predicted: Repertoire, tmp_path: Path) -> None:
+    bench = _bench()
+    rows = np.array([3, 0, 17])
+    got = bench.labelled_predictions(small_rep, rows, 12, 3)
+    assert got.same_as(predicted.predictions.take(rows))  # what `predict` stored for them
+    f = predicted.save(tmp_path / "p.npz")
+    out = tmp_path / "r.json"
+    entry = bench.run(f, runs=6, seed=1, result=out)
+    assert entry["labelled_primitives"] == len(predicted.labels) == 11
+    import json
+
+    data = json.loads(out.read_text())["repertoires"]["p.npz"]
+    assert data["repertoire_id"] == f"0x{predicted.repertoire_id:06x}"
+    r0 = data["primitives"][0]
+    el = predicted[r0["label"]]
+    x = evaluate(np.array(el.genome[None]), predicted.scenario, evals=6,
+                 seed=2**62 + 1,
+                 first_index=int(np.flatnonzero(predicted.elites.index == el.index)[0])).per_eval[0]
+    np.testing.assert_allclose(r0["fresh_mean"], x.mean(axis=0).round(4))
+    inside = ((x >= el.prediction.q10) & (x <= el.prediction.q90)).mean(axis=0)
+    np.testing.assert_allclose(r0["inside_band"], inside.round(4))
+    with pytest.raises(SystemExit):
+        bench.run(SCHEMA1, runs=2, result=None)  # no predictions, no --predict
