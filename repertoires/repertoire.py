@@ -873,8 +873,8 @@ class Repertoire:
         s1..s8``. Columns: flat cell index; cell (exploration, network, localization); descriptor
         means and stds; fitness; evaluations; label (empty if none); the genome as stored. With
         a prediction block, :data:`CSV_PREDICTION_COLUMNS` follow (``pred_mean_exploration`` ..
-        ``pred_q10_*``, ``pred_q90_*``, ``pred_evals``) and a ``# prediction_seed:`` line
-        precedes the header.
+        ``pred_q10_*``, ``pred_q90_*``, ``pred_evals``, ``pred_seed``: the block's seed on every
+        row, so that a CSV stripped of its comment lines still carries it).
 
         Read with ``pandas.read_csv(path, comment="#", keep_default_na=False,
         na_values=["nan"])``. A pyribs archive::
@@ -896,13 +896,11 @@ class Repertoire:
         buf.write(f"# scenario_yaml: {json.dumps(self._scenario.yaml_text)}\n")
         buf.write(f"# provenance: {json.dumps(self._provenance.to_json())}\n")
         p = self._predictions
-        if p is not None:
-            buf.write(f"# prediction_seed: {p.seed}\n")
         w = csv.writer(buf, lineterminator="\n")
         w.writerow(CSV_COLUMNS + (CSV_PREDICTION_COLUMNS if p is not None else ()))
         for i in range(len(self)):
             pred = [] if p is None else [*(repr(float(x)) for a in (p.mean, p.q10, p.q90)
-                                           for x in a[i]), int(p.evals[i])]
+                                           for x in a[i]), int(p.evals[i]), p.seed]
             w.writerow([int(e.index[i]), *(int(c) for c in e.cells[i]),
                         *(repr(float(x)) for x in e.descriptor[i]),
                         *(repr(float(x)) for x in e.descriptor_std[i]),
@@ -920,8 +918,8 @@ class Repertoire:
 
         Optional columns: ``index`` and/or ``i_e, i_n, i_l`` (else cells are computed from the
         descriptors), ``*_std`` (default NaN), ``n_evals`` (default 1), ``label``, and the
-        prediction block (all of :data:`CSV_PREDICTION_COLUMNS` and a ``# prediction_seed:``
-        line, or none of them).
+        prediction block (all of :data:`CSV_PREDICTION_COLUMNS` or none of them; ``pred_seed``
+        the same on every row).
 
         Args:
             scenario: required if the CSV has no ``# scenario_yaml:`` line; overrides it if
@@ -1027,21 +1025,22 @@ class Repertoire:
                       else Provenance(source=f"imported from {path.name}"))
         pcols = [c for c in CSV_PREDICTION_COLUMNS if c in col]
         pred = None
-        if pcols or "prediction_seed" in meta:
+        if pcols:
             absent = [c for c in CSV_PREDICTION_COLUMNS if c not in col]
             if absent:
                 raise RepertoireError(f"{where}: incomplete prediction block: missing column(s) "
                                       f"{', '.join(absent)}")
-            if "prediction_seed" not in meta:
-                raise RepertoireError(f"{where}: prediction columns but no "
-                                      "'# prediction_seed:' line")
             vals = [np.array(column(c, float), dtype=np.float64) for c in pcols[:9]]
+            seeds = set(column("pred_seed", int))
+            if len(seeds) > 1:
+                raise RepertoireError(f"{where}: column pred_seed: one prediction block has one "
+                                      f"seed, found {sorted(seeds)[:5]}")
             try:
                 pred = Predictions(mean=np.stack(vals[0:3], axis=-1).reshape(e, 3),
                                    q10=np.stack(vals[3:6], axis=-1).reshape(e, 3),
                                    q90=np.stack(vals[6:9], axis=-1).reshape(e, 3),
                                    evals=np.array(column("pred_evals", int), dtype=np.int64),
-                                   seed=meta["prediction_seed"])
+                                   seed=seeds.pop() if seeds else 0)
             except RepertoireError as exc:
                 raise RepertoireError(f"{where}: {exc}") from None
         try:
@@ -1059,7 +1058,7 @@ CSV_COLUMNS = ("index", *CELL_COLUMNS, *DESCRIPTOR_NAMES,
                *GENOME_COLUMNS)
 #: Columns after :data:`CSV_COLUMNS` when the repertoire has a prediction block.
 CSV_PREDICTION_COLUMNS = (*(f"pred_{q}_{d}" for q in ("mean", "q10", "q90")
-                            for d in DESCRIPTOR_NAMES), "pred_evals")
+                            for d in DESCRIPTOR_NAMES), "pred_evals", "pred_seed")
 
 
 # --------------------------------------------------------------------------------------------

@@ -41,6 +41,12 @@ def predicted(small_rep: Repertoire) -> Repertoire:
     return pr.add_predictions(small_rep, evals=12, seed=3)
 
 
+def _set(line: str, j: int, value: str) -> str:
+    cells = line.split(",")
+    cells[j] = value
+    return ",".join(cells)
+
+
 def block(n: int, rng: np.random.Generator | None = None, **change: object) -> Predictions:
     rng = rng or np.random.default_rng(0)
     q10 = rng.uniform(0.0, 0.4, (n, 3))
@@ -87,21 +93,31 @@ def test_round_trip_with_predictions_keeps_the_id(predicted: Repertoire, small_r
     # CSV: the block round-trips exactly
     csv = predicted.to_csv(tmp_path / "p.csv")
     text = csv.read_text()
-    assert "# prediction_seed: 3" in text and "pred_q90_localization" in text.splitlines()[5]
+    header = text.splitlines()[4].split(",")
+    assert header[-2:] == ["pred_evals", "pred_seed"] and "pred_q90_localization" in header
     again = Repertoire.from_csv(csv)
     assert again == predicted
+    # without its comment lines (a plain table) the block is still all there
+    plain = tmp_path / "plain.csv"
+    plain.write_text("\n".join(x for x in text.splitlines() if not x.startswith("#")) + "\n")
+    assert Repertoire.from_csv(plain, scenario="default").predictions.same_as(
+        predicted.predictions)
     # a CSV without them imports without predictions; a partial one is refused
     assert Repertoire.from_csv(small_rep.to_csv(tmp_path / "n.csv")).predictions is None
     lines = text.splitlines()
-    cols = lines[5].split(",")
-    j = cols.index("pred_q10_network")
-    cut = [",".join(c for k, c in enumerate(line.split(",")) if k != j) for line in lines[5:]]
-    (tmp_path / "partial.csv").write_text("\n".join(lines[:5] + cut) + "\n")
+    j = header.index("pred_q10_network")
+    cut = [",".join(c for k, c in enumerate(line.split(",")) if k != j) for line in lines[4:]]
+    (tmp_path / "partial.csv").write_text("\n".join(lines[:4] + cut) + "\n")
     with pytest.raises(RepertoireError, match="incomplete prediction block.*pred_q10_network"):
         Repertoire.from_csv(tmp_path / "partial.csv")
-    (tmp_path / "noseed.csv").write_text("\n".join(lines[:4] + lines[5:]) + "\n")
-    with pytest.raises(RepertoireError, match="prediction_seed"):
-        Repertoire.from_csv(tmp_path / "noseed.csv")
+    two = lines[:5] + [lines[5].rsplit(",", 1)[0] + ",4"] + lines[6:]
+    (tmp_path / "twoseeds.csv").write_text("\n".join(two) + "\n")
+    with pytest.raises(RepertoireError, match="pred_seed: one prediction block has one seed"):
+        Repertoire.from_csv(tmp_path / "twoseeds.csv")
+    bad = lines[:5] + [_set(lines[5], header.index("pred_evals"), "0")] + lines[6:]
+    (tmp_path / "zero.csv").write_text("\n".join(bad) + "\n")
+    with pytest.raises(RepertoireError, match="zero.csv: prediction_evals: must be >= 1"):
+        Repertoire.from_csv(tmp_path / "zero.csv")
 
 
 def test_predictions_follow_the_elites(predicted: Repertoire, small_rep: Repertoire) -> None:
