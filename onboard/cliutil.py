@@ -5,7 +5,9 @@ from __future__ import annotations
 import argparse
 import asyncio
 import importlib
+import os
 import signal
+from pathlib import Path
 
 
 def register_modules(sub: argparse._SubParsersAction, names: tuple[str, ...]) -> None:
@@ -53,6 +55,27 @@ def standalone(register, argv: list[str] | None, command: str | None = None) -> 
     register(sub)
     argv = list(sys.argv[1:] if argv is None else argv)
     return run_command(parser, parser.parse_args([command, *argv] if command else argv))
+
+
+def check_output_path(path: str | os.PathLike[str], flag: str) -> Path:
+    """Refuse an output file that cannot be written, before any work is done: its directory
+    missing or not writable, or the path itself a directory. Returns the path.
+
+    Raises:
+        MfswarmError: naming ``flag``, the path and what to do.
+    """
+    from onboard.errors import MfswarmError
+
+    p = Path(path)
+    d = p.parent if str(p.parent) else Path(".")
+    if p.is_dir():
+        raise MfswarmError(f"{flag} {p}: is a directory; give a file name")
+    if not d.is_dir():
+        raise MfswarmError(f"{flag} {p}: directory {d} does not exist; create it first "
+                           f"(mkdir -p {d}) or choose another path")
+    if not os.access(d, os.W_OK | os.X_OK):
+        raise MfswarmError(f"{flag} {p}: directory {d} is not writable; choose another path")
+    return p
 
 
 def stop_event_on_signals(loop: asyncio.AbstractEventLoop | None = None) -> asyncio.Event:

@@ -20,6 +20,8 @@ dotted name of the key, e.g. ``time.duration_s: must be > 0, got -5``.
 from __future__ import annotations
 
 import math
+import re
+import reprlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -37,10 +39,144 @@ BOUNDS_CODE = {"k": (-5.0, 5.0), "t": (-0.5, 0.5), "c": (0.0, 1000.0), "sigma": 
 #: Genome bounds as the paper's text gives them (k in [-2, 2]).
 BOUNDS_PAPER_TEXT = {"k": (-2.0, 2.0), "t": (-0.5, 0.5), "c": (0.0, 1000.0), "sigma": (0.0, 100.0)}
 NAMED_BOUNDS = {"code": BOUNDS_CODE, "paper_text": BOUNDS_PAPER_TEXT}
+#: Gene names in genome order.
+GENE_NAMES = tuple(f"{g}{i}" for g in "ktcs" for i in range(1, 9))
 
 
 class ScenarioError(MfswarmError, ValueError):
     """A scenario file is unreadable or invalid. The message names the offending key."""
+
+
+# --------------------------------------------------------------------------------------------
+# Limits. No real scenario comes near them (the presets are 3 kB, nested 3 deep, no aliases, 900
+# physics steps); they stop a hostile or broken file before it costs unbounded memory or time.
+# Documented in docs/limits.md.
+
+#: A scenario YAML file: at most this many bytes, ...
+YAML_MAX_BYTES = 1_000_000
+#: ... collections nested at most this deep, ...
+YAML_MAX_DEPTH = 32
+#: ... and at most this many YAML nodes once every alias is expanded (an "alias bomb" of nested
+#: anchors is refused here instead of growing without bound in memory).
+YAML_MAX_NODES = 100_000
+#: Simulated time of one simulation [s] (24 h) ...
+MAX_DURATION_S = 86_400.0
+#: ... and its physics steps (duration / physics_dt) ...
+MAX_STEPS = 1_000_000
+#: ... controller updates per physics step ...
+MAX_TICKS_PER_STEP = 1_000
+#: ... and descriptor snapshots.
+MAX_SNAPSHOTS = 10_000
+#: Cells of the shared coverage grid, of the MAP-Elites archive, and the prediction history.
+MAX_GRID_CELLS = 1_000_000
+MAX_ARCHIVE_CELLS = 1_000_000
+MAX_HISTORY = 10_000
+#: One line for --help texts.
+LIMITS_HELP = (f"scenario YAML files are bounded: <= {YAML_MAX_BYTES // 1000} kB, nesting <= "
+               f"{YAML_MAX_DEPTH}, <= {YAML_MAX_NODES:,} nodes after aliases; duration <= "
+               f"{MAX_DURATION_S:g} s and <= {MAX_STEPS:,} physics steps (docs/limits.md)")
+
+_short = reprlib.Repr()
+_short.maxlevel, _short.maxlist, _short.maxdict, _short.maxstring, _short.maxother = 2, 4, 4, 40, 40
+
+
+def short_repr(value: Any) -> str:
+    """``repr`` cut to a few dozen characters: error messages quote user values, and a hostile
+    value (a huge or alias-shared structure) must not make the message itself huge."""
+    return _short.repr(value)
+
+
+class _Yaml11Loader(yaml.SafeLoader):
+    """PyYAML's safe loader (YAML 1.1 scalars) with the limits above enforced while composing,
+    before any Python object is built."""
+
+    def __init__(self, stream: str) -> None:
+        super().__init__(stream)
+        self._depth = 0
+        self._sizes: dict[int, int] = {}  # id(node) -> nodes in its full expansion
+
+    def compose_node(self, parent: Any, index: Any) -> Any:
+        alias = self.check_event(yaml.AliasEvent)
+        self._depth += 1
+        try:
+            if self._depth > YAML_MAX_DEPTH:
+                raise _YamlLimit(f"nested deeper than {YAML_MAX_DEPTH} levels")
+            node = super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
+        if alias:
+            if id(node) not in self._sizes:
+                raise _YamlLimit("an alias refers to its own anchor (a recursive structure)")
+            return node
+        if isinstance(node, yaml.SequenceNode):
+            size = 1 + sum(self._sizes[id(c)] for c in node.value)
+        elif isinstance(node, yaml.MappingNode):
+            size = 1 + sum(self._sizes[id(k)] + self._sizes[id(v)] for k, v in node.value)
+        else:
+            size = 1
+        if size > YAML_MAX_NODES:
+            raise _YamlLimit(f"more than {YAML_MAX_NODES:,} values once its aliases are "
+                             "expanded (nested anchors: an alias bomb?)")
+        self._sizes[id(node)] = size
+        return node
+
+
+class _BoundedLoader(_Yaml11Loader):
+    """The bounded loader with YAML 1.2 floats: ``1e-9`` is a number, as in every other YAML
+    and JSON reader (YAML 1.1 needs ``1.0e-9``)."""
+
+
+_FLOAT_12 = re.compile(r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
+    |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
+    |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
+    |[-+]?\.(?:inf|Inf|INF)
+    |\.(?:nan|NaN|NAN))$""", re.X)
+_BoundedLoader.add_implicit_resolver("tag:yaml.org,2002:float", _FLOAT_12,
+                                     list("-+0123456789."))
+
+
+class _YamlLimit(Exception):
+    pass
+
+
+def load_yaml(text: str | bytes, source: str = "<string>", *, yaml11: bool = False) -> Any:
+    """Parse untrusted YAML with the limits above: the one YAML reader for scenario text.
+
+    Args:
+        text: the document (bytes must be UTF-8).
+        source: named in error messages (a path, or ``FILE:scenario``).
+        yaml11: PyYAML's YAML 1.1 scalars (``1e-9`` stays a string); default YAML 1.2 floats.
+    Raises:
+        ScenarioError: one line naming ``source`` and the problem (not UTF-8, too large, too
+            deep, an alias bomb, a YAML syntax error with its line and column).
+    """
+    if isinstance(text, bytes | bytearray):
+        text = _decode_utf8(bytes(text), source)
+    if len(text) > YAML_MAX_BYTES:
+        raise ScenarioError(f"{source}: {len(text):,} characters, more than a scenario's "
+                            f"{YAML_MAX_BYTES:,}; is it the right file?")
+    try:
+        return yaml.load(text, Loader=_Yaml11Loader if yaml11 else _BoundedLoader)  # noqa: S506
+    except _YamlLimit as exc:
+        raise ScenarioError(f"{source}: refused: {exc}") from None
+    except RecursionError:
+        raise ScenarioError(f"{source}: refused: nested too deeply") from None
+    except yaml.YAMLError as exc:
+        where = ""
+        mark = getattr(exc, "problem_mark", None)
+        if mark is not None:
+            where = f" at line {mark.line + 1}, column {mark.column + 1}"
+        problem = getattr(exc, "problem", None) or str(exc)
+        raise ScenarioError(f"{source}: not valid YAML{where}: {' '.join(problem.split())}"
+                            ) from None
+
+
+def _decode_utf8(raw: bytes, source: str) -> str:
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"{source}: not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset "
+                            f"{exc.start}); a scenario is a YAML text file") from None
 
 
 # --------------------------------------------------------------------------------------------
@@ -161,9 +297,11 @@ def _check_value(key: str, value: Any, spec: tuple) -> None:
     ok = isinstance(value, allowed) and not (isinstance(value, bool) and bool not in allowed)
     if not ok:
         raise ScenarioError(f"{key}: expected {_type_name(typ)}, "
-                            f"got {type(value).__name__} {value!r}")
+                            f"got {type(value).__name__} {short_repr(value)}")
     if isinstance(value, float) and not math.isfinite(value):
         raise ScenarioError(f"{key}: must be finite, got {value}")
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) > 1e300:
+        raise ScenarioError(f"{key}: must be finite, got an integer of {len(str(value))} digits")
     if check is not None:
         msg = check(value)
         if msg:
@@ -403,10 +541,14 @@ class Scenario:
                                     f"name ({names}) or the path of a YAML file")
             p = preset
         try:
-            text = p.read_text(encoding="utf-8")
+            size = p.stat().st_size
+            if size > YAML_MAX_BYTES:
+                raise ScenarioError(f"{p}: {size:,} bytes, more than a scenario's "
+                                    f"{YAML_MAX_BYTES:,}; is it the right file?")
+            raw = p.read_bytes()
         except OSError as exc:
             raise ScenarioError(f"cannot read scenario file {p}: {exc.strerror}") from None
-        return cls.from_yaml(text, source=str(p))
+        return cls.from_yaml(_decode_utf8(raw, str(p)), source=str(p))
 
     @classmethod
     def presets(cls) -> list[str]:
@@ -416,10 +558,7 @@ class Scenario:
     @classmethod
     def from_yaml(cls, text: str, source: str = "<string>") -> Scenario:
         """Parse and validate YAML text. Raises :class:`ScenarioError` naming the bad key."""
-        try:
-            data = yaml.safe_load(text)
-        except yaml.YAMLError as exc:
-            raise ScenarioError(f"{source}: not valid YAML: {exc}") from None
+        data = load_yaml(text, source)
         try:
             return cls._from_dict(data, text, source)
         except ScenarioError as exc:
@@ -440,6 +579,7 @@ class Scenario:
             v = getattr(time, key) / time.physics_dt_s
             if abs(v - round(v)) > 1e-9:
                 raise ScenarioError(f"time.{key}: must be a multiple of time.physics_dt_s")
+        _check_time_limits(time)
         a = d["area"]
         area = Area(*(float(a[k]) for k in ("width_m", "height_m", "origin_lat_deg",
                                               "origin_lon_deg", "origin_alt_m")))
@@ -467,12 +607,19 @@ class Scenario:
             n = size / cell
             if abs(n - round(n)) > 1e-9:
                 raise ScenarioError(f"coverage.cell_size_m: must divide area.{axis} ({size})")
+        n_grid = round(area.width_m / cell) * round(area.height_m / cell)
+        if n_grid > MAX_GRID_CELLS:
+            raise ScenarioError(f"coverage.cell_size_m: {cell:g} m makes a grid of {n_grid:,} "
+                                f"cells; at most {MAX_GRID_CELLS:,}")
+        if loc.history > MAX_HISTORY:
+            raise ScenarioError(f"localization.history: at most {MAX_HISTORY:,}, got "
+                                f"{loc.history:,}")
         de = d["descriptors"]
         norm = de["exploration_normaliser"]
         if isinstance(norm, str):
             if norm != "auto":
                 raise ScenarioError("descriptors.exploration_normaliser: must be 'auto' or a "
-                                    f"positive number, got {norm!r}")
+                                    f"positive number, got {short_repr(norm)}")
             # Expected entries per cell: agents * v_max * duration / cell size / cells (MODEL 6.2).
             n_cells = round(area.width_m / cell) * round(area.height_m / cell)
             norm = agents * vehicle.max_speed_mps * time.duration_s / cell / n_cells
@@ -519,6 +666,27 @@ class Scenario:
         return controller_constants(c.setpoint_gain_mps, c.input_divisor, c.exponent_clip,
                                     c.min_spread_m, c.least_visited_min_weight, c.neighbours)
 
+    def check_genomes(self, genomes: np.ndarray, what: str = "genome") -> None:
+        """Refuse genes outside :attr:`genome_bounds`: the one bounds check for every genome
+        that enters a simulation or a repertoire (files, the command line, the API).
+
+        Args:
+            genomes: (B, 32) or (32,) float64.
+            what: names the genome in the message; a row number is added for B > 1.
+        Raises:
+            ScenarioError: the first gene that is not finite or lies outside its bounds.
+        """
+        g = np.asarray(genomes, dtype=np.float64)
+        rows = np.atleast_2d(g)
+        lo, hi = self.bounds_arrays()
+        out = ~((rows >= lo) & (rows <= hi))  # NaN is outside too
+        if out.any():
+            r, c = (int(x) for x in np.argwhere(out)[0])
+            row = f" {r}" if g.ndim == 2 else ""
+            raise ScenarioError(f"{what}{row}: gene {GENE_NAMES[c]} = {float(rows[r, c])!r} lies "
+                                f"outside the scenario {self.name!r} bounds [{lo[c]:g}, "
+                                f"{hi[c]:g}]")
+
     def bounds_arrays(self) -> tuple[np.ndarray, np.ndarray]:
         """Genome lower and upper bounds, each (32,) float64 in genome order k, t, c, sigma."""
         blocks = ("k", "t", "c", "sigma")
@@ -527,12 +695,32 @@ class Scenario:
         return lo, hi
 
 
+def _check_time_limits(time: Time) -> None:
+    """The simulated-time limits above (what the kernels can hold and finish)."""
+    if time.duration_s > MAX_DURATION_S:
+        raise ScenarioError(f"time.duration_s: at most {MAX_DURATION_S:g} s (24 h), got "
+                            f"{time.duration_s:g}")
+    if time.steps > MAX_STEPS:
+        raise ScenarioError(f"time.physics_dt_s: {time.duration_s:g} s in steps of "
+                            f"{time.physics_dt_s:g} s is {time.steps:,} physics steps; at most "
+                            f"{MAX_STEPS:,}")
+    if time.ticks_per_step > MAX_TICKS_PER_STEP:
+        raise ScenarioError(f"time.controller_period_s: {time.ticks_per_step:,} controller "
+                            f"updates per physics step; at most {MAX_TICKS_PER_STEP:,}")
+    if time.snapshot_period_s > time.duration_s:
+        raise ScenarioError(f"time.snapshot_period_s: must be <= time.duration_s "
+                            f"({time.duration_s:g}), got {time.snapshot_period_s:g}")
+    if time.n_snapshots > MAX_SNAPSHOTS:
+        raise ScenarioError(f"time.snapshot_period_s: {time.n_snapshots:,} snapshots; at most "
+                            f"{MAX_SNAPSHOTS:,}")
+
+
 def _parse_points(key: str, value: Any, area: Area) -> tuple[tuple[float, float], ...]:
     out = []
     for i, p in enumerate(value):
         if (not isinstance(p, list) or len(p) != 2
-                or not all(isinstance(x, _NUM) and not isinstance(x, bool) for x in p)):
-            raise ScenarioError(f"{key}[{i}]: expected [x_m, y_m], got {p!r}")
+                or not all(_finite_number(x) for x in p)):
+            raise ScenarioError(f"{key}[{i}]: expected [x_m, y_m], got {short_repr(p)}")
         x, y = float(p[0]), float(p[1])
         if not (0 <= x <= area.width_m and 0 <= y <= area.height_m):
             raise ScenarioError(f"{key}[{i}]: ({x}, {y}) lies outside the area "
@@ -553,9 +741,9 @@ def _parse_bounds(value: Any) -> dict[str, tuple[float, float]]:
             raise ScenarioError(f"genome.bounds.{g}: missing key")
         b = value[g]
         if (not isinstance(b, list) or len(b) != 2
-                or not all(isinstance(x, _NUM) and not isinstance(x, bool) for x in b)
-                or not b[0] < b[1]):
-            raise ScenarioError(f"genome.bounds.{g}: expected [lo, hi] with lo < hi, got {b!r}")
+                or not all(_finite_number(x) for x in b) or not b[0] < b[1]):
+            raise ScenarioError(f"genome.bounds.{g}: expected [lo, hi] with lo < hi, got "
+                                f"{short_repr(b)}")
         out[g] = (float(b[0]), float(b[1]))
     extra = sorted(set(value) - set(out))
     if extra:
@@ -563,14 +751,28 @@ def _parse_bounds(value: Any) -> dict[str, tuple[float, float]]:
     return out
 
 
+def _finite_number(x: Any) -> bool:
+    if isinstance(x, bool) or not isinstance(x, _NUM):
+        return False
+    try:
+        return math.isfinite(float(x))
+    except OverflowError:
+        return False
+
+
 def _parse_archive(a: dict) -> Archive:
     dims = a["dims"]
     if (len(dims) != 3 or not all(isinstance(x, int) and not isinstance(x, bool) and x >= 2
                                   for x in dims)):
-        raise ScenarioError(f"archive.dims: expected three integers >= 2, got {dims!r}")
+        raise ScenarioError(f"archive.dims: expected three integers >= 2, got "
+                            f"{short_repr(dims)}")
+    n_cells = math.prod(dims)
+    if n_cells > MAX_ARCHIVE_CELLS:
+        raise ScenarioError(f"archive.dims: {n_cells:,} cells; at most {MAX_ARCHIVE_CELLS:,}")
     ranges = a["ranges"]
     if len(ranges) != 3 or not all(
-            isinstance(r, list) and len(r) == 2 and all(isinstance(x, _NUM) for x in r)
+            isinstance(r, list) and len(r) == 2 and all(_finite_number(x) for x in r)
             and r[0] < r[1] for r in ranges):
-        raise ScenarioError(f"archive.ranges: expected three [lo, hi] pairs, got {ranges!r}")
+        raise ScenarioError(f"archive.ranges: expected three [lo, hi] pairs, got "
+                            f"{short_repr(ranges)}")
     return Archive(tuple(dims), tuple((float(r[0]), float(r[1])) for r in ranges), a["binning"])

@@ -12,7 +12,9 @@ import json
 import sys
 from pathlib import Path
 
+from onboard.cliutil import check_output_path
 from onboard.errors import MfswarmError
+from onboard.scenario import LIMITS_HELP
 
 _SCALE_HELP = """\
 where the simulations run (the result is identical for every choice):
@@ -115,6 +117,7 @@ def cmd_reevaluate(args: argparse.Namespace) -> int:
                            "put {evals} in --out, e.g. --out 'reeval{evals}.npz'")
     outs = [Path(args.out.replace("{evals}", str(R))) for R in counts]
     for out in outs:
+        check_output_path(out, "--out")  # before the simulations, not after them
         if out.resolve() == Path(args.file).resolve():
             raise MfswarmError(f"--out {out} is the input file; write the re-evaluated "
                                "repertoire to a new file")
@@ -145,7 +148,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                "exactly where the last finished generation left off, also after kill -9.")
     p.add_argument("--scenario", default=None,
                    help="preset name (default, frontiers2020) or YAML path; required for a new "
-                        "run, optional with --resume (taken from the checkpoint)")
+                        "run, optional with --resume (taken from the checkpoint); "
+                        + LIMITS_HELP)
     p.add_argument("--out", required=True, metavar="DIR", help="run directory")
     p.add_argument("--init", type=_positive, default=None,
                    help="initial random genomes (scenario default: 200)")

@@ -7,7 +7,9 @@ from pathlib import Path
 
 import numpy as np
 
+from onboard.cliutil import check_output_path
 from onboard.errors import MfswarmError
+from onboard.scenario import LIMITS_HELP
 
 GENOME_HELP = ("a genome file: .npy with 32 float64, or a text/CSV file with 32 numbers "
                "(k1..k8, t1..t8, c1..c8, s1..s8; one optional header line)")
@@ -33,7 +35,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="simulations (default 5, as in evolution)")
     p.add_argument("--scenario", metavar="NAME",
                    help="scenario preset or YAML path (default: the repertoire's own scenario; "
-                   "'frontiers2020' for --published; 'default' for --genome)")
+                   "'frontiers2020' for --published; 'default' for --genome); " + LIMITS_HELP)
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--trace", metavar="OUT.npz", type=Path,
                    help="write the full trace of one run (the run flying --emitter)")
@@ -95,6 +97,9 @@ def run(args: argparse.Namespace) -> int:
 
     if args.runs < 1:
         raise MfswarmError(f"--runs must be >= 1, got {args.runs}")
+    for flag, path in (("--trace", args.trace), ("--plot", args.plot)):
+        if path is not None:  # before the work, not after it
+            check_output_path(path, flag)
     if (args.cell or args.label) and not args.repertoire:
         raise MfswarmError("--cell and --label go with --repertoire")
     published = None
@@ -139,6 +144,19 @@ def run(args: argparse.Namespace) -> int:
         scn_default = Scenario.load("default")
         title = args.genome.name
     scn = Scenario.load(args.scenario) if args.scenario else scn_default
+    try:
+        scn.check_genomes(genome, f"genome file {args.genome}" if args.genome
+                          else f"genome {title}")
+    except MfswarmError as exc:
+        raise MfswarmError(f"{exc}; a genome of another scenario? give --scenario") from None
+    if args.trace or args.plot:
+        from sim.trace import MAX_TRACE_BYTES, trace_bytes
+
+        if trace_bytes(scn) > MAX_TRACE_BYTES:  # refuse before the runs, not after them
+            raise MfswarmError(f"--trace/--plot: scenario {scn.name!r} is too long to trace "
+                               f"({trace_bytes(scn) / 1e9:.1f} GB, at most "
+                               f"{MAX_TRACE_BYTES / 1e9:g} GB); drop --trace/--plot or "
+                               "shorten time.duration_s")
     ev = evaluate(genome[None, :], scn, evals=args.runs, seed=args.seed)
     mean, std = ev.descriptors[0], ev.descriptor_std[0]
     cell = tuple(int(x) for x in scn.archive.index_of(mean))

@@ -449,13 +449,10 @@ class Repertoire:
             raise RepertoireError("descriptor_std: must be >= 0 or NaN (unknown)")
         if e and nev.min() < 1:
             raise RepertoireError(f"n_evals: must be >= 1, got {int(nev.min())}")
-        lo, hi = scenario.bounds_arrays()
-        out = (gen < lo) | (gen > hi)
-        if out.any():
-            r, c = (int(x) for x in np.argwhere(out)[0])
-            raise RepertoireError(
-                f"genome: elite {r} gene {GENOME_COLUMNS[c]} = {gen[r, c]!r} lies outside the "
-                f"scenario {scenario.name!r} bounds [{lo[c]}, {hi[c]}]; wrong scenario?")
+        try:
+            scenario.check_genomes(gen, "genome: elite")
+        except MfswarmError as exc:
+            raise RepertoireError(f"{exc}; wrong scenario?") from None
         _check_labels(lab)
         if predictions is not None:
             if not isinstance(predictions, Predictions):

@@ -8,8 +8,10 @@ import json
 import sys
 from pathlib import Path
 
+from onboard.cliutil import check_output_path
 from onboard.errors import MfswarmError
 from onboard.ports import DEFAULT_PORT_BASE
+from onboard.scenario import LIMITS_HELP
 
 from .mavsim.config import DEFAULT_RATES_HZ, SimConfig, parse_endpoint, parse_fault, parse_sysids
 
@@ -27,7 +29,7 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                    help="number of vehicles, 1-250 (default: the scenario's agents)")
     p.add_argument("--scenario", default="default",
                    help="scenario preset name (default, frontiers2020) or YAML path (default: "
-                   "default)")
+                   "default); " + LIMITS_HELP)
     p.add_argument("--gcs", action="append", default=None, metavar="udp:HOST:PORT",
                    help="GCS endpoint that receives every vehicle's telemetry; repeatable; "
                    "'none' for no GCS (default: udp:127.0.0.1:14550)")
@@ -119,6 +121,8 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
             raise MfswarmError(f"--rate {r!r}: expected MSG=HZ with MSG one of "
                                f"{', '.join(rates)} and 0 <= HZ <= 1000")
         rates[name] = value
+    if args.stats is not None:
+        check_output_path(args.stats, "--stats")
     key = None
     if args.signing_key is not None:
         from onboard.mavcodec import read_signing_key

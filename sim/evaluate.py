@@ -67,6 +67,7 @@ def evaluate(genomes: np.ndarray, scenario: Scenario | str = "default", evals: i
         mask = enabled_mask(disabled_inputs)
     except ValueError as exc:
         raise MfswarmError(str(exc)) from None
+    scn.check_genomes(g)
     if not isinstance(evals, int | np.integer) or evals < 1:
         raise MfswarmError(f"evals must be a positive integer, got {evals!r}")
     if not isinstance(seed, int | np.integer) or seed < 0:

@@ -64,6 +64,7 @@ class Trace:
             if os.path.exists(tmp):
                 os.unlink(tmp)
             raise
+            raise
 
     @classmethod
     def load(cls, path: str | Path) -> Trace:
@@ -76,6 +77,18 @@ class Trace:
                            tuple(z["area_m"].tolist()))
         except (OSError, KeyError, ValueError) as exc:
             raise MfswarmError(f"{path}: not a readable mfswarm trace ({exc})") from None
+
+
+#: Largest trace :func:`simulate_trace` records [bytes] (positions, predictions and cell counts
+#: of every physics step).
+MAX_TRACE_BYTES = 2e9
+
+
+def trace_bytes(scn: Scenario) -> int:
+    """Memory of one trace of ``scn`` [bytes]: per step (agents, 2) positions and predictions
+    and the (nx, ny) count grid, float64/int64."""
+    nx, ny = scn.grid_shape
+    return scn.time.steps * (2 * scn.agents * 2 + nx * ny) * 8
 
 
 def simulate_trace(genome: np.ndarray, scenario: Scenario | str = "default", *, seed: int = 0,
@@ -98,6 +111,16 @@ def simulate_trace(genome: np.ndarray, scenario: Scenario | str = "default", *, 
         mask = enabled_mask(disabled_inputs)
     except ValueError as exc:
         raise MfswarmError(str(exc)) from None
+    scn.check_genomes(g)
+    if genome_after is not None:
+        scn.check_genomes(g2, "genome_after")
+    need = trace_bytes(scn)
+    if need > MAX_TRACE_BYTES:
+        raise MfswarmError(
+            f"a trace of scenario {scn.name!r} needs {need / 1e9:.1f} GB ({scn.time.steps:,} "
+            f"steps x {scn.agents} agents and {np.prod(scn.grid_shape):,} grid cells); at most "
+            f"{MAX_TRACE_BYTES / 1e9:g} GB: shorten time.duration_s, raise time.physics_dt_s "
+            "or coarsen coverage.cell_size_m")
     P, ctrl = kernel_params(scn)
     switch_step = -1 if switch_s is None else int(round(switch_s / scn.time.physics_dt_s))
     steps = scn.time.steps
