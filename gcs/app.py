@@ -17,6 +17,7 @@ import math
 import time
 from collections import Counter
 from collections.abc import Callable, Iterable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -27,7 +28,7 @@ from textual.binding import Binding
 from textual.containers import Horizontal, Vertical, VerticalScroll
 from textual.css.query import NoMatches
 from textual.screen import ModalScreen, Screen
-from textual.widgets import ContentSwitcher, Footer, Header, Label, Static
+from textual.widgets import ContentSwitcher, Footer, Header, Input, Label, Static
 
 from onboard.errors import MfswarmError
 from repertoires.repertoire import Repertoire
@@ -37,35 +38,96 @@ from .fleet import Fleet
 from .link import Endpoint, MavLink, TlogWriter
 from .live import LiveDescriptors, bands_of
 from .repertoire_view import LabelScreen, QueryScreen, RepertoireView
-from .widgets.fleet_table import FleetTable
+from .widgets.fleet_board import FleetBoard, board_height
+from .widgets.fleet_table import COMPACT_WIDTH, FULL_WIDTH, FleetFilter, FleetTable
 from .widgets.panels import DescriptorPanel, HealthBar, StatusLine, health_text
 from .widgets.swarm_map import SwarmMap
 
 VIEWS = ("fleet", "map", "repertoire")
-#: Terminal width [columns] from which the fleet view also shows the map.
-WIDE = 150
+#: Lines of the fleet view that are not table rows: header, health bar, status line, footer,
+#: the descriptor panel (4) and the table's header.
+CHROME_LINES = 9
+#: Narrowest map [columns] shown beside the full table, and beside the compact one.
+MAP_MIN_WIDE = 40
+MAP_MIN = 28
+LAYOUT_MODES = ("auto", "table", "map")
+
+
+@dataclass(frozen=True)
+class FleetLayout:
+    """How the fleet view uses the screen: the map beside the table, the compact table (fewer
+    columns, so that the map fits), the board (every vehicle as one character, when the table
+    cannot show them all)."""
+
+    map: bool
+    compact: bool
+    board: bool
+
+
+def fleet_layout(width: int, height: int, n: int, mode: str = "auto",
+                 extra_lines: int = 0) -> FleetLayout:
+    """The fleet view's layout for a ``width`` x ``height`` terminal and ``n`` vehicles.
+
+    ``auto``: the full table and the map side by side when both fit (>= 80 + 40 columns); on a
+    narrower terminal the compact table and the map while every vehicle has a row, else the full
+    table under the board. ``table``: never the map. ``map``: the map whenever the compact table
+    leaves it :data:`MAP_MIN` columns. ``extra_lines``: lines taken by other bars (replay).
+    """
+    rows = height - CHROME_LINES - extra_lines
+    board = n > rows
+    if mode == "table":
+        return FleetLayout(False, False, board)
+    if width >= FULL_WIDTH + MAP_MIN_WIDE:
+        return FleetLayout(True, False, board)
+    if width >= COMPACT_WIDTH + MAP_MIN and (not board or mode == "map"):
+        return FleetLayout(True, True, board)
+    return FleetLayout(False, False, board)
 
 
 class HelpScreen(ModalScreen[None]):
-    """Every key, generated from the bindings so it cannot drift from them."""
+    """Every key, generated from the bindings so it cannot drift from them; typing filters the
+    list (by key or description), Esc closes."""
 
-    BINDINGS = [Binding("escape,q,question_mark,f1", "dismiss(None)", "Close")]
+    BINDINGS = [Binding("escape,f1", "dismiss(None)", "Close")]
 
     def __init__(self, sections: list[tuple[str, list[tuple[str, str]]]]) -> None:
         super().__init__()
         self.sections = sections
 
     def compose(self) -> ComposeResult:
+        with Vertical(id="dialog", classes="help"):
+            yield Input(placeholder="type to filter the keys (e.g. land, map, g); Esc closes",
+                        id="help-filter")
+            with VerticalScroll(id="help-scroll"):
+                yield Static(self.help_text(""), id="help-text")
+
+    def on_mount(self) -> None:
+        self.query_one("#help-filter", Input).focus()
+
+    def help_text(self, typed: str) -> Text:
+        """The sections' rows that contain ``typed`` (case-insensitive) in the key or the
+        description; every row for an empty text."""
         t = Text()
+        needle = typed.strip().lower()
+        shown = 0
         for title, rows in self.sections:
+            hits = [(k, d) for k, d in rows
+                    if not needle or needle in k.lower() or needle in d.lower()]
+            if not hits:
+                continue
             t.append(f"{title}\n", style="bold underline")
-            for key, desc in rows:
+            for key, desc in hits:
                 t.append(f"  {key:<16}", style="bold")
                 t.append(f"{desc}\n")
+                shown += 1
             t.append("\n")
-        t.append("Esc closes this screen.", style="dim")
-        with VerticalScroll(id="dialog"):
-            yield Static(t, id="help-text")
+        if not shown:
+            t.append(f"no key matches {typed!r}\n\n", style="bold red")
+        t.append("Type to filter; Esc closes this screen.", style="dim")
+        return t
+
+    def on_input_changed(self, event: Input.Changed) -> None:
+        self.query_one("#help-text", Static).update(self.help_text(event.value))
 
 
 class ConfirmScreen(ModalScreen[bool]):
@@ -113,22 +175,34 @@ class GcsApp(App[int]):
     ENABLE_COMMAND_PALETTE = True
 
     BINDINGS = [
-        Binding("1", "view('fleet')", "Fleet"),
-        Binding("2", "view('map')", "Map"),
-        Binding("3", "view('repertoire')", "Repertoire"),
-        Binding("question_mark,f1", "help", "Help", key_display="?"),
-        Binding("a", "select_all", "Sel all", show=False),
-        Binding("u", "select_none", "Sel none", show=False),
-        Binding("A", "arm", "Arm", show=False),
-        Binding("D", "disarm", "Disarm", show=False),
-        Binding("T", "takeoff", "Takeoff"),
-        Binding("L", "land", "Land"),
-        Binding("R", "return_home", "RTL", show=False),
-        Binding("P", "fly_cursor", "Pick prim", show=False),
-        Binding("E", "engage", "Engage"),
-        Binding("X", "disengage", "Disengage", show=False),
-        Binding("exclamation_mark", "emergency_land", "LAND ALL", key_display="!"),
-        Binding("q,ctrl+q", "quit", "Quit"),
+        Binding("1", "view('fleet')", "Fleet",
+                tooltip="the fleet: table, health, live descriptors (and the map when wide)"),
+        Binding("2", "view('map')", "Map", tooltip="the map of the area and the swarm"),
+        Binding("3", "view('repertoire')", "Repertoire", tooltip="the repertoire browser"),
+        Binding("question_mark,f1", "help", "Help", key_display="?", tooltip="every key"),
+        Binding("v", "layout", "Layout", show=False,
+                tooltip="fleet view layout: auto (table + map when they fit) / table / map"),
+        Binding("g", "labels", "Jump to label", show=False,
+                tooltip="jump to a labelled primitive (type to filter, e.g. HHH)"),
+        Binding("a", "select_all", "Sel all", show=False,
+                tooltip="select every vehicle (commands go to the selection)"),
+        Binding("u", "select_none", "Sel none", show=False, tooltip="clear the selection"),
+        Binding("A", "arm", "Arm", show=False, tooltip="arm the selection"),
+        Binding("D", "disarm", "Disarm", show=False, tooltip="disarm the selection"),
+        Binding("T", "takeoff", "Takeoff", tooltip="arm and take off the selection"),
+        Binding("L", "land", "Land", tooltip="land the selection (onboard nodes disengage first)"),
+        Binding("R", "return_home", "RTL", show=False,
+                tooltip="return the selection to launch (onboard nodes disengage first)"),
+        Binding("P", "fly_cursor", "Pick prim", show=False,
+                tooltip="fly the primitive under the repertoire cursor"),
+        Binding("E", "engage", "Engage", tooltip="engage: the onboard nodes fly the primitive"),
+        Binding("X", "disengage", "Disengage", show=False,
+                tooltip="disengage: the onboard nodes stop, the vehicles hold"),
+        Binding("exclamation_mark", "emergency_land", "LAND ALL", key_display="!",
+                tooltip="EMERGENCY: land every vehicle heard (asks first)"),
+        Binding("q,ctrl+q", "quit", "Quit",
+                tooltip="quit (asks first while a vehicle is armed; the demo stops what it "
+                "started)"),
     ]
 
     HELP_EXTRA = [
@@ -141,8 +215,9 @@ class GcsApp(App[int]):
                  audit_path: str | Path | None = None, clock: Callable[[], float] = time.monotonic,
                  wallclock: Callable[[], float] = time.time, refresh_s: float = 0.5,
                  retry_s: float = 0.5, timeout_s: float = 5.0, takeoff_alt_m: float = 10.0,
-                 notice: str = "", live_timers: bool = True) -> None:
+                 notice: str = "", live_timers: bool = True, replay: Any = None) -> None:
         super().__init__()
+        self.replay = replay
         self.endpoint = endpoint
         self.swarm_endpoint = swarm_endpoint
         self.swarm_link: MavLink | None = None
@@ -183,6 +258,9 @@ class GcsApp(App[int]):
         self._started = clock()
         self._alerts: list[str] = []
         self._main: Screen | None = None
+        self.layout_mode = "auto"
+        self.layout: FleetLayout | None = None
+        self._layout_key: tuple | None = None
 
     # ------------------------------------------------------------------ layout
     def compose(self) -> ComposeResult:
@@ -194,9 +272,12 @@ class GcsApp(App[int]):
         with ContentSwitcher(initial="fleet", id="views"):
             with Horizontal(id="fleet"):
                 with Vertical(id="fleet-left"):
+                    yield FleetBoard(id="board")
                     yield FleetTable(id="table")
+                    yield FleetFilter(placeholder="filter: 17, 10-20, crit, offbrd, no ack, "
+                                      "HHH (Enter keeps, Esc clears)", id="fleet-filter")
                     yield DescriptorPanel(id="descriptors")
-                # on wide terminals the map is also shown beside the table
+                # the map beside the table when they fit (fleet_layout)
                 yield SwarmMap(*geometry, id="minimap")
             yield SwarmMap(*geometry, id="map")
             yield RepertoireView(self.repertoire, self.repertoire_notice, id="repertoire")
@@ -361,8 +442,11 @@ class GcsApp(App[int]):
         fleet = self.fleet
         switcher = self._q(ContentSwitcher)
         sel = self.shown_selected()
+        self._apply_layout()
         if switcher.current == "fleet":
             table = self._q(FleetTable)
+            if self.layout.board:
+                self._q(FleetBoard).update_data(fleet, now, sel)
             dirty = fleet.take_dirty()
             # vehicles crossing the stale/lost thresholds change without any message
             for v in fleet.vehicles.values():
@@ -374,6 +458,10 @@ class GcsApp(App[int]):
         if self.link is not None:
             st = self.link.stats
             extra = f"rx {st.rx_packets} tx {st.tx_packets}"
+        table = self._q(FleetTable)
+        if table.filter_text:
+            extra = (f"filter {table.filter_text!r}: {len(fleet) - table.hidden}/{len(fleet)} "
+                     "shown" + (f" | {extra}" if extra else ""))
             silent = now - max(self._last_rx, self._started)
             if silent > 5.0:
                 alarm = f"NOTHING HEARD for {silent:.0f} s on {self.endpoint.url}: swarm up?"
@@ -385,7 +473,6 @@ class GcsApp(App[int]):
         self._q(StatusLine).update(status)
         active = self._active_cells()
         minimap = self._q("#minimap", SwarmMap)
-        minimap.display = self.size.width >= WIDE
         if switcher.current == "map" or (switcher.current == "fleet" and minimap.display):
             preds = [v.emit_xy for v in fleet.vehicles.values() if v.emit_xy is not None]
             target = "#map" if switcher.current == "map" else "#minimap"
@@ -398,6 +485,70 @@ class GcsApp(App[int]):
         self.refresh_ms.append((time.perf_counter() - t0) * 1000.0)
         self.refresh_cpu_ms.append((time.thread_time() - c0) * 1000.0)
         del self.refresh_ms[:-1000], self.refresh_cpu_ms[:-1000]
+
+    def _apply_layout(self) -> None:
+        """Lay the fleet view out for the terminal's size and the fleet's (:func:`fleet_layout`);
+        only when one of them (or the operator's mode) changed."""
+        w, h = self.size
+        key = (w, h, len(self.fleet), self.layout_mode)
+        if key == self._layout_key:
+            return
+        self._layout_key = key
+        lay = fleet_layout(w, h, len(self.fleet), self.layout_mode,
+                           1 if self.replay is not None else 0)
+        self.layout = lay
+        table = self._q(FleetTable)
+        left = self._q("#fleet-left")
+        self._q("#minimap", SwarmMap).display = lay.map
+        left_w = (COMPACT_WIDTH if lay.compact else FULL_WIDTH) if lay.map else w
+        left.styles.width = left_w if lay.map else "1fr"
+        board = self._q(FleetBoard)
+        board.display = lay.board
+        if lay.board:
+            board.styles.height = board_height(len(self.fleet), left_w)
+        if table.set_compact(lay.compact):
+            self._mark_all_dirty()
+
+    def action_layout(self) -> None:
+        """Cycle the fleet view's layout mode (auto, table only, map)."""
+        i = LAYOUT_MODES.index(self.layout_mode)
+        self.layout_mode = LAYOUT_MODES[(i + 1) % len(LAYOUT_MODES)]
+        self.notify(f"fleet layout: {self.layout_mode}", timeout=3)
+        self.action_view("fleet")
+
+    # ------------------------------------------------------------------ fleet filter
+    def on_fleet_table_filter_requested(self, event: FleetTable.FilterRequested) -> None:
+        f = self._q(FleetFilter)
+        f.display = True
+        f.focus()
+
+    def on_input_changed(self, event: Input.Changed) -> None:
+        if event.input.id == "fleet-filter":
+            if self._q(FleetTable).set_filter(event.value):
+                self._mark_all_dirty()
+            self.refresh_view()
+
+    def on_input_submitted(self, event: Input.Submitted) -> None:
+        if event.input.id == "fleet-filter":
+            f = self._q(FleetFilter)
+            f.display = bool(event.value.strip())
+            self._q(FleetTable).focus()
+
+    def on_fleet_filter_cleared(self, event: FleetFilter.Cleared) -> None:
+        self._q(FleetFilter).display = False
+        if self._q(FleetTable).set_filter(""):
+            self._mark_all_dirty()
+        self._q(FleetTable).focus()
+        self.refresh_view()
+
+    def on_fleet_board_picked(self, event: FleetBoard.Picked) -> None:
+        table = self._q(FleetTable)
+        try:
+            table.move_cursor(row=table.get_row_index(str(event.sysid)))
+        except Exception:  # noqa: BLE001 - filtered out of the table
+            self.notify(f"vehicle {event.sysid} is hidden by the filter", severity="warning")
+            return
+        table.focus()
 
     def _active_cells(self) -> Counter:
         return Counter(v.active_cell for v in self.fleet.vehicles.values()
@@ -412,11 +563,11 @@ class GcsApp(App[int]):
             if rep.has_cell(int(cell)):
                 el = rep.flat(int(cell))
                 pred = bands_of(el)
-                lab = f" {el.label}" if el.label else ""
                 n_on = active.get(cell, 0)
-                vs = ("one flight's q10-q90" if el.prediction is not None
-                      else "filed mean, no prediction")
-                title = f"primitive {cell}{lab} {el.cell}, {n_on} flying: live vs {vs}"
+                c = ",".join(map(str, el.cell))
+                vs = "one flight's q10-q90" if el.prediction is not None else "filed mean"
+                title = (f"{el.label + ' ' if el.label else ''}#{cell} ({c}) {n_on} flying, "
+                         f"live vs {vs}")
             else:
                 title = (f"primitive {cell} is EMPTY in repertoire 0x{rep.repertoire_id:06x}: "
                          "the drones fly another repertoire?")
@@ -444,7 +595,8 @@ class GcsApp(App[int]):
             for b in bindings:
                 if isinstance(b, tuple):
                     b = Binding(*b)
-                out.append((b.key_display or _key_name(b.key), b.description or b.action))
+                out.append((b.key_display or _key_name(b.key),
+                            b.tooltip or b.description or b.action))
             return out
 
         return [
@@ -495,13 +647,17 @@ class GcsApp(App[int]):
         view = self._q(RepertoireView)
         self.push_screen(QueryScreen(self.repertoire), lambda f: f is not None and view.jump(f))
 
+    def action_labels(self) -> None:
+        self.open_labels()
+
     def open_labels(self) -> None:
         if self.repertoire is None or not self.repertoire.labels:
             self.notify("no labels in this repertoire", severity="warning")
             return
         self.action_view("repertoire")
         view = self._q(RepertoireView)
-        self.push_screen(LabelScreen(self.repertoire), lambda f: f is not None and view.jump(f))
+        self.push_screen(LabelScreen(self.repertoire),
+                         lambda f: f is not None and view.jump(int(f)))
 
     # ------------------------------------------------------------------ commands
     def _start(self, specs: list[cmd.CommandSpec], targets: list[int] | None = None,
@@ -628,6 +784,22 @@ class GcsApp(App[int]):
 
     def action_disengage(self) -> None:
         self._start([cmd.engage(False, True)])
+
+    async def action_quit(self) -> None:
+        """Quit; while any vehicle heard is armed, ask first (one stray key must not leave a
+        flying swarm without its ground station)."""
+        armed = [v.sysid for v in self.fleet.alive() if v.armed]
+        if not armed or self.replay is not None:
+            self.exit()
+            return
+
+        def answer(yes: bool | None) -> None:
+            if yes:
+                self.exit()
+
+        self.push_screen(ConfirmScreen(
+            f"{len(armed)} vehicle(s) ARMED: quit the ground station anyway? (Real vehicles "
+            "keep flying under their ground-station-loss rule.)"), answer)
 
     def action_emergency_land(self) -> None:
         everyone = self.fleet.sysids()  # every vehicle ever heard: a packet may get through

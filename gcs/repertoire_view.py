@@ -41,6 +41,7 @@ from repertoires.repertoire import Elite, Repertoire
 
 from . import query as q
 from .live import compact
+from .widgets.picker import PickerScreen, PickItem
 
 GLYPHS = "-+*#"
 EMPTY = "."
@@ -381,30 +382,23 @@ class RepertoireView(Widget, can_focus=True):
         return t
 
 
-class LabelScreen(ModalScreen[int | None]):
-    """Pick a label; returns its flat cell index."""
-
-    BINDINGS = [Binding("escape", "dismiss(None)", "Cancel")]
+class LabelScreen(PickerScreen):
+    """Pick a label, filtered as you type (``HHH`` + Enter picks HHH); returns its flat cell
+    index (int) or None."""
 
     def __init__(self, rep: Repertoire) -> None:
-        super().__init__()
+        items = []
+        for lab, cell in rep.labels.items():
+            el = rep.cell(cell)
+            items.append(PickItem(int(el.index), lab,
+                                  option_text(f"{lab:<5}{','.join(map(str, cell)):<10}", el)))
+        super().__init__("Jump to label: type to filter, Enter jumps, Esc cancels", items,
+                         placeholder="label, e.g. HHH",
+                         header=[Label(legend(rep), classes="legend"),
+                                 Label(option_header(f"{'':5}{'cell':<10}",
+                                                     rep.predictions is not None),
+                                       classes="header")])
         self.rep = rep
-
-    def compose(self) -> ComposeResult:
-        opts = []
-        for cell in self.rep.labels.values():
-            el = self.rep.cell(cell)
-            opts.append(Option(option_text(f"{el.label:<5}{','.join(map(str, cell)):<10}", el),
-                               id=str(el.index)))
-        with Vertical(id="dialog"):
-            yield Label("Jump to label (enter, esc cancels)")
-            yield Label(legend(self.rep), classes="legend")
-            yield Label(option_header(f"{'':5}{'cell':<10}", self.rep.predictions is not None),
-                        classes="header")
-            yield OptionList(*opts, id="labels")
-
-    def on_option_list_option_selected(self, event: OptionList.OptionSelected) -> None:
-        self.dismiss(int(event.option.id))
 
 
 QUERY_PREFIX = f"{'':4}{'cell':<10}{'':4}"

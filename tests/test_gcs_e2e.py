@@ -96,7 +96,9 @@ def test_demo_in_tmux_take_off_pick_engage(tmp_path: Path) -> None:
         text = wait_screen(session, lambda t: sum(" OFFBRD " in r for r in rows(t)) == n, 20,
                            "every vehicle flying OFFBOARD")
         assert children_alive(base), "the demo's children should be running"
-        tmux("send-keys", "-t", session, "q")
+        tmux("send-keys", "-t", session, "q")  # vehicles are armed: it asks first
+        wait_screen(session, lambda t: "ARMED: quit" in t, 10, "quit confirmation")
+        tmux("send-keys", "-t", session, "y")
         text = wait_screen(session, lambda t: "DEMO-EXITED" in t, 20, "demo exit")
         assert "DEMO-EXITED 0" in text, text
         deadline = time.monotonic() + 10

@@ -5,7 +5,7 @@ from __future__ import annotations
 from rich.text import Text
 from textual.binding import Binding
 from textual.message import Message
-from textual.widgets import DataTable
+from textual.widgets import DataTable, Input
 
 from ..fleet import Fleet, VehicleState
 
@@ -15,7 +15,37 @@ COLUMNS: tuple[tuple[str, str, int], ...] = (
     ("gps", "gps", 5), ("pos", "pos x,y m", 10), ("spd", "m/s", 5), ("alt", "alt", 5),
     ("link", "loss/age", 9), ("prim", "prim", 7), ("ack", "ack", 11), ("health", "hlth", 4),
 )
+#: The columns of the compact table (beside the map on a narrow terminal: the map shows where).
+COMPACT_KEYS = ("id", "mode", "arm", "bat", "alt", "prim", "ack", "health")
+#: Width [columns] of the full and the compact table, scrollbar included.
+FULL_WIDTH = sum(w for _k, _h, w in COLUMNS) + 1
+COMPACT_WIDTH = sum(w for k, _h, w in COLUMNS if k in COMPACT_KEYS) + 1
 _STYLE = {"OK": "", "WARN": "bold yellow", "CRIT": "bold red", "LOST": "dim"}
+
+
+def parse_filter(text: str) -> list[tuple[int, int] | str]:
+    """The fleet filter's terms: ``17`` or ``10-20`` (sysid ranges) and words (lower case)."""
+    terms: list[tuple[int, int] | str] = []
+    for tok in text.replace(",", " ").lower().split():
+        a, sep, b = tok.partition("-")
+        if a.isdigit() and (not sep or b.isdigit()):
+            terms.append((int(a), int(b) if sep else int(a)))
+        else:
+            terms.append(tok)
+    return terms
+
+
+def row_matches(sysid: int, values: tuple[str, ...], terms: list[tuple[int, int] | str]) -> bool:
+    """True if the row matches every term: a sysid range contains ``sysid``, a word is in one
+    of the row's cell texts (case-insensitive: ``crit``, ``offbrd``, ``no ack``, a label)."""
+    text = " ".join(values[1:]).lower()
+    for term in terms:
+        if isinstance(term, tuple):
+            if not term[0] <= sysid <= term[1]:
+                return False
+        elif term not in text:
+            return False
+    return True
 
 
 def row_values(v: VehicleState, now: float, selected: bool,
@@ -69,7 +99,12 @@ class FleetTable(DataTable):
 
     BINDINGS = [
         Binding("space", "toggle_select", "Select", tooltip="toggle the vehicle under the cursor"),
+        Binding("slash", "filter", "Filter", key_display="/",
+                tooltip="filter the table as you type: 17, 10-20, crit, offbrd, no ack, HHH"),
     ]
+
+    class FilterRequested(Message):
+        """The operator wants to type a filter (``/``)."""
 
     class SelectionToggled(Message):
         """The operator toggled the selection of ``sysid``."""
@@ -82,37 +117,90 @@ class FleetTable(DataTable):
         super().__init__(cursor_type="row", zebra_stripes=False, cell_padding=0, **kw)
         self._cache: dict[int, tuple[str, ...]] = {}
         self._styles: dict[int, tuple] = {}
+        self.compact = False
+        self.filter_text = ""
+        self._terms: list[tuple[int, int] | str] = []
+        self.hidden = 0  # vehicles the filter hides (as of the last sync)
+        self._hidden: set[int] = set()
+        self._columns = COLUMNS
 
     def on_mount(self) -> None:
-        for key, header, width in COLUMNS:
+        self._add_columns()
+
+    def _add_columns(self) -> None:
+        self._columns = tuple(c for c in COLUMNS if not self.compact or c[0] in COMPACT_KEYS)
+        for key, header, width in self._columns:
             self.add_column(header, key=key, width=width)
+
+    def _reset(self) -> None:
+        """Drop every row (and the caches); the next :meth:`sync` of every vehicle rebuilds."""
+        self.clear(columns=False)
+        self._cache.clear()
+        self._styles.clear()
+        self._hidden.clear()
+        self.hidden = 0
+
+    def set_compact(self, compact: bool) -> bool:
+        """Show only :data:`COMPACT_KEYS` (True) or every column. Returns True if it changed (then
+        sync every vehicle)."""
+        if compact == self.compact:
+            return False
+        self.compact = compact
+        self.clear(columns=True)
+        self._reset()
+        self._add_columns()
+        return True
+
+    def set_filter(self, text: str) -> bool:
+        """Show only the rows matching ``text`` (:func:`row_matches`; empty: all). Returns True if
+        it changed (then sync every vehicle)."""
+        if text.strip() == self.filter_text:
+            return False
+        self.filter_text = text.strip()
+        self._terms = parse_filter(self.filter_text)
+        self._reset()
+        return True
+
+    def action_filter(self) -> None:
+        self.post_message(self.FilterRequested())
 
     def sync(self, fleet: Fleet, sysids: set[int] | list[int], now: float, selected: set[int],
              label_of: dict[int, str] | None = None) -> int:
         """Bring the rows of ``sysids`` up to date; returns the number of cells written."""
         written = 0
         added = False
+        idx = [k for k, c in enumerate(COLUMNS) if c in self._columns]
         for s in sorted(sysids):
             v = fleet.get(s)
             if v is None:
                 continue
             vals = row_values(v, now, s in selected, label_of)
+            if self._terms and not row_matches(s, vals, self._terms):
+                if s in self._cache:
+                    self.remove_row(str(s))
+                    del self._cache[s]
+                    self._styles.pop(s, None)
+                self._hidden.add(s)
+                continue
+            self._hidden.discard(s)
             stale = v.age(now) > 3.0
             sig = (stale, v.ack.state if v.ack else None, v.armed)
             old = self._cache.get(s)
             if old is None:
-                self.add_row(*styled(vals, v, now), key=str(s))
+                cells = styled(vals, v, now)
+                self.add_row(*(cells[k] for k in idx), key=str(s))
                 added = True
-                written += len(vals)
+                written += len(idx)
             elif old != vals or self._styles.get(s) != sig:
                 cells = styled(vals, v, now)
                 restyle = self._styles.get(s) != sig
-                for (key, _h, _w), new, prev, cell in zip(COLUMNS, vals, old, cells):
-                    if new != prev or restyle:
-                        self.update_cell(str(s), key, cell)
+                for k in idx:
+                    if vals[k] != old[k] or restyle:
+                        self.update_cell(str(s), COLUMNS[k][0], cells[k])
                         written += 1
             self._cache[s] = vals
             self._styles[s] = sig
+        self.hidden = len(self._hidden)
         if added:
             self.sort("id", key=lambda t: int(t.plain[1:]))
         return written
@@ -131,3 +219,17 @@ class FleetTable(DataTable):
         s = self.sysid_at_cursor()
         if s is not None:
             self.post_message(self.SelectionToggled(s))
+
+
+class FleetFilter(Input):
+    """The fleet table's filter line (``/``): filters as you type, Enter keeps the filter and
+    goes back to the table, Esc clears it."""
+
+    BINDINGS = [Binding("escape", "clear_filter", "Clear filter", show=False)]
+
+    class Cleared(Message):
+        """Esc: the operator dropped the filter."""
+
+    def action_clear_filter(self) -> None:
+        self.value = ""
+        self.post_message(self.Cleared())

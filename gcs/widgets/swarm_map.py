@@ -194,8 +194,10 @@ class SwarmMap(Widget, can_focus=True):
         # coverage shading: background level per character (-1 outside the area)
         bg = np.full((h, w), -1, dtype=np.int64)
         counts = self.counts
-        xs = cx0 + (np.arange(w) * 2 + 1 - 2 * w) * s
-        ys = cy0 - (np.arange(h) * 4 + 2 - 4 * h) * s
+        # area coordinates of each character's centre (the inverse of to_dots: the view's
+        # centre is at dot (w, 2h))
+        xs = cx0 + (np.arange(w) * 2 + 1 - w) * s
+        ys = cy0 + (2 * h - np.arange(h) * 4 - 2) * s
         inside = ((ys >= 0) & (ys <= self.height_m))[:, None] & \
             ((xs >= 0) & (xs <= self.width_m))[None, :]
         if counts is not None and counts.size and counts.max() > 0:

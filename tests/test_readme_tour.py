@@ -1,0 +1,150 @@
+"""The README's key tour, walked as a new user would: ``mfswarm demo`` in tmux, each key the
+README names pressed in the README's order, and what the README says it does read off the
+screen. The keys are parsed from the README, so a README that names a key this test does not
+check fails here until the test checks it too.
+"""
+
+from __future__ import annotations
+
+import random
+import re
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from test_gcs_e2e import children_alive, rows, screen, tmux, wait_screen  # tests/ on sys.path
+from test_gcs_fakes import ROOT
+
+from gcs.app import GcsApp
+from sim.flighttest import free_port as free_udp_port
+
+pytestmark = [pytest.mark.timeout(180),
+              pytest.mark.skipif(shutil.which("tmux") is None, reason="needs tmux")]
+
+#: The keys of the README's "Try:" sentence, in order, and their tmux names.
+TOUR = ("T", "g", "Enter", "E", "1", "2", "3", "?", "Ctrl+q")
+TMUX = {"Enter": "Enter", "Ctrl+q": "C-q", "?": "?"}
+
+
+def braille(text: str) -> int:
+    """Characters of the map (unicode braille) on the screen."""
+    return sum(0x2800 <= ord(c) <= 0x28FF for c in text)
+
+
+def readme_tour() -> list[tuple[str, str]]:
+    """(key, what the README says it does) of the ``Try:`` sentence."""
+    text = (ROOT / "README.md").read_text()
+    m = re.search(r"Try: (.*?)\. `make demo-trace`", text, re.S)
+    assert m, "the README's 'Try:' sentence is gone"
+    sentence = " ".join(m.group(1).split())
+    return re.findall(r"`([^`]+)` \(([^()]*)\)", sentence)
+
+
+def test_readme_names_exactly_the_keys_this_test_walks() -> None:
+    keys = [k for k, _ in readme_tour()]
+    assert tuple(keys) == TOUR, keys
+    label = re.search(r"type (\w{3})", dict(readme_tour())["g"])
+    assert label and label.group(1) == "HHH"
+
+
+def test_every_tour_key_is_in_the_help() -> None:
+    app = GcsApp(live_timers=False)
+    keys = {k for _t, rows_ in app.help_sections() for k, _d in rows_}
+    names = {k2 for k in keys for k2 in k.split("/")}
+    for key in TOUR:
+        if key == "Enter":
+            assert "Enter" in names or "enter" in names
+        else:
+            assert key.lower() in {n.lower() for n in names}, key
+
+
+def test_the_tour_in_the_demo(tmp_path: Path) -> None:
+    n = 4
+    base = random.randrange(20000, 60000, 256)
+    port = free_udp_port()
+    session = f"gcs-tour-{base}"
+    cmd = (f"cd {ROOT} && {sys.executable} -m mfswarm_cli demo --vehicles {n} --speed 4 "
+           f"--gcs udp:127.0.0.1:{port} --port-base {base} --log-dir {tmp_path}; "
+           "echo DEMO-EXITED $?; sleep 30")
+    tmux("new-session", "-d", "-s", session, "-x", "80", "-y", "24", cmd)
+
+    def key(k: str, literal: bool = False) -> None:
+        if literal:
+            tmux("send-keys", "-t", session, "-l", k)
+        else:
+            tmux("send-keys", "-t", session, TMUX.get(k, k))
+
+    try:
+        wait_screen(session, lambda t: len(rows(t)) == n and "OK 4" in t, 60, "4 vehicles")
+        # T: arm and take off all
+        key("T")
+        wait_screen(session, lambda t: sum("TKO ok" in r for r in rows(t)) == n, 30,
+                    "every vehicle acknowledges the take-off")
+        wait_screen(session, lambda t: sum(re.search(r" HOLD .* (9\.\d|10\.\d) ", r) is not None
+                                           for r in rows(t)) == n, 30,
+                    "every vehicle holding at 10 m")
+        # g: jump to a label; type HHH, then Enter
+        key("g")
+        wait_screen(session, lambda t: "Jump to label" in t, 10, "the label list")
+        key("HHH", literal=True)
+        wait_screen(session, lambda t: "match 'HHH'" in t, 10, "the list filtered to HHH")
+        key("Enter")
+        text = wait_screen(session, lambda t: "label HHH" in t, 10, "the cursor on HHH")
+        # Enter: fly it, every node acknowledges
+        key("Enter")
+        key("1")
+        wait_screen(session, lambda t: sum("SEL ok" in r for r in rows(t)) == n, 30,
+                    "every node acknowledges the primitive")
+        wait_screen(session, lambda t: sum(" HHH " in r for r in rows(t)) == n, 15,
+                    "every node flies HHH (its heartbeat)")
+        # E: engage, the swarm flies it
+        key("E")
+        wait_screen(session, lambda t: sum("ENG ok" in r for r in rows(t)) == n, 30,
+                    "every node acknowledges the engage")
+        wait_screen(session, lambda t: sum(" OFFBRD " in r for r in rows(t)) == n, 20,
+                    "every vehicle flying OFFBOARD")
+        # 1: the fleet: table, live descriptors, the map beside the table at 80 columns
+        text = wait_screen(session, lambda t: "4 flying, live vs" in t, 15,
+                           "the live descriptors against the prediction of HHH")
+        assert "HHH #" in text and "now " in text, text
+        assert braille(text) > 50, "the map beside the table at 80 x 24:\n" + text
+        # 2: the map
+        key("2")
+        text = wait_screen(session, lambda t: braille(t) > 100 and not rows(t), 10, "the map")
+        assert sum(ch in "1234" for line in text.splitlines()[2:-3] for ch in line) >= 1, text
+        # 3: the repertoire
+        key("3")
+        wait_screen(session, lambda t: "loc ->" in t and "label HHH" in t, 10,
+                    "the repertoire browser")
+        # ?: every key, type to filter
+        key("?")
+        wait_screen(session, lambda t: "Everywhere" in t, 10, "the help")
+        key("land", literal=True)
+        text = wait_screen(session, lambda t: "land the selection" in t, 10, "filtered help")
+        assert "take off" not in text
+        key("Escape")
+        wait_screen(session, lambda t: "Everywhere" not in t, 10, "help closed")
+        # Ctrl+q: asks while vehicles are armed; y confirms; every process stops
+        assert children_alive(base)
+        key("Ctrl+q")
+        wait_screen(session, lambda t: "ARMED: quit" in t, 10, "the quit question")
+        key("y")
+        text = wait_screen(session, lambda t: "DEMO-EXITED" in t, 20, "demo exit")
+        assert "DEMO-EXITED 0" in text, text
+        deadline = time.monotonic() + 10
+        while children_alive(base) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert not children_alive(base), children_alive(base)
+    finally:
+        text = screen(session)
+        tmux("kill-session", "-t", session)
+        deadline = time.monotonic() + 10
+        while children_alive(base) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        leftover = children_alive(base)
+        for line in leftover:
+            subprocess.run(["kill", line.split()[0]], check=False)
+        assert not leftover, f"the demo left children behind: {leftover}\n{text}"
