@@ -77,8 +77,8 @@ def test_demo_in_tmux_take_off_pick_engage(tmp_path: Path) -> None:
         tmux("send-keys", "-t", session, "Enter")
         wait_screen(session, lambda t: "best match" in t, 10, "query results")
         tmux("send-keys", "-t", session, "Enter")  # choose the best match
-        time.sleep(0.5)
-        text = screen(session)
+        text = wait_screen(session, lambda t: "best match" not in t and
+                           re.search(r"flat (\d+)", t) is not None, 10, "the chosen cell")
         m = re.search(r"flat (\d+)", text)
         assert m, text
         flat = m.group(1)
