@@ -25,9 +25,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from onboard.errors import MfswarmError
+from onboard.scenario import load_yaml
 
 FORMAT_TAG = "mfswarm-repertoire"
 #: 1: the original layout; 2: adds the optional prediction block (readers of 2 read 1 as well).
@@ -54,9 +54,10 @@ def canonical_scenario(yaml_text: str) -> str:
     """The scenario's values as canonical JSON (sorted keys, floats by repr): comments and
     formatting of the YAML do not change a repertoire's id, every value does."""
     try:
-        data = yaml.safe_load(yaml_text)
+        # bounded (a hostile file's alias bomb stops here); YAML 1.1 as ever: ids must not change
+        data = load_yaml(yaml_text, yaml11=True)
         return json.dumps(data, sort_keys=True, separators=(",", ":"), allow_nan=True)
-    except (yaml.YAMLError, TypeError, ValueError):
+    except (TypeError, ValueError):  # ScenarioError is a ValueError
         return "raw:" + yaml_text
 
 

@@ -34,6 +34,8 @@ from repertoires.repertoire import (
     Provenance,
     Repertoire,
     RepertoireError,
+    check_descriptor_values,
+    check_row_lengths,
 )
 from sim.descriptors import fitness
 from sim.scenario import Scenario
@@ -103,6 +105,10 @@ def read_published_csv(csv_path: str | os.PathLike[str] | None = None
         raise RepertoireError(f"published repertoire CSV {p}: unexpected header; expected "
                               f"{','.join(PUBLISHED_COLUMNS[:7])},k1..k8,t1..t8,c1..c8,s1..s8")
     body = [r for r in rows[1:] if r]
+    where = f"published repertoire CSV {p}"
+    if not body:
+        raise RepertoireError(f"{where}: a header and no data rows (is the file truncated?)")
+    check_row_lengths(body, len(PUBLISHED_COLUMNS), where)
     try:
         cells = np.array([[int(x) for x in r[:3]] for r in body], dtype=np.int64).reshape(-1, 3)
         num = np.array([[float(x) for x in r[3:]] for r in body], dtype=np.float64)
@@ -110,6 +116,7 @@ def read_published_csv(csv_path: str | os.PathLike[str] | None = None
         raise RepertoireError(f"published repertoire CSV {p}: bad number ({exc})") from None
     num = num.reshape(-1, len(PUBLISHED_COLUMNS) - 3)
     desc = num[:, 0:3]  # exploration, network, localization: already our order
+    check_descriptor_values(desc, Scenario.load("frontiers2020"), where)
     return cells, desc, num[:, 3], num[:, 4:]
 
 

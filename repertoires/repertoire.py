@@ -949,6 +949,10 @@ class Repertoire:
         if not rows:
             raise RepertoireError(f"{where}: no header line")
         header, rows = rows[0], [r for r in rows[1:] if r]
+        if not rows:
+            raise RepertoireError(f"{where}: a header and no data rows; a repertoire needs at "
+                                  "least one elite (is the file truncated?)")
+        check_row_lengths(rows, len(header), where)
         col = {name.strip(): j for j, name in enumerate(header)}
         need = [*DESCRIPTOR_NAMES, "fitness", *GENOME_COLUMNS]
         missing = [c for c in need if c not in col]
@@ -995,6 +999,7 @@ class Repertoire:
         lab = np.array(column("label", str, ""), dtype=str).reshape(len(rows))
         e = len(rows)
         genome, mean, std = (a.reshape(e, -1) for a in (genome, mean, std))
+        check_descriptor_values(mean, scn, where)
         if "index" in col or all(c in col for c in CELL_COLUMNS):
             if all(c in col for c in CELL_COLUMNS):
                 cells = np.array([column(c, int) for c in CELL_COLUMNS], dtype=np.int64).T
@@ -1014,6 +1019,7 @@ class Repertoire:
                                               f"does not match cell {cells[r].tolist()}")
             else:
                 idx = np.array(column("index", int), dtype=np.int64)
+            check_cells(mean, idx, scn, where)
         else:
             idx = scn.archive.flat_index(scn.archive.index_of(mean).reshape(e, 3)).reshape(e)
         prov = meta.get("provenance")
@@ -1060,6 +1066,53 @@ CSV_PREDICTION_COLUMNS = (*(f"pred_{q}_{d}" for q in ("mean", "q10", "q90")
 
 # --------------------------------------------------------------------------------------------
 # helpers
+
+
+def check_row_lengths(rows: list[list[str]], width: int, where: str) -> None:
+    """Every CSV data row has the header's number of fields (an extra or missing field is a
+    shifted or truncated row, never silently ignored)."""
+    for r_i, r in enumerate(rows):
+        if len(r) != width:
+            raise RepertoireError(f"{where}: data row {r_i + 1} has {len(r)} fields, the header "
+                                  f"{width}; a shifted or truncated row?")
+
+
+def check_descriptor_values(mean: np.ndarray, scenario: Scenario, where: str) -> None:
+    """Descriptor means an imported file may hold: finite, not below the archive's range (no
+    descriptor is negative), network and localization at most 1 (both are capped at 1, MODEL 6).
+    Exploration is not capped (MODEL 6.2): above the range it files in the top cell.
+
+    Args:
+        mean: (E, 3) float64 in the order exploration, network, localization.
+    """
+    lo = np.array([r[0] for r in scenario.archive.ranges])
+    for r_i, row in enumerate(np.asarray(mean, dtype=np.float64)):
+        for j, v in enumerate(row):
+            name = DESCRIPTOR_NAMES[j]
+            if not math.isfinite(v) or v < lo[j] or (j > 0 and v > 1.0):
+                expect = f">= {lo[j]:g}" if j == 0 else f"in {lo[j]:g} .. 1"
+                raise RepertoireError(f"{where}: data row {r_i + 1}: {name} = {v!r} is not a "
+                                      f"descriptor value (expected {expect})")
+
+
+def check_cells(mean: np.ndarray, index: np.ndarray, scenario: Scenario, where: str) -> None:
+    """Each elite's stored cell is the cell its descriptor mean bins to under ``scenario``
+    (the rule MAP-Elites filed it by), so a file cannot put an elite in another cell.
+
+    Args:
+        mean: (E, 3) float64; index: (E,) int64 flat cell indices.
+    """
+    binned = scenario.archive.flat_index(scenario.archive.index_of(mean).reshape(-1, 3))
+    bad = np.flatnonzero(np.asarray(binned).reshape(-1) != np.asarray(index).reshape(-1))
+    if bad.size:
+        r = int(bad[0])
+        dims = scenario.archive.dims
+        stored = [int(x) for x in np.unravel_index(int(index[r]), dims)] \
+            if 0 <= int(index[r]) < int(np.prod(dims)) else int(index[r])
+        raise RepertoireError(
+            f"{where}: data row {r + 1}: descriptors {np.asarray(mean[r]).tolist()} bin to cell "
+            f"{scenario.archive.index_of(mean[r]).tolist()} under scenario {scenario.name!r}, "
+            f"not the row's cell {stored}; wrong scenario, or an edited file?")
 
 
 def atomic_write(path: Path, write: Any) -> None:

@@ -248,3 +248,23 @@ def test_sim_stats_and_reevaluate_outputs_are_checked_first(
     assert standalone(cli_evolve.register, ["reevaluate", str(SHIPPED_NPZ), "--evals", "3",
                                             "--out", str(tmp_path / "no" / "r.npz")]) == 2
     assert one_line_error(capsys, "--out", "does not exist") == ""
+
+
+@pytest.mark.timeout(30)
+def test_repertoire_id_of_an_alias_bomb_scenario_does_not_expand_it(tmp_path: Path) -> None:
+    """A repertoire file's scenario text is hashed for its id before it is validated: the
+    hash reads it with the same bounded loader (and YAML 1.1, so no id changes)."""
+    import dataclasses
+
+    from onboard.repfile import canonical_scenario
+    from repertoires import Repertoire, RepertoireError
+    from repertoires.published import SHIPPED_NPZ
+
+    text = re.sub(r"^emitters:.*$", f"emitters: {bomb()}", BASE, flags=re.M)
+    assert canonical_scenario(text) == "raw:" + text
+    assert canonical_scenario(BASE).startswith("{")
+    rep = Repertoire.load(SHIPPED_NPZ)
+    hostile = rep._replace(scenario=dataclasses.replace(rep.scenario, yaml_text=text))
+    path = hostile.save(tmp_path / "hostile.npz")
+    with pytest.raises(RepertoireError, match="alias bomb"):
+        Repertoire.load(path)
