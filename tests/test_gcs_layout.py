@@ -14,7 +14,13 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as M
-from test_gcs_snapshots import NOW, PUBLISHED, _decode, fixed_app  # tests/ on sys.path
+from test_gcs_snapshots import (  # tests/ on sys.path
+    NOW,
+    PUBLISHED,
+    _decode,
+    fixed_app,
+    steady_cursors,
+)
 
 from gcs.app import ConfirmScreen, FleetLayout, GcsApp, HelpScreen, fleet_layout
 from gcs.repertoire_view import LabelScreen, RepertoireView
@@ -298,6 +304,7 @@ def test_layout_snapshot(snap_compare, n: int, size: tuple[int, int],  # noqa: A
         await _ready(app, pilot)
         for k in keys:
             await pilot.press(k)
+        steady_cursors(app)
         app.refresh_view()
         await pilot.pause()
 
@@ -310,6 +317,7 @@ def test_label_picker_snapshot(snap_compare) -> None:  # noqa: ANN001
     async def run_before(pilot) -> None:  # noqa: ANN001
         await _ready(app, pilot)
         await pilot.press("g", *"HH")
+        steady_cursors(app)
         await pilot.pause()
 
     assert snap_compare(app, terminal_size=(80, 24), run_before=run_before)

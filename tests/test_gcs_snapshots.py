@@ -90,7 +90,16 @@ def test_snapshot(snap_compare, keys: tuple[str, ...], name: str) -> None:  # no
         await _prepare(pilot)
         for k in keys:
             await pilot.press(k)
+        steady_cursors(app)
         app.refresh_view()
         await pilot.pause()
 
     assert snap_compare(app, terminal_size=(80, 24), run_before=run_before)
+
+
+def steady_cursors(app: GcsApp) -> None:
+    """Stop the text cursors blinking (a blinking cursor makes a snapshot depend on timing)."""
+    from textual.widgets import Input
+
+    for inp in app.screen.query(Input):
+        inp.cursor_blink = False
