@@ -7,9 +7,11 @@ One run, in ``DIR``:
   ``batch`` offspring of the archive as it stood at the start of the generation, evaluate each
   ``evals`` times (descriptors averaged, fitness 2 / (1 + |k| + |t|)) and file them in order
   into a :class:`~repertoires.archive.ScenarioArchive` (strict improvement);
-* after every generation ``DIR/checkpoint`` is replaced atomically and a row is appended to
-  ``DIR/log.csv``; at the end ``DIR/repertoire.npz`` (the repertoire file), ``DIR/repertoire.png``
-  (the flattened-slices figure) and ``DIR/run.json`` (summary and timing) are written.
+* after every generation ``DIR/checkpoint`` is replaced atomically (the one it replaces is kept
+  as ``DIR/checkpoint.prev``, so that a damaged checkpoint costs one generation, not the run)
+  and a row is appended to ``DIR/log.csv``; at the end ``DIR/repertoire.npz`` (the repertoire
+  file), ``DIR/repertoire.png`` (the flattened-slices figure) and ``DIR/run.json`` (summary and
+  timing) are written.
 
 Randomness: ``SeedSequence(seed).spawn(3)`` seeds the initial population, the emitters and the
 archive's parent sampling; generation ``g`` is simulated with seed
@@ -63,6 +65,7 @@ from sim import Scenario
 CHECKPOINT_FORMAT = "mfswarm-evolve-checkpoint"
 CHECKPOINT_VERSION = 1
 CHECKPOINT = "checkpoint"
+PREVIOUS = "checkpoint.prev"
 LOG = "log.csv"
 REPERTOIRE = "repertoire.npz"
 FIGURE = "repertoire.png"
@@ -213,7 +216,44 @@ def write_checkpoint(path: Path, config: EvolveConfig, next_generation: int,
     def write(f: Any) -> None:
         np.savez(f, **members)
 
+    if path.exists():
+        _keep_previous(path)
     atomic_write(path, write)
+
+
+def _keep_previous(path: Path) -> None:
+    """``path`` -> ``path.prev``, atomically, leaving ``path`` in place (a hard link, or a copy
+    where the file system has none): at every moment a complete checkpoint is at ``path``."""
+    prev = path.with_name(PREVIOUS)
+    tmp = path.with_name(f".{PREVIOUS}.{os.getpid()}.tmp")  # cleaned up like checkpoint temps
+    with contextlib.suppress(FileNotFoundError):
+        tmp.unlink()
+    try:
+        os.link(path, tmp)
+    except OSError:
+        import shutil
+
+        shutil.copy2(path, tmp)
+    os.replace(tmp, prev)
+
+
+def read_resume_checkpoint(out: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """The checkpoint to resume ``out`` from: ``out/checkpoint``, or, if that one is missing or
+    damaged, ``out/checkpoint.prev`` (one generation older; a note on stderr says so, and the
+    damaged file is kept as ``checkpoint.damaged``)."""
+    path = out / CHECKPOINT
+    try:
+        return read_checkpoint(path)
+    except EvolveError as exc:
+        prev = out / PREVIOUS
+        if not prev.exists():
+            raise
+        state, arrays = read_checkpoint(prev)
+        if path.exists():  # not to be kept as the next "previous" one
+            os.replace(path, out / "checkpoint.damaged")
+        print(f"mfswarm evolve: {exc}; resuming from the previous checkpoint {prev} "
+              f"(at generation {int(state['next_generation'])})", file=sys.stderr, flush=True)
+        return state, arrays
 
 
 def read_checkpoint(path: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
@@ -358,7 +398,7 @@ class _InterruptGuard:
 # ------------------------------------------------------------------------------ the run
 def _check_out(out: Path, resume: bool) -> None:
     if resume:
-        if not (out / CHECKPOINT).exists():
+        if not (out / CHECKPOINT).exists() and not (out / PREVIOUS).exists():
             raise EvolveError(f"--resume: no checkpoint in {out}; nothing to resume (start a "
                               "new run without --resume)")
         return
@@ -480,12 +520,19 @@ def evolve(out: str | os.PathLike[str], scenario: Scenario | str | None = None, 
     if scenario is not None:
         scn = scenario if isinstance(scenario, Scenario) else Scenario.load(scenario)
     if resume:
-        state, arrays = read_checkpoint(out / CHECKPOINT)
+        state, arrays = read_resume_checkpoint(out)
         cfg = _resolve_resume(state, scn, {"init": init, "batch": batch,
                                            "generations": generations, "evals": evals,
                                            "seed": seed, "emitter": emitter,
                                            "mutation": mutation,
                                            "disabled_inputs": disabled_inputs})
+        done = int(state["next_generation"]) - 1  # generations after the initial batch
+        if cfg.generations < done:
+            raise EvolveError(
+                f"--generations {cfg.generations}: the run in {out} has already done {done} "
+                f"generations (budget {state['config']['generations']}); --resume continues or "
+                f"extends a run and never rewrites its history: give --generations {done} or "
+                "more, or start a new run in another --out (nothing was changed)")
         if scn is None:
             scn = Scenario.from_yaml(cfg.scenario_yaml, source=f"{out / CHECKPOINT}")
     else:

@@ -205,7 +205,8 @@ def test_run_outputs(reference: dict[str, Repertoire], scn: Scenario,
     res = evolve(tmp_path / "r", scn, progress=False, **BUDGET)
     same_repertoire(res.repertoire, reference["paper"])  # deterministic
     files = sorted(p.name for p in (tmp_path / "r").iterdir())
-    assert files == ["checkpoint", "log.csv", "repertoire.npz", "repertoire.png", "run.json"]
+    assert files == ["checkpoint", "checkpoint.prev", "log.csv", "repertoire.npz", "repertoire.png",
+                     "run.json"]
     lines = (tmp_path / "r" / "log.csv").read_text().splitlines()
     assert lines[0].startswith("generation,genomes,simulations,filled")
     assert [int(x.split(",")[0]) for x in lines[1:]] == [0, 1, 2, 3]
