@@ -150,8 +150,7 @@ async def test_without_predictions_it_says_so(plain: Repertoire) -> None:
         app.refresh_view()
         await pilot.pause()
         panel = app.query_one(DescriptorPanel)
-        assert "live vs filed mean, no prediction" in str(panel.query_one("#dtitle",
-                                                                          Label).render())
+        assert str(panel.query_one("#dtitle", Label).render()).endswith("live vs filed mean")
         row = str(panel.query_one("#d-network", DescriptorRow).query_one(".dvalue",
                                                                          Label).render())
         assert row == f" now 0.30    | filed {el.descriptor[1]:.2f}"
