@@ -1,0 +1,203 @@
+"""onboard.fastmath's log and exp against the C library over the whole float64 range, their
+edge cases, and the counter-based view of the generator (onboard.rng)."""
+
+import math
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from numba import njit
+
+from onboard.fastmath import fast_exp, fast_log
+from onboard.rng import (
+    rng_advance,
+    rng_from_seed,
+    rng_u64,
+    rng_uniform,
+    rng_word_at,
+    unit_from_word,
+)
+
+TINY = 2.2250738585072014e-308  # smallest normal
+
+
+@njit(cache=True)
+def _vlog(x, out):  # vectorised by LLVM (the kernel's form)
+    for i in range(x.shape[0]):
+        out[i] = fast_log(x[i])
+
+
+@njit(cache=True)
+def _vexp(x, out):
+    for i in range(x.shape[0]):
+        out[i] = fast_exp(x[i])
+
+
+@njit(cache=True)
+def _libm_log(x, out):
+    for i in range(x.shape[0]):
+        out[i] = math.log(x[i])
+
+
+@njit(cache=True)
+def _libm_exp(x, out):
+    for i in range(x.shape[0]):
+        out[i] = math.exp(x[i])
+
+
+@njit(cache=True)
+def _slog(x):  # one scalar call (the onboard node's form)
+    return fast_log(x)
+
+
+@njit(cache=True)
+def _sexp(x):
+    return fast_exp(x)
+
+
+def _apply(f, x):
+    out = np.empty_like(x)
+    f(x, out)
+    return out
+
+
+def _ulps(got, ref):
+    """|got - ref| in units of ref's last place (both finite)."""
+    return np.abs(got - ref) / np.spacing(np.abs(ref))
+
+
+def _log_args(n, seed=0):
+    """Every binade of float64 (subnormals included) with random mantissas, plus values around
+    1 where log is near 0 and the relative error is hardest to keep."""
+    rs = np.random.default_rng(seed)
+    e = rs.uniform(-1074.0, 1024.0, n)
+    x = np.ldexp(rs.uniform(1.0, 2.0, n), np.floor(e).astype(np.int64))
+    x = x[np.isfinite(x) & (x > 0)]
+    near1 = 1.0 + rs.uniform(-0.3, 0.42, n // 4) * 10.0 ** rs.uniform(-16, 0, n // 4)
+    return np.concatenate([x, near1])
+
+
+def test_log_within_one_ulp_everywhere():
+    x = _log_args(2_000_000)
+    got = _apply(_vlog, x)
+    ref = _apply(_libm_log, x)
+    nz = ref != 0.0
+    assert np.all(got[~nz] == 0.0)
+    assert _ulps(got[nz], ref[nz]).max() <= 1.0
+    assert (got != ref).mean() < 0.01  # almost always the correctly rounded value
+
+
+def test_log_model_range_dense():
+    """The kernel's arguments: squared distances and their ratios on a 1 km map (1e-30..1e40)
+    and Box-Muller's u in (0, 1]."""
+    x = np.geomspace(1e-30, 1e40, 1_000_001)
+    got = _apply(_vlog, x)
+    ref = _apply(_libm_log, x)
+    nz = ref != 0.0
+    assert _ulps(got[nz], ref[nz]).max() <= 1.0
+    u = (np.arange(1, 200_001) * 2.0**-53)[::-1] + np.linspace(0, 1 - 2**-36, 200_000)
+    assert _ulps(_apply(_vlog, u)[u != 1], _apply(_libm_log, u)[u != 1]).max() <= 1.0
+
+
+def test_log_edge_cases():
+    cases = ((0.0, -np.inf), (-0.0, -np.inf), (1.0, 0.0), (np.inf, np.inf))
+    for x, want in cases:
+        assert _slog(x) == want
+    for x in (-1.0, -5e-324, -np.inf, np.nan):
+        assert math.isnan(_slog(x))
+    for x in (5e-324, 1e-320, TINY / 2, TINY, np.nextafter(TINY, 1), 2.0, 0.5,
+              1.7976931348623157e308, np.nextafter(1.0, 0), np.nextafter(1.0, 2)):
+        assert abs(_slog(x) - math.log(x)) <= np.spacing(abs(math.log(x)))
+
+
+def test_exp_within_one_ulp_in_the_normal_range():
+    rs = np.random.default_rng(1)
+    x = np.concatenate([rs.uniform(-708.39, 709.78, 2_000_000),
+                        rs.uniform(-8.0, 8.0, 1_000_000),  # the controller's exponents
+                        rs.uniform(-1e-3, 1e-3, 100_000) * 10.0 ** rs.uniform(-300, 0, 100_000)])
+    got = _apply(_vexp, x)
+    ref = _apply(_libm_exp, x)
+    assert _ulps(got, ref).max() <= 1.0
+    assert (got != ref).mean() < 0.2
+
+
+def test_exp_dense_controller_range():
+    x = np.linspace(-8.0, 8.0, 2_000_001)
+    assert _ulps(_apply(_vexp, x), _apply(_libm_exp, x)).max() <= 1.0
+
+
+def test_exp_subnormal_results_and_edges():
+    x = np.linspace(-745.13, -708.4, 200_001)
+    got = _apply(_vexp, x)
+    ref = _apply(_libm_exp, x)
+    assert np.abs(got - ref).max() <= 2 * 5e-324
+    assert _sexp(0.0) == 1.0 and _sexp(-0.0) == 1.0
+    assert _sexp(710.0) == np.inf and _sexp(np.inf) == np.inf
+    assert _sexp(-746.0) == 0.0 and _sexp(-np.inf) == 0.0
+    assert math.isnan(_sexp(np.nan))
+    assert _sexp(709.78) == math.exp(709.78)
+    assert _sexp(1e-300) == 1.0
+
+
+@settings(max_examples=3000, deadline=None)
+@given(st.floats(min_value=0.0, allow_infinity=False, allow_nan=False, exclude_min=True))
+def test_log_property(x):
+    got, ref = _slog(x), math.log(x)
+    assert abs(got - ref) <= np.spacing(abs(ref)) if ref != 0 else got == 0.0
+
+
+@settings(max_examples=3000, deadline=None)
+@given(st.floats(min_value=-708.39, max_value=709.78))
+def test_exp_property(x):
+    ref = math.exp(x)
+    assert abs(_sexp(x) - ref) <= np.spacing(ref)
+
+
+def test_vector_and_scalar_calls_are_bit_identical():
+    """The kernel calls these in vectorised loops, the onboard node one at a time: the same
+    operations either way, so the same bits."""
+    x = _log_args(20_000, seed=3)
+    v = _apply(_vlog, x)
+    assert all(v[i] == _slog(x[i]) for i in range(0, len(x), 7))
+    y = np.random.default_rng(4).uniform(-745, 709, 20_000)
+    v = _apply(_vexp, y)
+    assert all(v[i] == _sexp(y[i]) for i in range(0, len(y), 7))
+
+
+@njit(cache=True)
+def _words(state, n):
+    out = np.empty(n, dtype=np.uint64)
+    for i in range(n):
+        out[i] = rng_u64(state)
+    return out
+
+
+@njit(cache=True)
+def _words_at(state, n):
+    out = np.empty(n, dtype=np.uint64)
+    s = state[0]
+    for i in range(n):
+        out[i] = rng_word_at(s, np.uint64(i))
+    rng_advance(state, n)
+    return out
+
+
+@njit(cache=True)
+def _unit(z):
+    return unit_from_word(z)
+
+
+def test_counter_view_of_the_generator_is_the_same_stream():
+    a, b = rng_from_seed(99, 3, 4), rng_from_seed(99, 3, 4)
+    np.testing.assert_array_equal(_words(a, 1000), _words_at(b, 1000))
+    assert a[0] == b[0]
+    assert rng_uniform(a) == rng_uniform(b)
+
+
+def test_unit_from_word_is_the_exact_53_bit_fraction():
+    rs = np.random.default_rng(5)
+    words = [0, 1, 2**11, 2**64 - 1, 2**63, (2**53 - 1) << 11, *rs.integers(0, 2**63, 2000)]
+    for w in words:
+        z = np.uint64(w)
+        assert _unit(z) == float(int(w) >> 11) * 2.0**-53
+    assert _unit(np.uint64(2**64 - 1)) < 1.0
