@@ -18,19 +18,22 @@ import math
 import numpy as np
 from numba import njit
 
-from onboard.rng import rng_integer, rng_uniform
+from onboard.fastmath import fast_log, fdiv
+from onboard.rng import rng_advance, rng_integer, rng_uniform, rng_word_at, unit_from_word
 
 
 @njit(cache=True)
 def pdoa_error(x: float, y: float, sx: np.ndarray, sy: np.ndarray, p: np.ndarray,
                alpha: float) -> float:
-    """Q(x, y) over all pairs of the given samples. sx, sy: (m,) metres; p: (m,) dB."""
+    """Q(x, y) over all pairs of the given samples. sx, sy: (m,) metres; p: (m,) dB. (The same
+    log as the search, :func:`onboard.fastmath.fast_log`.)"""
     m = sx.shape[0]
     a = np.empty(m, dtype=np.float64)
+    c = 5.0 * alpha / math.log(10.0)
     for j in range(m):
         dx = x - sx[j]
         dy = y - sy[j]
-        a[j] = p[j] + 5.0 * alpha * math.log10(dx * dx + dy * dy)
+        a[j] = p[j] + c * fast_log(dx * dx + dy * dy)
     q = 0.0
     for k in range(m):
         for l in range(k + 1, m):
@@ -59,15 +62,30 @@ def pdoa_search(ux: np.ndarray, uy: np.ndarray, up: np.ndarray, n_candidates: in
     """Best of ``n_candidates`` uniform points in [0, width] x [0, height] for the samples
     (ux, uy, up): (m,) metres, metres, dB. Returns (x, y) [m], the first minimum of Q.
 
-    Q is evaluated through differences to sample 0, A_j - A_0 = (P_j - P_0) +
-    5 alpha log10(d_j^2 / d_0^2), which needs at most m - 1 logarithms per candidate instead of
-    m. A candidate that coincides exactly with a sample (Q undefined) is skipped.
+    Allocates its scratch; :func:`pdoa_search_into` is the same search with the caller's.
+    """
+    return pdoa_search_into(ux, uy, up, n_candidates, width, height, alpha, rng,
+                            np.empty(max(n_candidates, ux.shape[0]), dtype=np.float64))
+
+
+@njit(cache=True)
+def pdoa_search_into(ux: np.ndarray, uy: np.ndarray, up: np.ndarray, n_candidates: int,
+                     width: float, height: float, alpha: float, rng: np.ndarray,
+                     scratch: np.ndarray) -> tuple[float, float]:
+    """:func:`pdoa_search` with a caller-owned scratch array (the kernel's hot path: no
+    allocation). scratch: (>= max(n_candidates, m),) float64, overwritten.
+
+    Candidate i is (u_2i width, u_2i+1 height), u the generator's next 2 n_candidates uniforms
+    (x before y). Q is evaluated through differences to sample 0, A_j - A_0 = (P_j - P_0) +
+    5 alpha log10(d_j^2 / d_0^2), which needs m - 1 logarithms per candidate instead of m. A
+    candidate that coincides exactly with a sample (Q undefined) is skipped; if every one does,
+    the first candidate is returned.
     """
     m = ux.shape[0]
-    c = 5.0 * alpha / math.log(10.0)  # natural log is ~1.5x faster than log10
+    c = 5.0 * alpha / math.log(10.0)  # log10(v) = log(v) / log(10)
     if m == 3:
-        return _search3(ux, uy, up, n_candidates, width, height, c, rng)
-    diff = np.empty(m, dtype=np.float64)
+        return _search3(ux, uy, up, n_candidates, width, height, c, rng, scratch)
+    diff = scratch[:m]
     best_q = np.inf
     bx = 0.0
     by = 0.0
@@ -95,7 +113,7 @@ def pdoa_search(ux: np.ndarray, uy: np.ndarray, up: np.ndarray, n_candidates: in
             if d2 == 0.0:
                 ok = False
                 break
-            dj = (up[j] - up[0]) + c * math.log(d2 / d0)
+            dj = (up[j] - up[0]) + c * fast_log(fdiv(d2, d0))
             diff[j] = dj
             for k in range(j):
                 d = diff[k] - dj
@@ -113,39 +131,38 @@ def pdoa_search(ux: np.ndarray, uy: np.ndarray, up: np.ndarray, n_candidates: in
 
 @njit(cache=True)
 def _search3(ux: np.ndarray, uy: np.ndarray, up: np.ndarray, n_candidates: int, width: float,
-             height: float, c: float, rng: np.ndarray) -> tuple[float, float]:
-    """:func:`pdoa_search` for the model's three samples, in scalars (the hot path). Same
-    arithmetic, same early exit, same result."""
+             height: float, c: float, rng: np.ndarray, qs: np.ndarray) -> tuple[float, float]:
+    """:func:`pdoa_search_into` for the model's three samples (the hot path), in two passes:
+    Q of every candidate in a loop without data-dependent branches, which LLVM vectorises (the
+    candidates come from the counter-based generator, the logs from
+    :func:`onboard.fastmath.fast_log`), then the first minimum. Same candidates, same Q
+    arithmetic as the general path: Q = a1^2 + (a2^2 + (a1 - a2)^2). qs: (>= n_candidates,)."""
     x0, y0, x1, y1, x2, y2 = ux[0], uy[0], ux[1], uy[1], ux[2], uy[2]
     p1 = up[1] - up[0]
     p2 = up[2] - up[0]
-    best_q = np.inf
-    bx = 0.0
-    by = 0.0
-    for cand in range(n_candidates):
-        x = rng_uniform(rng) * width
-        y = rng_uniform(rng) * height
-        if cand == 0:
-            bx = x
-            by = y
+    s = rng[0]
+    for i in range(n_candidates):
+        k = np.uint64(2 * i)
+        x = unit_from_word(rng_word_at(s, k)) * width
+        y = unit_from_word(rng_word_at(s, k + np.uint64(1))) * height
         d0 = (x - x0) * (x - x0) + (y - y0) * (y - y0)
         d1 = (x - x1) * (x - x1) + (y - y1) * (y - y1)
-        if d0 == 0.0 or d1 == 0.0:
-            continue
-        a1 = p1 + c * math.log(d1 / d0)
-        q = a1 * a1
-        if q >= best_q:
-            continue
         d2 = (x - x2) * (x - x2) + (y - y2) * (y - y2)
-        if d2 == 0.0:
-            continue
-        a2 = p2 + c * math.log(d2 / d0)
-        q += a2 * a2 + (a1 - a2) * (a1 - a2)
-        if q < best_q:
-            best_q = q
-            bx = x
-            by = y
-    return bx, by
+        a1 = p1 + c * fast_log(fdiv(d1, d0))
+        a2 = p2 + c * fast_log(fdiv(d2, d0))
+        q = a1 * a1 + (a2 * a2 + (a1 - a2) * (a1 - a2))
+        skip = (d0 == 0.0) | (d1 == 0.0) | (d2 == 0.0)
+        qs[i] = np.inf if skip else q
+    rng_advance(rng, 2 * n_candidates)
+    best = 0
+    best_q = qs[0]
+    for i in range(1, n_candidates):
+        if qs[i] < best_q:
+            best_q = qs[i]
+            best = i
+    k = np.uint64(2 * best)
+    return (unit_from_word(rng_word_at(s, k)) * width,
+            unit_from_word(rng_word_at(s, k + np.uint64(1))) * height)
 
 
 @njit(cache=True)

@@ -5,6 +5,12 @@ per-thread state, so that a simulation's result depends only on its seed, not on
 ran it or how many threads exist. The generator is SplitMix64 (Steele, Lea & Flood 2014; the
 generator of Java's SplittableRandom): a 64-bit state advanced by a Weyl increment and mixed by
 a strong finaliser. State: a (1,) uint64 array, mutated in place.
+
+SplitMix64 is counter-based: the i-th next word (i = 0, 1, ...) of a state s is
+mix64(s + (i + 1) * golden), independent of the words before it. :func:`rng_word_at` and
+:func:`rng_advance` expose that, so that a vectorised loop can draw a block of words at once
+(every lane computes its own word) and leave the generator exactly where the same number of
+:func:`rng_u64` calls would.
 """
 
 from __future__ import annotations
@@ -14,6 +20,8 @@ import math
 import numpy as np
 from numba import njit
 
+from onboard.fastmath import bits_f64
+
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _M1 = np.uint64(0xBF58476D1CE4E5B9)
 _M2 = np.uint64(0x94D049BB133111EB)
@@ -22,6 +30,11 @@ _S27 = np.uint64(27)
 _S31 = np.uint64(31)
 _S11 = np.uint64(11)
 _TWO53_INV = 1.0 / 9007199254740992.0
+_M32 = np.uint64(0xFFFFFFFF)
+_S32 = np.uint64(32)
+_HI_BITS = np.uint64(0x4530000000000000)  # 2^84: hi word in the low mantissa bits
+_LO_BITS = np.uint64(0x4330000000000000)  # 2^52
+_TWO84_PLUS_TWO52 = 19342813118337666422669312.0  # 2^84 + 2^52
 
 
 @njit(cache=True, inline="always")
@@ -53,9 +66,34 @@ def rng_u64(state: np.ndarray) -> np.uint64:
 
 
 @njit(cache=True, inline="always")
+def rng_word_at(s: np.uint64, i: np.uint64) -> np.uint64:
+    """Word i (0-based) that a generator in state ``s`` will produce: what the (i + 1)-th call of
+    :func:`rng_u64` from there returns. Pure, so a vectorised loop can compute many at once."""
+    return mix64(s + (i + np.uint64(1)) * _GOLDEN)
+
+
+@njit(cache=True, inline="always")
+def rng_advance(state: np.ndarray, k: int) -> None:
+    """Move the generator past k words, as k calls of :func:`rng_u64` would."""
+    state[0] = state[0] + np.uint64(k) * _GOLDEN
+
+
+@njit(cache=True, inline="always")
+def unit_from_word(z: np.uint64) -> float:
+    """Uniform float64 in [0, 1) from the top 53 bits of a word: (z >> 11) 2^-53, exactly.
+
+    Formed from two exact 2^52 / 2^84-offset bit patterns instead of an integer -> float
+    conversion, which AVX2 lacks for 64-bit lanes (so loops of it vectorise)."""
+    v = z >> _S11
+    h = bits_f64(np.int64(_HI_BITS | (v >> _S32)))  # 2^84 + hi 2^32
+    lo = bits_f64(np.int64(_LO_BITS | (v & _M32)))  # 2^52 + lo
+    return ((h - _TWO84_PLUS_TWO52) + lo) * _TWO53_INV
+
+
+@njit(cache=True, inline="always")
 def rng_uniform(state: np.ndarray) -> float:
     """Uniform float64 in [0, 1) with 53 random bits."""
-    return float(rng_u64(state) >> _S11) * _TWO53_INV
+    return unit_from_word(rng_u64(state))
 
 
 @njit(cache=True, inline="always")

@@ -26,7 +26,7 @@ from onboard.controller import (
     setpoint_from_force,
 )
 from onboard.coverage import coverage_cell, least_visited_direction
-from onboard.pdoa import pdoa_choose, pdoa_search
+from onboard.pdoa import pdoa_choose, pdoa_search_into
 from onboard.rng import rng_new, rng_normal, rng_uniform
 from sim.descriptors import exploration_value, localization_value, network_percent
 from sim.dynamics import step_agent
@@ -90,13 +90,14 @@ def rss_db(x: float, y: float, ex: float, ey: float, tx_db: float, alpha: float)
 
 @njit(cache=True)
 def _predict(pos: np.ndarray, ex: float, ey: float, P: np.ndarray, rng: np.ndarray,
-             idx: np.ndarray, ux: np.ndarray, uy: np.ndarray,
-             up: np.ndarray) -> tuple[float, float]:
+             idx: np.ndarray, ux: np.ndarray, uy: np.ndarray, up: np.ndarray,
+             scratch: np.ndarray) -> tuple[float, float]:
     """One agent's prediction (MODEL 4.3): every agent offers a noisy RSS sample at its current
     position; ``samples_per_prediction`` of them are chosen and fed to the PDOA search.
 
     Only the chosen samples' noise is drawn: the others' noise is independent of them and unused,
-    so the prediction's distribution is the model's. idx: (n,) int64, ux/uy/up: (n_use,) scratch.
+    so the prediction's distribution is the model's. idx: (n,) int64, ux/uy/up: (n_use,) and
+    scratch: (max(candidates, n_use),) float64 scratch.
     """
     n_use = ux.shape[0]
     pdoa_choose(pos.shape[0], n_use, rng, idx)
@@ -106,8 +107,8 @@ def _predict(pos: np.ndarray, ex: float, ey: float, P: np.ndarray, rng: np.ndarr
         uy[j] = pos[b, 1]
         up[j] = rss_db(pos[b, 0], pos[b, 1], ex, ey, P[P_TX_DB], P[P_ALPHA]) \
             + P[P_NOISE_DB] * rng_normal(rng)
-    return pdoa_search(ux, uy, up, int(P[P_PRED_CAND]), P[P_WIDTH], P[P_HEIGHT], P[P_ALPHA],
-                       rng)
+    return pdoa_search_into(ux, uy, up, int(P[P_PRED_CAND]), P[P_WIDTH], P[P_HEIGHT],
+                            P[P_ALPHA], rng, scratch)
 
 
 @njit(cache=True)
@@ -196,6 +197,7 @@ def simulate_one(genome: np.ndarray, genome_after: np.ndarray, switch_step: int,
     ux_ = np.empty(n_use)
     uy_ = np.empty(n_use)
     up_ = np.empty(n_use)
+    search_ = np.empty(max(int(P[P_PRED_CAND]), n_use))
 
     # start positions (MODEL 2.2): each coordinate uniform
     for a in range(n):
@@ -212,7 +214,7 @@ def simulate_one(genome: np.ndarray, genome_after: np.ndarray, switch_step: int,
         counts[i, j] += 1
         prev_i[a] = i
         prev_j[a] = j
-        px, py = _predict(pos, ex, ey, P, rng, idx, ux_, uy_, up_)
+        px, py = _predict(pos, ex, ey, P, rng, idx, ux_, uy_, up_, search_)
         pred[a, 0] = px
         pred[a, 1] = py
         hist[a, 0, 0] = px
@@ -304,7 +306,7 @@ def simulate_one(genome: np.ndarray, genome_after: np.ndarray, switch_step: int,
                 newcell[a] = True
         if step % pred_every == 0:
             for a in range(n):
-                px, py = _predict(pos, ex, ey, P, rng, idx, ux_, uy_, up_)
+                px, py = _predict(pos, ex, ey, P, rng, idx, ux_, uy_, up_, search_)
                 pred[a, 0] = px
                 pred[a, 1] = py
                 k = h_next[a]
