@@ -20,6 +20,8 @@ import math
 import numpy as np
 from numba import njit
 
+from onboard.fastmath import fast_exp, fdiv
+
 N_INPUTS = 8
 GENOME_LENGTH = 32
 #: Indices of the controller-constants vector built by :func:`controller_constants`.
@@ -95,49 +97,47 @@ def sigmoid_well(r: float, k: float, t: float, c: float, sigma: float, ctrl: np.
     toward the input. The exponent floor leaves W a linear far-field tail -2 (r - c) t e^-clip,
     which is part of the model.
     """
-    clip = ctrl[CTRL_CLIP]
-    s = max(ctrl[CTRL_MIN_SPREAD], sigma)
+    return _sigmoid_well(r, k, t, c, sigma, ctrl[CTRL_CLIP], ctrl[CTRL_MIN_SPREAD],
+                         ctrl[CTRL_SAT], ctrl[CTRL_TAIL])
+
+
+@njit(cache=True, inline="always")
+def _sigmoid_well(r: float, k: float, t: float, c: float, sigma: float, clip: float,
+                  min_spread: float, sat: float, tail: float) -> float:
+    """:func:`sigmoid_well` with the constants as scalars and without data-dependent branches
+    (the saturated cases are selects of the cached sat = 2 / (1 + e^-clip) - 1 and
+    tail = e^-clip), so that loops over inputs vectorise; exp is
+    :func:`onboard.fastmath.fast_exp`."""
+    s = max(min_spread, sigma)
     d = r - c
-    z = d / s
-    # Saturated branches use the cached values of the clipped formula, without exp calls.
-    if z >= clip:
-        sig = ctrl[CTRL_SAT]
-    elif z <= -clip:
-        sig = -ctrl[CTRL_SAT]
-    else:
-        sig = 2.0 / (1.0 + math.exp(-z)) - 1.0
+    z = fdiv(d, s)
+    sig = fdiv(2.0, 1.0 + fast_exp(-z)) - 1.0
+    sig = sat if z >= clip else sig
+    sig = -sat if z <= -clip else sig
     z2 = z * z
-    well = ctrl[CTRL_TAIL] if z2 >= clip else math.exp(-z2)
+    well = tail if z2 >= clip else fast_exp(-z2)
     return k * sig - 2.0 * d * t * well
 
 
 @njit(cache=True, inline="always")
 def unit(dx: float, dy: float) -> tuple[float, float, float]:
-    """(ux, uy, r): unit vector along (dx, dy) and its length; (0, 1, 0) for a zero vector."""
+    """(ux, uy, r): unit vector along (dx, dy) and its length; (0, 1, 0) for a zero vector.
+    Branch-free (selects), so loops of it vectorise."""
     r = math.sqrt(dx * dx + dy * dy)
-    if r > 0.0:
-        return dx / r, dy / r, r
-    return 0.0, 1.0, 0.0
+    nz = r > 0.0
+    rr = r if nz else 1.0
+    ux = fdiv(dx, rr) if nz else 0.0
+    uy = fdiv(dy, rr) if nz else 1.0
+    return ux, uy, r
 
 
-@njit(cache=True)
-def neighbour_force(pos: np.ndarray, me: int, params: np.ndarray, enabled: np.ndarray,
-                    ctrl: np.ndarray, best_d2: np.ndarray,
-                    best_i: np.ndarray) -> tuple[float, float]:
-    """Sum of the neighbour inputs' forces on agent ``me`` (inputs 0..5, nearest first).
-
-    Args:
-        pos: (n, 2) float64 positions [m] of every agent including ``me``.
-        me: row of the agent itself.
-        params: (4, 8) from :func:`decode_genome`.
-        enabled: (8,) bool.
-        ctrl: (CTRL_LEN,) from :func:`controller_constants`.
-        best_d2, best_i: (6,) float64 / int64 scratch (no allocation in the hot loop).
-    Returns:
-        (fx, fy), the summed force (dimensionless, before the gain and divisor).
-    Nearest by Euclidean distance; equal distances keep list order (a stable sort).
-    """
-    n_nb = min(int(ctrl[CTRL_NEIGHBOURS]), 6)
+@njit(cache=True, inline="always")
+def nearest_neighbours(pos: np.ndarray, me: int, n_nb: int, best_d2: np.ndarray,
+                       best_i: np.ndarray) -> int:
+    """The up to ``n_nb`` (<= 6) agents nearest to ``me``, nearest first, equal distances in
+    list order (a stable sort). pos: (n, 2) [m]. Writes their squared distances [m^2] and rows
+    to best_d2 / best_i ((>= n_nb,) float64 / int64 scratch) and returns their number,
+    min(n_nb, n - 1)."""
     m = 0
     x0 = pos[me, 0]
     y0 = pos[me, 1]
@@ -160,6 +160,29 @@ def neighbour_force(pos: np.ndarray, me: int, params: np.ndarray, enabled: np.nd
             j -= 1
         best_d2[j] = d2
         best_i[j] = b
+    return m
+
+
+@njit(cache=True)
+def neighbour_force(pos: np.ndarray, me: int, params: np.ndarray, enabled: np.ndarray,
+                    ctrl: np.ndarray, best_d2: np.ndarray,
+                    best_i: np.ndarray) -> tuple[float, float]:
+    """Sum of the neighbour inputs' forces on agent ``me`` (inputs 0..5, nearest first).
+
+    Args:
+        pos: (n, 2) float64 positions [m] of every agent including ``me``.
+        me: row of the agent itself.
+        params: (4, 8) from :func:`decode_genome`.
+        enabled: (8,) bool.
+        ctrl: (CTRL_LEN,) from :func:`controller_constants`.
+        best_d2, best_i: (6,) float64 / int64 scratch (no allocation in the hot loop).
+    Returns:
+        (fx, fy), the summed force (dimensionless, before the gain and divisor).
+    Nearest by Euclidean distance; equal distances keep list order (a stable sort).
+    """
+    m = nearest_neighbours(pos, me, min(int(ctrl[CTRL_NEIGHBOURS]), 6), best_d2, best_i)
+    x0 = pos[me, 0]
+    y0 = pos[me, 1]
     fx = 0.0
     fy = 0.0
     for rank in range(m):
@@ -227,6 +250,102 @@ def velocity_setpoint(pos: np.ndarray, me: int, lv_dir: np.ndarray, lv_valid: bo
     out = np.empty(2, dtype=np.float64)
     out[0], out[1] = setpoint_from_force(fx + gx + hx, fy + gy + hy, ctrl)
     return out
+
+
+#: Rows of the lanes scratch of :func:`swarm_setpoints` ((LANE_ROWS, 7 n) float64): per lane,
+#: the offset to the input [m], its Sigmoid-Well parameters and the resulting force. Lane
+#: rank * n + a is agent a's neighbour of that rank (0..5) or, for rank 6, its emitter estimate.
+(LANE_DX, LANE_DY, LANE_K, LANE_T, LANE_C, LANE_S, LANE_FX, LANE_FY, LANE_ROWS) = range(9)
+
+
+def swarm_lanes(n: int) -> np.ndarray:
+    """A lanes scratch for a swarm of ``n`` agents: (LANE_ROWS, 7 n) float64 zeros."""
+    return np.zeros((LANE_ROWS, 7 * n), dtype=np.float64)
+
+
+@njit(cache=True)
+def swarm_lane_params(params: np.ndarray, n: int, lanes: np.ndarray) -> None:
+    """Write a decoded genome's parameters (params: (4, 8)) into the lanes scratch of an
+    ``n``-agent swarm (once per genome: :func:`swarm_setpoints` only reads them)."""
+    for rank in range(7):
+        col = rank if rank < 6 else 7
+        for a in range(n):
+            lane = rank * n + a
+            lanes[LANE_K, lane] = params[0, col]
+            lanes[LANE_T, lane] = params[1, col]
+            lanes[LANE_C, lane] = params[2, col]
+            lanes[LANE_S, lane] = params[3, col]
+
+
+@njit(cache=True)
+def swarm_setpoints(pos: np.ndarray, lv: np.ndarray, lv_ok: np.ndarray, emitter: np.ndarray,
+                    params: np.ndarray, enabled: np.ndarray, ctrl: np.ndarray,
+                    lanes: np.ndarray, nb_d2: np.ndarray, nb_i: np.ndarray,
+                    out: np.ndarray) -> None:
+    """Velocity setpoints of every agent of a swarm at once (the batch simulator's form of
+    :func:`velocity_setpoint`, bit-identical to calling it for each agent with
+    ``emitter_valid`` True).
+
+    The neighbour and emitter inputs of all agents are laid out as 7 n lanes and their forces
+    computed in one loop without data-dependent branches, which LLVM vectorises; each agent's
+    forces are then summed in :func:`velocity_setpoint`'s order.
+
+    Args:
+        pos: (n, 2) positions [m]; lv: (n, 2) stored least-visited directions; lv_ok: (n,)
+            bool; emitter: (n, 2) each agent's emitter estimate [m].
+        params: (4, 8) decoded genome, already written to ``lanes`` by
+            :func:`swarm_lane_params`; enabled: (8,) bool; ctrl: (CTRL_LEN,).
+        lanes: (LANE_ROWS, 7 n) scratch (:func:`swarm_lanes`); nb_d2: (6,) float64 and
+            nb_i: (n, 6) int64 scratch.
+        out: (n, 2) setpoints [m/s], written.
+    """
+    n = pos.shape[0]
+    n_nb = min(int(ctrl[CTRL_NEIGHBOURS]), 6)
+    dxs = lanes[LANE_DX]
+    dys = lanes[LANE_DY]
+    m = 0
+    for a in range(n):
+        m = nearest_neighbours(pos, a, n_nb, nb_d2, nb_i[a])
+        x0 = pos[a, 0]
+        y0 = pos[a, 1]
+        for rank in range(6):
+            lane = rank * n + a
+            if rank < m:
+                b = nb_i[a, rank]
+                dxs[lane] = pos[b, 0] - x0
+                dys[lane] = pos[b, 1] - y0
+            else:
+                dxs[lane] = 0.0
+                dys[lane] = 0.0
+        dxs[6 * n + a] = emitter[a, 0] - x0
+        dys[6 * n + a] = emitter[a, 1] - y0
+    clip = ctrl[CTRL_CLIP]
+    min_spread = ctrl[CTRL_MIN_SPREAD]
+    sat = ctrl[CTRL_SAT]
+    tail = ctrl[CTRL_TAIL]
+    ks = lanes[LANE_K]
+    ts = lanes[LANE_T]
+    cs = lanes[LANE_C]
+    ss = lanes[LANE_S]
+    fxs = lanes[LANE_FX]
+    fys = lanes[LANE_FY]
+    for lane in range(7 * n):
+        ux, uy, r = unit(dxs[lane], dys[lane])
+        f = _sigmoid_well(r, ks[lane], ts[lane], cs[lane], ss[lane], clip, min_spread, sat,
+                          tail)
+        fxs[lane] = f * ux
+        fys[lane] = f * uy
+    for a in range(n):
+        fx = 0.0
+        fy = 0.0
+        for rank in range(m):
+            if enabled[rank]:
+                fx += fxs[rank * n + a]
+                fy += fys[rank * n + a]
+        gx, gy = least_visited_force(lv[a, 0], lv[a, 1], lv_ok[a], params, enabled, ctrl)
+        hx = fxs[6 * n + a] if enabled[7] else 0.0
+        hy = fys[6 * n + a] if enabled[7] else 0.0
+        out[a, 0], out[a, 1] = setpoint_from_force(fx + gx + hx, fy + gy + hy, ctrl)
 
 
 def validate_genomes(genomes: np.ndarray) -> np.ndarray:

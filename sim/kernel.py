@@ -19,11 +19,10 @@ import numpy as np
 from numba import njit, prange
 
 from onboard.controller import (
+    LANE_ROWS,
     decode_genome,
-    emitter_force,
-    least_visited_force,
-    neighbour_force,
-    setpoint_from_force,
+    swarm_lane_params,
+    swarm_setpoints,
 )
 from onboard.coverage import coverage_cell, least_visited_direction
 from onboard.pdoa import pdoa_choose, pdoa_search_into
@@ -112,25 +111,6 @@ def _predict(pos: np.ndarray, ex: float, ey: float, P: np.ndarray, rng: np.ndarr
 
 
 @njit(cache=True)
-def agent_setpoint(pos: np.ndarray, a: int, lv: np.ndarray, lv_ok: np.ndarray,
-                   emit_mean: np.ndarray, params: np.ndarray, enabled: np.ndarray,
-                   ctrl: np.ndarray, nb_d2: np.ndarray,
-                   nb_i: np.ndarray) -> tuple[float, float]:
-    """The kernel's controller update of agent ``a``: its setpoint [m/s] from the same onboard
-    functions as :func:`onboard.controller.velocity_setpoint`, called in the same order, with
-    scratch arrays instead of allocations.
-
-    pos: (n, 2); lv: (n, 2) stored least-visited directions; lv_ok: (n,) bool; emit_mean: (2,);
-    nb_d2, nb_i: (6,) scratch.
-    """
-    fx, fy = neighbour_force(pos, a, params, enabled, ctrl, nb_d2, nb_i)
-    gx, gy = least_visited_force(lv[a, 0], lv[a, 1], lv_ok[a], params, enabled, ctrl)
-    hx, hy = emitter_force(pos[a, 0], pos[a, 1], emit_mean[0], emit_mean[1], True, params,
-                           enabled, ctrl)
-    return setpoint_from_force(fx + gx + hx, fy + gy + hy, ctrl)
-
-
-@njit(cache=True)
 def simulate_one(genome: np.ndarray, genome_after: np.ndarray, switch_step: int,
                  enabled: np.ndarray, ex: float, ey: float, P: np.ndarray, ctrl: np.ndarray,
                  rng: np.ndarray, trace: bool, run_to_end: bool, tr_pos: np.ndarray,
@@ -189,9 +169,11 @@ def simulate_one(genome: np.ndarray, genome_after: np.ndarray, switch_step: int,
     snap_pos = np.zeros((n_snaps, n, 2))
     snap_expl = np.zeros(n_snaps)
     snap_loc = np.zeros(n_snaps)
-    em = np.empty(2)
+    em = np.empty((n, 2))
+    lanes = np.zeros((LANE_ROWS, 7 * n))
+    swarm_lane_params(params, n, lanes)
     nb_d2 = np.empty(6)
-    nb_i = np.empty(6, dtype=np.int64)
+    nb_i = np.empty((n, 6), dtype=np.int64)
     n_use = int(P[P_PRED_USE])
     idx = np.empty(n, dtype=np.int64)
     ux_ = np.empty(n_use)
@@ -228,10 +210,10 @@ def simulate_one(genome: np.ndarray, genome_after: np.ndarray, switch_step: int,
         lv[a, 0] = ux
         lv[a, 1] = uy
         lv_ok[a] = ok
-        em[0] = emit_sum[a, 0] / emit_n[a]
-        em[1] = emit_sum[a, 1] / emit_n[a]
-        vsp[a, 0], vsp[a, 1] = agent_setpoint(pos, a, lv, lv_ok, em, params, enabled, ctrl,
-                                              nb_d2, nb_i)
+        em[a, 0] = emit_sum[a, 0] / emit_n[a]
+        em[a, 1] = emit_sum[a, 1] / emit_n[a]
+    # nothing has moved: every agent's setpoint from the complete start-up state
+    swarm_setpoints(pos, lv, lv_ok, em, params, enabled, ctrl, lanes, nb_d2, nb_i, vsp)
     n_taken = 0
     snap_pos[0, :, :] = pos
     snap_expl[0] = exploration_value(counts, P[P_EXPL_NORM])
@@ -247,6 +229,7 @@ def simulate_one(genome: np.ndarray, genome_after: np.ndarray, switch_step: int,
     for step in range(1, steps):
         if step == switch_step:
             params = decode_genome(genome_after)
+            swarm_lane_params(params, n, lanes)
         # ---- controller ticks after step-1, up to and including the integer tick at `step`.
         # Nothing moves between them: the first refreshes the least-visited direction of agents
         # that entered a new cell; each appends the latest prediction to the emitter history;
@@ -261,10 +244,9 @@ def simulate_one(genome: np.ndarray, genome_after: np.ndarray, switch_step: int,
             emit_sum[a, 0] += ticks * pred[a, 0]
             emit_sum[a, 1] += ticks * pred[a, 1]
             emit_n[a] += ticks
-            em[0] = emit_sum[a, 0] / emit_n[a]
-            em[1] = emit_sum[a, 1] / emit_n[a]
-            vsp[a, 0], vsp[a, 1] = agent_setpoint(pos, a, lv, lv_ok, em, params, enabled, ctrl,
-                                                  nb_d2, nb_i)
+            em[a, 0] = emit_sum[a, 0] / emit_n[a]
+            em[a, 1] = emit_sum[a, 1] / emit_n[a]
+        swarm_setpoints(pos, lv, lv_ok, em, params, enabled, ctrl, lanes, nb_d2, nb_i, vsp)
 
         # ---- stall check (MODEL 1.5), then snapshot, both "after step-1"
         if step % stall_every == 0:

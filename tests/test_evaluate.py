@@ -4,10 +4,17 @@ import numba
 import numpy as np
 import pytest
 
-from onboard.controller import decode_genome, enabled_mask, velocity_setpoint
+from onboard.controller import (
+    decode_genome,
+    enabled_mask,
+    swarm_lane_params,
+    swarm_lanes,
+    swarm_setpoints,
+    velocity_setpoint,
+)
 from onboard.errors import MfswarmError
 from sim import Scenario, evaluate
-from sim.kernel import agent_setpoint, kernel_params
+from sim.kernel import kernel_params
 from sim.trace import simulate_trace
 
 DEFAULT = Scenario.load("default")
@@ -92,24 +99,39 @@ def test_disabled_inputs_change_behaviour_and_all_off_stalls():
 
 
 def test_kernel_and_onboard_setpoints_identical_on_random_states():
+    """The kernel's vectorised all-agents setpoints (swarm_setpoints) equal, bit for bit, the
+    onboard node's one-agent velocity_setpoint, on random states with coincident agents,
+    saturated and far-field inputs, disabled inputs and swarms smaller than 7 agents."""
     _, ctrl = kernel_params(DEFAULT)
     rng = np.random.default_rng(0)
-    nb_d2, nb_i = np.empty(6), np.empty(6, dtype=np.int64)
+    nb_d2 = np.empty(6)
     for trial in range(300):
-        n = 10
+        n = (10, 10, 10, 4, 7, 2, 13)[trial % 7]
         pos = rng.uniform(0, 1000, (n, 2))
-        if trial % 7 == 0:
-            pos[3] = pos[0]  # coincident agents
+        if trial % 5 == 0:
+            pos[n - 1] = pos[0]  # coincident agents
+        if trial % 11 == 0:
+            pos[:, 1] = np.round(pos[:, 1], -2)  # exact ties in distance
         ang = rng.uniform(0, 2 * np.pi, n)
         lv = np.stack([np.cos(ang), np.sin(ang)], 1)
         lv_ok = rng.random(n) < 0.9
-        em = rng.uniform(0, 1000, 2)
-        params = decode_genome(random_genomes(1, seed=trial)[0])
+        em = rng.uniform(0, 1000, (n, 2))
+        if trial % 3 == 0:
+            em[0] = pos[0]  # estimate on the agent: zero offset
+        g = random_genomes(1, seed=trial)[0]
+        if trial % 4 == 0:
+            g[24:32] = rng.uniform(0, 1, 8)  # tiny spreads: saturated sigmoids, tails
+        params = decode_genome(g)
         mask = enabled_mask(tuple(np.flatnonzero(rng.random(8) < 0.2)))
+        lanes = swarm_lanes(n)
+        swarm_lane_params(params, n, lanes)
+        out = np.empty((n, 2))
+        swarm_setpoints(pos, lv, lv_ok, em, params, mask, ctrl, lanes, nb_d2,
+                        np.empty((n, 6), dtype=np.int64), out)
         for a in range(n):
-            k = agent_setpoint(pos, a, lv, lv_ok, em, params, mask, ctrl, nb_d2, nb_i)
-            o = velocity_setpoint(pos, a, lv[a], bool(lv_ok[a]), em, True, params, mask, ctrl)
-            assert k == (o[0], o[1])
+            o = velocity_setpoint(pos, a, lv[a], bool(lv_ok[a]), em[a], True, params, mask,
+                                  ctrl)
+            assert out[a].tobytes() == o.tobytes()  # bit for bit, signs of zeros included
 
 
 @pytest.mark.parametrize("bad", [np.zeros(30), np.full((2, 32), np.inf)])
