@@ -29,7 +29,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-SIM_FLAGS = ("scenario", "genomes", "evals", "out")
+SIM_FLAGS = ("scenario", "genomes", "evals", "out", "baseline", "no_baseline", "pairs")
 
 
 def _sim_flags(p: argparse.ArgumentParser) -> None:
@@ -38,6 +38,14 @@ def _sim_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--genomes", type=int, default=200, help="sim: genomes per batch (200)")
     p.add_argument("--evals", type=int, default=5, help="sim: evaluations per genome (5)")
     p.add_argument("--out", default=None, help="result file (default bench/results/NAME.json)")
+    p.add_argument("--baseline", default=None, metavar="COMMIT",
+                   help="sim: the kernel to measure side by side with the current one "
+                   "(default: 3aeefc6, the kernel before issue 13; needs git and a clone that "
+                   "has the commit)")
+    p.add_argument("--no-baseline", action="store_true",
+                   help="sim: measure the current kernel alone (no side-by-side ratio)")
+    p.add_argument("--pairs", type=int, default=5,
+                   help="sim: alternating old/new pairs of the side-by-side run (5)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -53,13 +61,18 @@ def run(args: argparse.Namespace) -> int:
             known, unknown = sim_p.parse_known_args(args.rest)
             if unknown:
                 raise MfswarmError(f"bench sim: unrecognised arguments {' '.join(unknown)} "
-                                   "(sim takes --scenario, --genomes, --evals, --out)")
+                                   "(sim takes --scenario, --genomes, --evals, --out, "
+                                   "--baseline, --no-baseline, --pairs)")
             for k, v in vars(known).items():
                 setattr(args, k, v)
-        from sim.bench import format_result, run_bench
+        from sim.bench import BASELINE_COMMIT, format_result, run_bench
 
+        if args.pairs < 1:
+            raise MfswarmError(f"bench sim: --pairs must be at least 1, got {args.pairs}")
+        baseline = None if args.no_baseline else (args.baseline or BASELINE_COMMIT)
         r = run_bench(args.scenario, genomes=args.genomes, evals=args.evals,
-                      out=args.out or "bench/results/sim.json")
+                      out=args.out or "bench/results/sim.json", baseline=baseline,
+                      pairs=args.pairs)
         print(format_result(r))
         return 0
     script = BENCH_DIR / f"bench_{args.name}.py"

@@ -5,11 +5,14 @@ they must be honoured or refused, never ignored while the default benchmark over
 from __future__ import annotations
 
 import json
+import subprocess
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from onboard.cliutil import standalone
+from onboard.errors import MfswarmError
 from sim import cli_bench
 
 
@@ -30,9 +33,10 @@ def results_untouched():
 def test_flags_after_the_name_are_honoured(tmp_path: Path, results_untouched) -> None:
     out = tmp_path / "sim.json"
     assert run(["bench", "sim", "--genomes", "3", "--evals", "2", "--out", str(out),
-                "--scenario", "frontiers2020"]) == 0
+                "--scenario", "frontiers2020", "--no-baseline"]) == 0
     r = json.loads(out.read_text())
     assert r["simulations"] == 6 and r["scenario"] == "frontiers2020"
+    assert r["side_by_side"] is None
 
 
 def test_help_after_the_name_prints_help(capsys: pytest.CaptureFixture[str],
@@ -46,3 +50,53 @@ def test_help_after_the_name_prints_help(capsys: pytest.CaptureFixture[str],
 def test_unknown_flag_is_refused(capsys: pytest.CaptureFixture[str], results_untouched) -> None:
     assert run(["bench", "sim", "--bogus"]) == 2
     assert "unrecognised arguments --bogus" in capsys.readouterr().err
+
+
+def test_missing_baseline_commit_is_a_clear_error(capsys: pytest.CaptureFixture[str],
+                                                  results_untouched) -> None:
+    assert run(["bench", "sim", "--baseline", "0123456789abcdef", "--genomes", "2"]) == 2
+    err = capsys.readouterr().err
+    assert "0123456789abcdef" in err and "--no-baseline" in err
+
+
+def test_baseline_tree_is_extracted_once(tmp_path: Path) -> None:
+    from sim.bench import baseline_tree
+
+    repo = tmp_path / "repo"
+    repo.mkdir()
+    git = ["git", "-C", str(repo), "-c", "user.name=t", "-c", "user.email=t@t"]
+    subprocess.run(["git", "init", "-q", str(repo)], check=True)
+    (repo / "sim").mkdir()
+    (repo / "sim" / "kernel.py").write_text("OLD = 1\n")
+    subprocess.run([*git, "add", "-A"], check=True)
+    subprocess.run([*git, "commit", "-q", "-m", "old"], check=True)
+    commit = subprocess.run([*git, "rev-parse", "HEAD"], check=True, capture_output=True,
+                            text=True).stdout.strip()
+    (repo / "sim" / "kernel.py").write_text("NEW = 2\n")
+    tree = baseline_tree(commit[:7], repo=repo, into=tmp_path / "baseline")
+    assert (tree / "sim" / "kernel.py").read_text() == "OLD = 1\n"
+    (tree / "marker").write_text("kept")
+    assert baseline_tree(commit, repo=repo, into=tmp_path / "baseline") == tree
+    assert (tree / "marker").exists()  # reused, not extracted again
+    not_a_clone = tmp_path / "tarball"
+    not_a_clone.mkdir()
+    with pytest.raises(MfswarmError, match="not a git clone"):
+        baseline_tree(commit, repo=not_a_clone, into=tmp_path / "b2")
+
+
+def test_side_by_side_alternates_two_kernels() -> None:
+    """The side-by-side machinery on the current tree against itself: both workers run the same
+    batches (same descriptors, bit for bit, from two processes) and every pair is timed."""
+    from sim.bench import REPO_ROOT, side_by_side
+    from sim.scenario import Scenario
+
+    lo, hi = Scenario.load("default").bounds_arrays()
+    g = np.random.default_rng(0).uniform(lo, hi, (4, 32))
+    r = side_by_side(REPO_ROOT, REPO_ROOT, "default", g, evals=1, pairs=2)
+    m = r["first_batch_mean_descriptors"]
+    assert m["old"] == m["new"]
+    for key in ("all_threads", "one_thread"):
+        x = r[key]
+        assert len(x["old_wall_s"]) == len(x["new_wall_s"]) == len(x["ratio_per_pair"]) == 2
+        assert all(t > 0 for t in x["old_wall_s"] + x["new_wall_s"])
+    assert r["one_thread"]["simulations"] == 1 and r["all_threads"]["simulations"] == 4
