@@ -97,20 +97,26 @@ def sigmoid_well(r: float, k: float, t: float, c: float, sigma: float, ctrl: np.
     toward the input. The exponent floor leaves W a linear far-field tail -2 (r - c) t e^-clip,
     which is part of the model.
     """
-    return _sigmoid_well(r, k, t, c, sigma, ctrl[CTRL_CLIP], ctrl[CTRL_MIN_SPREAD],
-                         ctrl[CTRL_SAT], ctrl[CTRL_TAIL])
+    return _sigmoid_well(r, k, t, c, inverse_spread(sigma, ctrl[CTRL_MIN_SPREAD]),
+                         ctrl[CTRL_CLIP], ctrl[CTRL_SAT], ctrl[CTRL_TAIL])
 
 
 @njit(cache=True, inline="always")
-def _sigmoid_well(r: float, k: float, t: float, c: float, sigma: float, clip: float,
-                  min_spread: float, sat: float, tail: float) -> float:
-    """:func:`sigmoid_well` with the constants as scalars and without data-dependent branches
-    (the saturated cases are selects of the cached sat = 2 / (1 + e^-clip) - 1 and
-    tail = e^-clip), so that loops over inputs vectorise; exp is
-    :func:`onboard.fastmath.fast_exp`."""
-    s = max(min_spread, sigma)
+def inverse_spread(sigma: float, min_spread: float) -> float:
+    """1 / s [1/m], s = max(min_spread, sigma): the well's spread as the factor z = (r - c) / s
+    is computed with (a product, so that the batch form can keep it per genome)."""
+    return fdiv(1.0, max(min_spread, sigma))
+
+
+@njit(cache=True, inline="always")
+def _sigmoid_well(r: float, k: float, t: float, c: float, inv_s: float, clip: float,
+                  sat: float, tail: float) -> float:
+    """:func:`sigmoid_well` with the constants as scalars, the spread as its inverse
+    (:func:`inverse_spread`) and without data-dependent branches (the saturated cases are
+    selects of the cached sat = 2 / (1 + e^-clip) - 1 and tail = e^-clip), so that loops over
+    inputs vectorise; exp is :func:`onboard.fastmath.fast_exp`."""
     d = r - c
-    z = fdiv(d, s)
+    z = d * inv_s
     sig = fdiv(2.0, 1.0 + fast_exp(-z)) - 1.0
     sig = sat if z >= clip else sig
     sig = -sat if z <= -clip else sig
@@ -125,9 +131,9 @@ def unit(dx: float, dy: float) -> tuple[float, float, float]:
     Branch-free (selects), so loops of it vectorise."""
     r = math.sqrt(dx * dx + dy * dy)
     nz = r > 0.0
-    rr = r if nz else 1.0
-    ux = fdiv(dx, rr) if nz else 0.0
-    uy = fdiv(dy, rr) if nz else 1.0
+    inv = fdiv(1.0, r if nz else 1.0)
+    ux = dx * inv if nz else 0.0
+    uy = dy * inv if nz else 1.0
     return ux, uy, r
 
 
@@ -253,8 +259,9 @@ def velocity_setpoint(pos: np.ndarray, me: int, lv_dir: np.ndarray, lv_valid: bo
 
 
 #: Rows of the lanes scratch of :func:`swarm_setpoints` ((LANE_ROWS, 7 n) float64): per lane,
-#: the offset to the input [m], its Sigmoid-Well parameters and the resulting force. Lane
-#: rank * n + a is agent a's neighbour of that rank (0..5) or, for rank 6, its emitter estimate.
+#: the offset to the input [m], its Sigmoid-Well parameters (k, t, c, 1 / spread) and the
+#: resulting force. Lane rank * n + a is agent a's neighbour of that rank (0..5) or, for rank 6,
+#: its emitter estimate.
 (LANE_DX, LANE_DY, LANE_K, LANE_T, LANE_C, LANE_S, LANE_FX, LANE_FY, LANE_ROWS) = range(9)
 
 
@@ -264,9 +271,10 @@ def swarm_lanes(n: int) -> np.ndarray:
 
 
 @njit(cache=True)
-def swarm_lane_params(params: np.ndarray, n: int, lanes: np.ndarray) -> None:
+def swarm_lane_params(params: np.ndarray, n: int, ctrl: np.ndarray, lanes: np.ndarray) -> None:
     """Write a decoded genome's parameters (params: (4, 8)) into the lanes scratch of an
     ``n``-agent swarm (once per genome: :func:`swarm_setpoints` only reads them)."""
+    min_spread = ctrl[CTRL_MIN_SPREAD]
     for rank in range(7):
         col = rank if rank < 6 else 7
         for a in range(n):
@@ -274,7 +282,7 @@ def swarm_lane_params(params: np.ndarray, n: int, lanes: np.ndarray) -> None:
             lanes[LANE_K, lane] = params[0, col]
             lanes[LANE_T, lane] = params[1, col]
             lanes[LANE_C, lane] = params[2, col]
-            lanes[LANE_S, lane] = params[3, col]
+            lanes[LANE_S, lane] = inverse_spread(params[3, col], min_spread)
 
 
 @njit(cache=True)
@@ -320,7 +328,6 @@ def swarm_setpoints(pos: np.ndarray, lv: np.ndarray, lv_ok: np.ndarray, emitter:
         dxs[6 * n + a] = emitter[a, 0] - x0
         dys[6 * n + a] = emitter[a, 1] - y0
     clip = ctrl[CTRL_CLIP]
-    min_spread = ctrl[CTRL_MIN_SPREAD]
     sat = ctrl[CTRL_SAT]
     tail = ctrl[CTRL_TAIL]
     ks = lanes[LANE_K]
@@ -331,8 +338,7 @@ def swarm_setpoints(pos: np.ndarray, lv: np.ndarray, lv_ok: np.ndarray, emitter:
     fys = lanes[LANE_FY]
     for lane in range(7 * n):
         ux, uy, r = unit(dxs[lane], dys[lane])
-        f = _sigmoid_well(r, ks[lane], ts[lane], cs[lane], ss[lane], clip, min_spread, sat,
-                          tail)
+        f = _sigmoid_well(r, ks[lane], ts[lane], cs[lane], ss[lane], clip, sat, tail)
         fxs[lane] = f * ux
         fys[lane] = f * uy
     for a in range(n):

@@ -19,7 +19,7 @@ import numpy as np
 from numba import njit
 
 from onboard.fastmath import fast_log, fdiv
-from onboard.rng import rng_advance, rng_integer, rng_uniform, rng_word_at, unit_from_word
+from onboard.rng import rng_advance, rng_integer, rng_word_at, unit_pair_from_word
 
 
 @njit(cache=True)
@@ -40,6 +40,15 @@ def pdoa_error(x: float, y: float, sx: np.ndarray, sy: np.ndarray, p: np.ndarray
             d = a[k] - a[l]
             q += d * d
     return q
+
+
+@njit(cache=True, inline="always")
+def pdoa_candidate(s: np.uint64, i: int, width: float, height: float) -> tuple[float, float]:
+    """Candidate i [m] of a search that starts with the generator in state ``s``: the two 32-bit
+    halves of word i as uniform x in [0, width) and y in [0, height) (one word per candidate;
+    the search then advances the generator by n_candidates words)."""
+    u, v = unit_pair_from_word(rng_word_at(s, np.uint64(i)))
+    return u * width, v * height
 
 
 @njit(cache=True)
@@ -75,9 +84,10 @@ def pdoa_search_into(ux: np.ndarray, uy: np.ndarray, up: np.ndarray, n_candidate
     """:func:`pdoa_search` with a caller-owned scratch array (the kernel's hot path: no
     allocation). scratch: (>= max(n_candidates, m),) float64, overwritten.
 
-    Candidate i is (u_2i width, u_2i+1 height), u the generator's next 2 n_candidates uniforms
-    (x before y). Q is evaluated through differences to sample 0, A_j - A_0 = (P_j - P_0) +
-    5 alpha log10(d_j^2 / d_0^2), which needs m - 1 logarithms per candidate instead of m. A
+    Candidate i is :func:`pdoa_candidate` of the generator's next word i; the generator moves
+    on by n_candidates words. Q is evaluated through differences to sample 0,
+    A_j - A_0 = (P_j - P_0) + 5 alpha log10(d_j^2 / d_0^2), which needs m - 1 logarithms per
+    candidate instead of m. A
     candidate that coincides exactly with a sample (Q undefined) is skipped; if every one does,
     the first candidate is returned.
     """
@@ -89,9 +99,10 @@ def pdoa_search_into(ux: np.ndarray, uy: np.ndarray, up: np.ndarray, n_candidate
     best_q = np.inf
     bx = 0.0
     by = 0.0
+    s = rng[0]
+    rng_advance(rng, n_candidates)
     for cand in range(n_candidates):
-        x = rng_uniform(rng) * width
-        y = rng_uniform(rng) * height
+        x, y = pdoa_candidate(s, cand, width, height)
         dx = x - ux[0]
         dy = y - uy[0]
         d0 = dx * dx + dy * dy
@@ -142,9 +153,7 @@ def _search3(ux: np.ndarray, uy: np.ndarray, up: np.ndarray, n_candidates: int, 
     p2 = up[2] - up[0]
     s = rng[0]
     for i in range(n_candidates):
-        k = np.uint64(2 * i)
-        x = unit_from_word(rng_word_at(s, k)) * width
-        y = unit_from_word(rng_word_at(s, k + np.uint64(1))) * height
+        x, y = pdoa_candidate(s, i, width, height)
         d0 = (x - x0) * (x - x0) + (y - y0) * (y - y0)
         d1 = (x - x1) * (x - x1) + (y - y1) * (y - y1)
         d2 = (x - x2) * (x - x2) + (y - y2) * (y - y2)
@@ -153,16 +162,14 @@ def _search3(ux: np.ndarray, uy: np.ndarray, up: np.ndarray, n_candidates: int, 
         q = a1 * a1 + (a2 * a2 + (a1 - a2) * (a1 - a2))
         skip = (d0 == 0.0) | (d1 == 0.0) | (d2 == 0.0)
         qs[i] = np.inf if skip else q
-    rng_advance(rng, 2 * n_candidates)
+    rng_advance(rng, n_candidates)
     best = 0
     best_q = qs[0]
     for i in range(1, n_candidates):
         if qs[i] < best_q:
             best_q = qs[i]
             best = i
-    k = np.uint64(2 * best)
-    return (unit_from_word(rng_word_at(s, k)) * width,
-            unit_from_word(rng_word_at(s, k + np.uint64(1))) * height)
+    return pdoa_candidate(s, best, width, height)
 
 
 @njit(cache=True)

@@ -35,6 +35,8 @@ _S32 = np.uint64(32)
 _HI_BITS = np.uint64(0x4530000000000000)  # 2^84: hi word in the low mantissa bits
 _LO_BITS = np.uint64(0x4330000000000000)  # 2^52
 _TWO84_PLUS_TWO52 = 19342813118337666422669312.0  # 2^84 + 2^52
+_TWO52 = 4503599627370496.0
+_TWO32_INV = 1.0 / 4294967296.0
 
 
 @njit(cache=True, inline="always")
@@ -88,6 +90,16 @@ def unit_from_word(z: np.uint64) -> float:
     h = bits_f64(np.int64(_HI_BITS | (v >> _S32)))  # 2^84 + hi 2^32
     lo = bits_f64(np.int64(_LO_BITS | (v & _M32)))  # 2^52 + lo
     return ((h - _TWO84_PLUS_TWO52) + lo) * _TWO53_INV
+
+
+@njit(cache=True, inline="always")
+def unit_pair_from_word(z: np.uint64) -> tuple[float, float]:
+    """Two uniform float64 in [0, 1) with 32 random bits each from one word: (z >> 32) 2^-32
+    and (z mod 2^32) 2^-32, exactly (formed from 2^52-offset bit patterns, so vectorisable).
+    For draws where 2^-32 resolution is plenty (PDOA candidates: 0.23 um on a 1 km map)."""
+    hi = bits_f64(np.int64(_LO_BITS | (z >> _S32))) - _TWO52
+    lo = bits_f64(np.int64(_LO_BITS | (z & _M32))) - _TWO52
+    return hi * _TWO32_INV, lo * _TWO32_INV
 
 
 @njit(cache=True, inline="always")

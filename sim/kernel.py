@@ -171,7 +171,7 @@ def simulate_one(genome: np.ndarray, genome_after: np.ndarray, switch_step: int,
     snap_loc = np.zeros(n_snaps)
     em = np.empty((n, 2))
     lanes = np.zeros((LANE_ROWS, 7 * n))
-    swarm_lane_params(params, n, lanes)
+    swarm_lane_params(params, n, ctrl, lanes)
     nb_d2 = np.empty(6)
     nb_i = np.empty((n, 6), dtype=np.int64)
     n_use = int(P[P_PRED_USE])
@@ -229,7 +229,7 @@ def simulate_one(genome: np.ndarray, genome_after: np.ndarray, switch_step: int,
     for step in range(1, steps):
         if step == switch_step:
             params = decode_genome(genome_after)
-            swarm_lane_params(params, n, lanes)
+            swarm_lane_params(params, n, ctrl, lanes)
         # ---- controller ticks after step-1, up to and including the integer tick at `step`.
         # Nothing moves between them: the first refreshes the least-visited direction of agents
         # that entered a new cell; each appends the latest prediction to the emitter history;

@@ -116,9 +116,10 @@ def test_estimator_recovers_known_emitter_from_noise_free_rss():
 
 
 def test_search_returns_the_full_evaluations_argmin():
-    """The fast search (early exit, three-sample scalar path) returns exactly the candidate a
-    plain full evaluation of Q over the same candidates picks."""
-    from onboard.rng import rng_uniform
+    """The fast search (early exit for four samples, the vectorised two-pass path for three)
+    returns exactly the candidate a plain full evaluation of Q over the same candidates picks,
+    and leaves the generator one word per candidate further on."""
+    from onboard.pdoa import pdoa_candidate
 
     rs = np.random.default_rng(9)
     for trial in range(60):
@@ -127,7 +128,10 @@ def test_search_returns_the_full_evaluations_argmin():
         p = rs.normal(-40, 8, m)
         seed = int(rs.integers(1 << 30))
         got = pdoa_search(sx, sy, p, 60, 1000.0, 1000.0, 2.0, rng_from_seed(seed))
-        r = rng_from_seed(seed)
-        cands = [(rng_uniform(r) * 1000.0, rng_uniform(r) * 1000.0) for _ in range(60)]
+        s0 = rng_from_seed(seed)[0]
+        cands = [pdoa_candidate(s0, i, 1000.0, 1000.0) for i in range(60)]
         qs = [pdoa_error(x, y, sx, sy, p, 2.0) for x, y in cands]
         assert got == cands[int(np.argmin(qs))]
+        r = rng_from_seed(seed)
+        pdoa_search(sx, sy, p, 60, 1000.0, 1000.0, 2.0, r)
+        assert r[0] == s0 + np.uint64(60) * np.uint64(0x9E3779B97F4A7C15)

@@ -124,7 +124,7 @@ def test_kernel_and_onboard_setpoints_identical_on_random_states():
         params = decode_genome(g)
         mask = enabled_mask(tuple(np.flatnonzero(rng.random(8) < 0.2)))
         lanes = swarm_lanes(n)
-        swarm_lane_params(params, n, lanes)
+        swarm_lane_params(params, n, ctrl, lanes)
         out = np.empty((n, 2))
         swarm_setpoints(pos, lv, lv_ok, em, params, mask, ctrl, lanes, nb_d2,
                         np.empty((n, 6), dtype=np.int64), out)

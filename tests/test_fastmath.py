@@ -16,6 +16,7 @@ from onboard.rng import (
     rng_uniform,
     rng_word_at,
     unit_from_word,
+    unit_pair_from_word,
 )
 
 TINY = 2.2250738585072014e-308  # smallest normal
@@ -187,6 +188,11 @@ def _unit(z):
     return unit_from_word(z)
 
 
+@njit(cache=True)
+def _pair(z):
+    return unit_pair_from_word(z)
+
+
 def test_counter_view_of_the_generator_is_the_same_stream():
     a, b = rng_from_seed(99, 3, 4), rng_from_seed(99, 3, 4)
     np.testing.assert_array_equal(_words(a, 1000), _words_at(b, 1000))
@@ -201,3 +207,11 @@ def test_unit_from_word_is_the_exact_53_bit_fraction():
         z = np.uint64(w)
         assert _unit(z) == float(int(w) >> 11) * 2.0**-53
     assert _unit(np.uint64(2**64 - 1)) < 1.0
+
+
+def test_unit_pair_from_word_is_the_two_exact_32_bit_fractions():
+    rs = np.random.default_rng(6)
+    for w in [0, 2**32 - 1, 2**32, 2**64 - 1, *rs.integers(0, 2**63, 2000)]:
+        u, v = _pair(np.uint64(w))
+        assert u == (int(w) >> 32) * 2.0**-32 and v == (int(w) & 0xFFFFFFFF) * 2.0**-32
+        assert 0.0 <= u < 1.0 and 0.0 <= v < 1.0
