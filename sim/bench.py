@@ -72,12 +72,15 @@ for line in sys.stdin:
     simulate_batch(g, req["evals"], mask, emitters, np.uint64(req["seed"]), np.uint64(0), P,
                    ctrl, out, snaps)
     wall = time.perf_counter() - t
+    if req.get("dump"):
+        np.save(req["dump"], out)
     print(json.dumps({"wall_s": wall, "mean": out.mean(axis=(0, 1)).tolist()}), flush=True)
 """
 
 
-class _Worker:
-    """A kernel in a subprocess: ``PYTHONPATH`` and the working directory are its tree."""
+class KernelWorker:
+    """A kernel in a subprocess: ``PYTHONPATH`` and the working directory are its tree; it runs
+    batches of the genomes in ``genomes_file`` ((B, 32) .npy) on request."""
 
     def __init__(self, root: Path, cache_dir: Path | None, scenario: str, genomes_file: Path):
         env = dict(os.environ, PYTHONPATH=str(root))
@@ -98,11 +101,13 @@ class _Worker:
                                f"{self.proc.wait()}); run it by hand to see its error")
         return json.loads(line)
 
-    def run(self, threads: int, genomes: int, evals: int, seed: int) -> dict:
-        """One batch of ``genomes x evals`` simulations: {"wall_s": wall time [s], "mean": the
-        batch's mean descriptors (3,)}."""
+    def run(self, threads: int, genomes: int, evals: int, seed: int,
+            dump: Path | None = None) -> dict:
+        """One batch of the first ``genomes`` x ``evals`` simulations: {"wall_s": wall time [s],
+        "mean": the batch's mean descriptors (3,)}; ``dump``: also save every simulation's
+        descriptors there ((genomes, evals, 3) .npy)."""
         return self._ask({"threads": threads, "genomes": genomes, "evals": evals,
-                          "seed": seed})
+                          "seed": seed, "dump": str(dump) if dump else ""})
 
     def close(self) -> None:
         if self.proc.stdin is not None:
@@ -167,9 +172,9 @@ def side_by_side(old_root: Path, new_root: Path, scenario: str, genomes: np.ndar
     with tempfile.TemporaryDirectory(prefix="mfswarm-bench-") as td:
         gfile = Path(td) / "genomes.npy"
         np.save(gfile, genomes)
-        old = _Worker(old_root, old_cache, scenario, gfile)
+        old = KernelWorker(old_root, old_cache, scenario, gfile)
         try:
-            new = _Worker(new_root, new_cache, scenario, gfile)
+            new = KernelWorker(new_root, new_cache, scenario, gfile)
             try:
                 rows: dict[str, dict[str, list[float]]] = {
                     "all": {"old": [], "new": []}, "one": {"old": [], "new": []}}
