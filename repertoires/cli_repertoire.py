@@ -50,7 +50,8 @@ def prediction_lines(rep: Repertoire) -> list[str]:
         return ["predictions:  none: the descriptors shown are the evolution means, not what "
                 "one flight does; add them with 'mfswarm repertoire predict FILE'"]
     nev = np.unique(p.evals)
-    sims = (f"{int(nev[0])} simulations per elite" if nev.size == 1
+    sims = ("no elites" if nev.size == 0
+            else f"{int(nev[0])} simulations per elite" if nev.size == 1
             else f"{int(nev.min())} .. {int(nev.max())} simulations per elite")
     made = dict(rep.provenance.extra.get("predictions") or {})
     when = f", {made['date']}" if made.get("date") else ""

@@ -143,6 +143,19 @@ def test_predictions_follow_the_elites(predicted: Repertoire, small_rep: Reperto
     assert extra["evals"] == 12 and extra["seed"] == 3 and extra["simulation_seed"] == "2**63 + 3"
 
 
+def test_empty_repertoire_with_predictions(tmp_path: Path) -> None:
+    from repertoires.cli_repertoire import format_info
+    from sim.scenario import Scenario
+
+    empty = Repertoire(scenario=Scenario.load("default"), index=np.zeros(0, int),
+                       genome=np.zeros((0, 32)), descriptor_mean=np.zeros((0, 3)),
+                       fitness=np.zeros(0), n_evals=np.zeros(0, int))
+    rep = pr.add_predictions(empty, evals=3)
+    assert len(rep.predictions) == 0 and rep.wide_bands.shape == (0, 3)
+    assert Repertoire.load(rep.save(tmp_path / "e.npz")) == rep
+    assert "predictions:  no elites" in format_info(rep)
+
+
 def test_wide_bands_are_a_third_of_the_axis(small_rep: Repertoire) -> None:
     n = len(small_rep)
     q10 = np.full((n, 3), 0.2)
