@@ -6,7 +6,7 @@ import argparse
 import asyncio
 from pathlib import Path
 
-from onboard.cliutil import stop_event_on_signals
+from onboard.cliutil import parse_speed, stop_event_on_signals
 from onboard.errors import MfswarmError
 
 
@@ -36,22 +36,29 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="start with this primitive selected (label, 'I,J,K' or flat index); "
                    "it flies once engaged (MAV_CMD_USER_2)")
     p.add_argument("--engage", action="store_true",
-                   help="engage by itself as soon as the vehicle is armed and airborne")
+                   help="engage by itself (once) as soon as the vehicle is armed and airborne "
+                   "with a position: checked every 0.5 s of the node's clock")
     p.add_argument("--scenario", metavar="NAME",
                    help="scenario preset or YAML path (default: the repertoire's own)")
     p.add_argument("--sysid", type=int, help="this drone's system id (default: the autopilot's)")
     p.add_argument("--altitude", type=float, default=20.0, help="flight altitude [m] (20)")
     p.add_argument("--setpoint-hz", type=float, default=10.0,
                    help="setpoint stream rate [Hz] (10; PX4 needs >= 2, the contract >= 4)")
-    p.add_argument("--speed", type=float, default=1.0,
-                   help="simulated seconds per wall second (match 'mfswarm sim --speed')")
+    p.add_argument("--speed", type=parse_speed, default=1.0, metavar="X",
+                   help="simulated seconds per wall second (match 'mfswarm sim --speed'); "
+                   "ignored with --lockstep, where the simulator's ticks are the clock")
+    p.add_argument("--lockstep", action="store_true",
+                   help="take part in 'mfswarm sim --lockstep': the node's clock is the "
+                   "SYSTEM_TIME ticks of its autopilot link, and it answers each once it has "
+                   "handled that step (docs/mavsim.md, Lockstep)")
     p.add_argument("--hold-on-gcs-loss", action="store_true",
                    help="hold position when the ground station is lost (default: fly on)")
     p.add_argument("--fence-margin", type=float, default=20.0,
                    help="geofence margin outside the area [m] (20)")
     p.add_argument("--seed", type=int, default=0, help="random seed of the node's draws")
     p.add_argument("--duration", type=float, default=None,
-                   help="stop after this many simulated seconds (default: run until Ctrl-C)")
+                   help="stop after this many simulated seconds (default: run until Ctrl-C); "
+                   "with --lockstep, when the ticks reach that time")
     p.set_defaults(func=run)
 
 
@@ -74,16 +81,18 @@ def build_nodes(args: argparse.Namespace) -> list:
     scn = (Scenario.load(args.scenario) if args.scenario
            else Scenario.from_yaml(rep.scenario_yaml, source=f"{rep.path}:scenario"))
     primitive = rep.resolve(args.primitive) if args.primitive else None
-    if args.speed <= 0:
-        raise MfswarmError(f"--speed must be > 0, got {args.speed}")
+    if args.speed == float("inf") and not args.lockstep:
+        raise MfswarmError("--speed max needs --lockstep (a free-running node needs a rate)")
     if args.setpoint_hz < 2:
         raise MfswarmError(f"--setpoint-hz must be >= 2 (PX4 leaves OFFBOARD otherwise), got "
                            f"{args.setpoint_hz}")
 
     def config(sysid: int | None) -> NodeConfig:
         return NodeConfig(sysid=sysid, altitude_m=args.altitude, setpoint_hz=args.setpoint_hz,
-                          speed=args.speed, hold_on_gcs_loss=args.hold_on_gcs_loss,
-                          fence_margin_m=args.fence_margin, seed=args.seed)
+                          speed=1.0 if args.lockstep else args.speed,
+                          hold_on_gcs_loss=args.hold_on_gcs_loss,
+                          fence_margin_m=args.fence_margin, seed=args.seed,
+                          lockstep=args.lockstep, auto_engage=args.engage)
 
     if args.sim:
         if args.autopilot:
@@ -99,16 +108,13 @@ def build_nodes(args: argparse.Namespace) -> list:
     return [OnboardNode(scn, rep, args.autopilot, args.swarm, config(args.sysid), primitive)]
 
 
-async def _auto_engage(nodes: list, stop: asyncio.Event) -> None:
-    pending = set(range(len(nodes)))
-    while pending and not stop.is_set():
-        for i in list(pending):
-            n = nodes[i]
-            st = n.status
-            if st.armed and st.airborne and st.position_ok and n.params is not None:
-                n._engage(True)
-                pending.discard(i)
-        await asyncio.sleep(0.2)
+async def _stop_at(nodes: list, duration_s: float, stop: asyncio.Event) -> None:
+    """Lockstep ``--duration``: stop when the nodes' clock (the ticks) reaches it."""
+    while not stop.is_set():
+        if any(n.ticks and n.now() >= duration_s for n in nodes):
+            stop.set()
+            return
+        await asyncio.sleep(0.05)
 
 
 async def _main(args: argparse.Namespace) -> int:
@@ -118,9 +124,10 @@ async def _main(args: argparse.Namespace) -> int:
     stop = stop_event_on_signals()
     loop = asyncio.get_running_loop()
     if args.duration is not None:
-        loop.call_later(args.duration / args.speed, stop.set)
-    if args.engage:
-        loop.create_task(_auto_engage(nodes, stop))
+        if args.lockstep:
+            loop.create_task(_stop_at(nodes, args.duration, stop))
+        else:
+            loop.call_later(args.duration / args.speed, stop.set)
     await run_nodes(nodes, stop)
     return 0
 

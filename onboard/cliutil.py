@@ -91,3 +91,24 @@ def stop_event_on_signals(loop: asyncio.AbstractEventLoop | None = None) -> asyn
         except (NotImplementedError, RuntimeError, ValueError):
             pass
     return stop
+
+
+def parse_speed(text: str) -> float:
+    """A ``--speed`` value: simulated seconds per wall second, > 0; ``max`` or ``0`` means as
+    fast as possible (``inf``, lockstep only). An argparse ``type``."""
+    t = str(text).strip().lower()
+    if t in ("max", "0", "0.0", "inf"):
+        return float("inf")
+    try:
+        v = float(t)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected a number > 0 or 'max', got {text!r}") from None
+    if not v > 0 or v != v:
+        raise argparse.ArgumentTypeError(f"expected a number > 0 or 'max', got {text!r}")
+    return v
+
+
+def speed_text(speed: float) -> str:
+    """``--speed`` as a command line takes it (``max`` for as fast as possible)."""
+    return "max" if speed == float("inf") else f"{speed:g}"

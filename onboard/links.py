@@ -145,15 +145,94 @@ def parse_url(url: str, what: str = "connection") -> Endpoint:
     return Endpoint("udpin" if scheme == "udp" else scheme, host, port, url=u)
 
 
-class _UdpProtocol(asyncio.DatagramProtocol):
-    def __init__(self, link: UdpLink) -> None:
-        self.link = link
+class DatagramSocket:
+    """A non-blocking UDP socket served by the event loop's reader callback.
 
-    def datagram_received(self, data: bytes, addr) -> None:  # noqa: ANN001
-        self.link._received(data, addr)
+    asyncio's datagram transport reads one datagram per loop iteration and offers no way to read
+    what is queued *now*; this reads everything queued per wake-up (fewer loop iterations at high
+    packet rates) and :meth:`drain` reads the queue synchronously, which the lockstep protocol
+    needs (docs/mavsim.md, "Lockstep"): on one host a datagram is in the receiving socket's queue
+    before ``sendto`` returns, so a program that drains its other sockets when a tick or a done
+    message arrives has seen everything sent before it.
 
-    def error_received(self, exc: Exception) -> None:
-        self.link.send_errors += 1
+    ``on_datagram(data, addr)`` is called for each datagram; ``on_error(exc)`` for socket errors
+    (ICMP port unreachable and the like), which never stop the reader. Needs a selector event
+    loop (Linux, macOS; not Windows' proactor loop).
+    """
+
+    #: datagrams read per reader wake-up before yielding to the event loop (fairness)
+    BATCH = 256
+
+    def __init__(self, sock: socket.socket, on_datagram: Callable[[bytes, tuple], None],
+                 on_error: Callable[[Exception], None] | None = None) -> None:
+        sock.setblocking(False)
+        self.sock = sock
+        self.on_datagram = on_datagram
+        self.on_error = on_error
+        self._loop = asyncio.get_running_loop()
+        self._closed = False
+        self._loop.add_reader(sock.fileno(), self._readable)
+
+    @classmethod
+    def bind(cls, host: str, port: int, on_datagram: Callable[[bytes, tuple], None],
+             on_error: Callable[[Exception], None] | None = None) -> DatagramSocket:
+        """A socket bound to ``host:port`` (port 0: an ephemeral port). Raises OSError."""
+        family = socket.AF_INET6 if ":" in host else socket.AF_INET
+        sock = socket.socket(family, socket.SOCK_DGRAM)
+        try:
+            sock.bind((host, port))
+        except OSError:
+            sock.close()
+            raise
+        return cls(sock, on_datagram, on_error)
+
+    def _readable(self) -> None:
+        self.drain(self.BATCH)
+
+    def drain(self, limit: int = 1 << 30) -> int:
+        """Read and hand on every datagram queued now (at most ``limit``); return how many."""
+        n = 0
+        errors = 0
+        recv = self.sock.recvfrom
+        while n < limit and not self._closed:
+            try:
+                data, addr = recv(65536)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError as exc:  # e.g. ECONNREFUSED after an ICMP port unreachable
+                if self.on_error is not None:
+                    self.on_error(exc)
+                errors += 1
+                if errors > 16:
+                    break
+                continue
+            n += 1
+            self.on_datagram(data, addr)
+        return n
+
+    def sendto(self, data: bytes, addr: tuple) -> bool:
+        """Send one datagram; never blocks. False if it could not be sent (a full send buffer,
+        an unreachable address): UDP gives no delivery promise, so the caller only counts it."""
+        try:
+            self.sock.sendto(data, addr)
+        except OSError:
+            return False
+        return True
+
+    def getsockname(self) -> tuple:
+        return self.sock.getsockname()
+
+    def is_closing(self) -> bool:
+        return self._closed
+
+    def close(self) -> None:
+        if not self._closed:
+            self._closed = True
+            try:
+                self._loop.remove_reader(self.sock.fileno())
+            except (ValueError, RuntimeError):  # the loop is already closed
+                pass
+            self.sock.close()
 
 
 class Link(ABC):
@@ -208,6 +287,11 @@ class Link(ABC):
     async def open(self) -> None:
         """Open the link (bind or connect); MfswarmError if impossible."""
 
+    def drain(self) -> int:
+        """Handle every datagram queued on the link now, synchronously (UDP links; others
+        return 0). The lockstep node calls it on each tick (docs/mavsim.md, "Lockstep")."""
+        return 0
+
     @abstractmethod
     def send(self, data: bytes) -> None:
         """Send one packet (never blocks; failures are counted in ``send_errors``)."""
@@ -221,21 +305,21 @@ class UdpLink(Link):
 
     def __init__(self, endpoint: Endpoint, handler: Handler, name: str) -> None:
         super().__init__(endpoint, handler, name)
-        self.transport: asyncio.DatagramTransport | None = None
+        self.transport: DatagramSocket | None = None
         self.peer: tuple[str, int] | None = (
             (endpoint.host, endpoint.port) if endpoint.kind == "udpout" else None)
 
     async def open(self) -> None:
-        loop = asyncio.get_running_loop()
         ep = self.endpoint
         try:
             if ep.kind == "udpout":
-                socket.getaddrinfo(ep.host, ep.port, type=socket.SOCK_DGRAM)
-                self.transport, _ = await loop.create_datagram_endpoint(
-                    lambda: _UdpProtocol(self), local_addr=("0.0.0.0", 0))
+                info = socket.getaddrinfo(ep.host, ep.port, type=socket.SOCK_DGRAM)
+                self.peer = info[0][4][:2]
+                local = "::" if info[0][0] == socket.AF_INET6 else "0.0.0.0"
+                self.transport = DatagramSocket.bind(local, 0, self._received, self._error)
             else:
-                self.transport, _ = await loop.create_datagram_endpoint(
-                    lambda: _UdpProtocol(self), local_addr=(ep.host, ep.port))
+                self.transport = DatagramSocket.bind(ep.host, ep.port, self._received,
+                                                     self._error)
         except OSError as exc:
             raise MfswarmError(f"{self.name} link {ep}: cannot open ({exc.strerror or exc}); "
                                "check the address, or whether another program uses the port"
@@ -246,13 +330,18 @@ class UdpLink(Link):
             self.peer = addr
         self._feed(data)
 
+    def _error(self, exc: Exception) -> None:
+        self.send_errors += 1
+
+    def drain(self) -> int:
+        return self.transport.drain() if self.transport is not None else 0
+
     def send(self, data: bytes) -> None:
         if self.transport is None or self.peer is None:
             return
-        try:
-            self.transport.sendto(data, self.peer)
+        if self.transport.sendto(data, self.peer):
             self.sent += 1
-        except OSError:
+        else:
             self.send_errors += 1
 
     def close(self) -> None:
@@ -260,14 +349,14 @@ class UdpLink(Link):
             self.transport.close()
 
 
-class _McastHub(asyncio.DatagramProtocol):
+class _McastHub:
     """One socket per (group, port, iface) in the process, shared by its multicast links."""
 
     hubs: dict[tuple[str, int, str], _McastHub] = {}
 
     def __init__(self) -> None:
         self.links: list[McastLink] = []
-        self.transport: asyncio.DatagramTransport | None = None
+        self.transport: DatagramSocket | None = None
         self.decoder_stats = RxStats()
         self.decoder = FrameDecoder(None, self.decoder_stats)
 
@@ -291,9 +380,11 @@ class _McastHub(asyncio.DatagramProtocol):
             sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_IF, iface)
         sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_LOOP, 1)
         sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, 1)
-        loop = asyncio.get_running_loop()
-        hub.transport, _ = await loop.create_datagram_endpoint(lambda: hub, sock=sock)
+        hub.transport = DatagramSocket(sock, hub.datagram_received, hub._error)
         return hub
+
+    def _error(self, exc: Exception) -> None:
+        self.decoder_stats.bad_frames += 1  # a receive error (ICMP and the like): counted only
 
     def datagram_received(self, data: bytes, addr) -> None:  # noqa: ANN001
         msgs = valid(self.decoder.decode(data))
@@ -334,11 +425,14 @@ class McastLink(Link):
         hub = self.hub
         if hub is None or hub.transport is None:
             return
-        try:
-            hub.transport.sendto(data, (self.endpoint.host, self.endpoint.port))
+        if hub.transport.sendto(data, (self.endpoint.host, self.endpoint.port)):
             self.sent += 1
-        except OSError:
+        else:
             self.send_errors += 1
+
+    def drain(self) -> int:
+        hub = self.hub
+        return hub.transport.drain() if hub is not None and hub.transport is not None else 0
 
     def close(self) -> None:
         if self.hub is not None:

@@ -24,7 +24,13 @@ It runs on the drone's companion computer between the autopilot (PX4) and the sw
   primitives in flight swaps the controller parameters without a stop.
 
 Time: the node's clock is the event loop's monotonic clock times ``speed`` (seconds of simulated
-time per wall second; 1 on a real drone), so it keeps pace with ``mfswarm sim --speed X``.
+time per wall second; 1 on a real drone), so it keeps pace with ``mfswarm sim --speed X``. In
+lockstep (``NodeConfig.lockstep``, with ``mfswarm sim --lockstep``) the clock is the simulator's:
+each ``SYSTEM_TIME`` tick from the autopilot sets it, the node runs every job due by then (in a
+fixed order, after reading what the swarm radio delivered for that step) and echoes the tick
+("done"); see docs/mavsim.md, "Lockstep". Its timers (setpoint stream, controller, predictions,
+link health) then run on simulated time alone, except the ground station's silence, which is
+judged on both clocks because a ground station lives in wall time.
 Emitter predictions are shared on the swarm as DEBUG_VECT ``EMIT`` (x = north, y = east [m]);
 the number of other vehicles the node hears as NAMED_VALUE_INT ``NBRS`` (1 Hz).
 """
@@ -33,6 +39,9 @@ from __future__ import annotations
 
 import asyncio
 import math
+import sys
+import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -99,6 +108,8 @@ class NodeConfig:
     speed: float = 1.0
     seed: int = 0
     forward_hz: dict[str, float] = field(default_factory=lambda: dict(FORWARD_HZ))
+    lockstep: bool = False  # the clock is the autopilot's SYSTEM_TIME ticks (module docstring)
+    auto_engage: bool = False  # engage once, as soon as armed, airborne, with a position
 
 
 @dataclass
@@ -179,43 +190,120 @@ class OnboardNode:
         self._engaged_setpoints = 0
         self._offboard_seen = False
         self._forwarded: dict[str, float] = {}
+        self._heard_gcs_wall = -1e9
+        self._auto_engaged = False
+        # lockstep: the last tick [ms of simulated time], the jobs' next due times [ms]
+        self._tick_ms = 0
+        self._ticks = 0
+        self._last_tick_wall = 0.0
+        self._jobs: list[tuple[int, Callable[[], None]]] = []
+        self._due_ms: list[int] = []
         if primitive is not None:
             self._select(primitive, None)
 
     # ----------------------------------------------------------------------------- clock
     def now(self) -> float:
-        """Simulated seconds since the node started."""
+        """Simulated seconds: since the node started, or in lockstep the last tick's time since
+        the simulator booted."""
+        if self.cfg.lockstep:
+            return self._tick_ms / 1000.0
         return (asyncio.get_running_loop().time() - self._t0) * self.cfg.speed
 
-    async def _sleep(self, sim_s: float) -> None:
-        await asyncio.sleep(sim_s / self.cfg.speed)
+    @property
+    def ticks(self) -> int:
+        """Lockstep ticks handled (0 before the first, and when not in lockstep)."""
+        return self._ticks
 
     # ----------------------------------------------------------------------------- lifecycle
+    def _job_table(self) -> list[tuple[float, Callable[[], None]]]:
+        """The periodic jobs (period [simulated s], job); on one tick they run in this order."""
+        return [(1.0 / self.cfg.heartbeat_hz, self._heartbeat),
+                (self.scn.time.controller_period_s, self._controller_tick),
+                (self.scn.localization.prediction_period_steps * self.scn.time.physics_dt_s,
+                 self._predict),
+                (1.0 / self.cfg.setpoint_hz, self._stream),
+                (0.5, self._health)]
+
     async def start(self) -> None:
         """Open both links and start the node's periodic jobs."""
         self._t0 = asyncio.get_running_loop().time()
         await self.autopilot.open()
         await self.swarm.open()
-        self._tasks = [asyncio.create_task(self._periodic(1.0 / self.cfg.heartbeat_hz,
-                                                          self._heartbeat)),
-                       asyncio.create_task(self._periodic(self.scn.time.controller_period_s,
-                                                          self._controller_tick)),
-                       asyncio.create_task(self._periodic(
-                           self.scn.localization.prediction_period_steps
-                           * self.scn.time.physics_dt_s, self._predict)),
-                       asyncio.create_task(self._periodic(1.0 / self.cfg.setpoint_hz,
-                                                          self._stream)),
-                       asyncio.create_task(self._periodic(0.5, self._health))]
+        if self.cfg.lockstep:
+            self._jobs = [(max(1, round(period * 1000)), job)
+                          for period, job in self._job_table()]
+            self._tasks = [asyncio.create_task(self._lockstep_join())]
+        else:
+            self._tasks = [asyncio.create_task(self._periodic(period, job))
+                           for period, job in self._job_table()]
         self._heartbeat()
 
     async def stop(self) -> None:
-        """Stop the jobs and close the links."""
+        """Stop the jobs and close the links (in lockstep: leave it first)."""
         for t in self._tasks:
             t.cancel()
         await asyncio.gather(*self._tasks, return_exceptions=True)
+        if self.cfg.lockstep and self._ticks:
+            self._send(self.autopilot, M.MAVLink_system_time_message(0, 0))  # leave
         self.autopilot.close()
         self.swarm.close()
         self._stopped.set()
+
+    def _run_job(self, job: Callable[[], None]) -> None:
+        try:
+            job()
+        except Exception as exc:  # noqa: BLE001 - a node must keep running
+            self._say(f"internal error in {job.__name__}: {exc!r}", M.MAV_SEVERITY_ERROR)
+
+    # ----------------------------------------------------------------------------- lockstep
+    async def _lockstep_join(self) -> None:
+        """Ask the autopilot for its clock (MAV_CMD_REQUEST_MESSAGE SYSTEM_TIME) every wall
+        second until the first tick comes; echoing it joins. Warn if ticks stop for long."""
+        warned_at = 0.0
+        t0 = time.monotonic()
+        while True:
+            now = time.monotonic()
+            if self._ticks == 0:
+                cmd = M.MAVLink_command_long_message(
+                    self.sysid or 0, 1, M.MAV_CMD_REQUEST_MESSAGE, 0,
+                    M.MAVLINK_MSG_ID_SYSTEM_TIME, 0, 0, 0, 0, 0, 0)
+                if self.enc is None:  # no sysid yet: ask as an anonymous onboard computer
+                    self.autopilot.send(Encoder(0, ONBOARD_COMPID).pack(cmd))
+                else:
+                    self._send(self.autopilot, cmd)
+            last = self._last_tick_wall if self._ticks else t0
+            if now - last > 10.0 and now - warned_at > 60.0:
+                warned_at = now
+                what = "the first" if self._ticks == 0 else "a"
+                print(f"mfswarm onboard: vehicle {self.sysid or '?'}: --lockstep: no tick for "
+                      f"{now - last:.0f} s waiting for {what} tick (SYSTEM_TIME) from the "
+                      "autopilot; is 'mfswarm sim --lockstep' running?", file=sys.stderr,
+                      flush=True)
+            await asyncio.sleep(1.0)
+
+    def _on_tick(self, msg) -> None:  # noqa: ANN001
+        """A SYSTEM_TIME from our autopilot in lockstep: run what is due, then answer."""
+        ms = msg.time_boot_ms
+        if self._ticks == 0 or ms > self._tick_ms:
+            # the radio's deliveries for this step were sent before the tick: read them first
+            self.swarm.drain()
+            first = self._ticks == 0
+            self._tick_ms = ms
+            self._ticks += 1
+            if first:  # the first tick (t = 0 at a lockstep start) sets the jobs' phase
+                self._due_ms = [ms + period for period, _job in self._jobs]
+            due = self._due_ms
+            for i, (period, job) in enumerate(self._jobs):
+                if due[i] <= ms:
+                    due[i] += period
+                    if due[i] <= ms:  # a jump in time (joined late): no burst
+                        due[i] = ms + period
+                    self._run_job(job)
+        elif ms < self._tick_ms:
+            return  # an old tick sent again: already answered
+        self._last_tick_wall = time.monotonic()
+        self._send(self.autopilot, M.MAVLink_system_time_message(msg.time_unix_usec,
+                                                                 msg.time_boot_ms))
 
     async def _periodic(self, period_s: float, job) -> None:  # noqa: ANN001
         loop = asyncio.get_running_loop()
@@ -226,10 +314,7 @@ class OnboardNode:
             nxt += wall
             if nxt < loop.time():  # fell behind: skip, do not burst
                 nxt = loop.time() + wall
-            try:
-                job()
-            except Exception as exc:  # noqa: BLE001 - a node must keep running
-                self._say(f"internal error in {job.__name__}: {exc!r}", M.MAV_SEVERITY_ERROR)
+            self._run_job(job)
 
     # ----------------------------------------------------------------------------- sending
     def _send(self, link: Link, msg: mavlink.MAVLink_message) -> None:
@@ -296,8 +381,12 @@ class OnboardNode:
 
     def _on_autopilot(self, msg, raw: bytes) -> None:  # noqa: ANN001
         src, comp = msg.get_srcSystem(), msg.get_srcComponent()
-        if comp == 1 and self.sysid is None and msg.get_type() == "HEARTBEAT":
+        if comp == 1 and self.sysid is None and msg.get_type() in ("HEARTBEAT", "SYSTEM_TIME"):
             self._adopt_sysid(src)
+        if self.cfg.lockstep and comp == 1 and src == self.sysid and msg.get_type() == \
+                "SYSTEM_TIME":
+            self._on_tick(msg)
+            return
         if comp != 1 or src != self.sysid:
             # forwarded by the autopilot (PX4's MAVLink forwarding): a ground station on the
             # vehicle's own telemetry radio reaches the node this way
@@ -306,6 +395,7 @@ class OnboardNode:
             kind = msg.get_type()
             if src == GCS_SYSID and kind == "HEARTBEAT":
                 self._heard_gcs = self.now()
+                self._heard_gcs_wall = time.monotonic()
             elif kind in ("COMMAND_LONG", "COMMAND_INT"):
                 self._on_command(msg, self.autopilot)
             return
@@ -313,6 +403,9 @@ class OnboardNode:
         self._heard_autopilot = t
         kind = msg.get_type()
         cap = self.cfg.forward_hz.get(kind, 0.0)
+        if kind == "COMMAND_ACK" and msg.target_system == self.sysid and \
+                msg.target_component == ONBOARD_COMPID:
+            cap = 0.0  # the answer to this node's own command: nothing for the swarm
         if cap > 0 and t - self._forwarded.get(kind, -1e9) >= 1.0 / cap - 1e-9:
             self._forwarded[kind] = t
             self.swarm.send(raw)  # router: the autopilot's traffic goes to the swarm
@@ -338,6 +431,7 @@ class OnboardNode:
         kind = msg.get_type()
         if src == GCS_SYSID and kind == "HEARTBEAT":
             self._heard_gcs = t
+            self._heard_gcs_wall = time.monotonic()
         if comp == 1 and 1 <= src <= 250:
             if kind == "GLOBAL_POSITION_INT":
                 x, y, alt = self._position(msg)
@@ -438,7 +532,10 @@ class OnboardNode:
     # ----------------------------------------------------------------------------- jobs
     def _timeout(self, sim_s: float) -> float:
         """A link timeout in simulated seconds, never shorter than 1 wall second: under time
-        acceleration a busy host's scheduling jitter is magnified ``speed`` times."""
+        acceleration a busy host's scheduling jitter is magnified ``speed`` times. In lockstep
+        the autopilot's messages come on the same clock as the ticks: no wall-clock floor."""
+        if self.cfg.lockstep:
+            return sim_s
         return max(sim_s, 1.0 * self.cfg.speed)
 
     def _health(self) -> None:
@@ -448,6 +545,8 @@ class OnboardNode:
         pos = (ap and t - self._heard_position < self._timeout(self.cfg.position_timeout_s)
                and self._gps_fix >= 3)
         gcs = t - self._heard_gcs < self._timeout(self.cfg.gcs_timeout_s)
+        if self.cfg.lockstep:  # a ground station lives in wall time: silent on both clocks
+            gcs = gcs or time.monotonic() - self._heard_gcs_wall < self.cfg.gcs_timeout_s
         if ap != st.autopilot_ok:
             self._say("autopilot link " + ("up" if ap else "LOST: not commanding"),
                       M.MAV_SEVERITY_INFO if ap else M.MAV_SEVERITY_CRITICAL)
@@ -466,6 +565,10 @@ class OnboardNode:
             del self.tracks[sysid]  # dropped from the neighbour inputs (coverage stays)
         for sysid in [s for s, smp in self.samples.items() if t - smp[3] > self.cfg.rss_max_age_s]:
             del self.samples[sysid]
+        if (self.cfg.auto_engage and not self._auto_engaged and not self.engaged
+                and self.params is not None and st.armed and st.airborne and st.position_ok):
+            self._auto_engaged = True
+            self._engage(True)
 
     def _predict(self) -> None:
         loc = self.scn.localization

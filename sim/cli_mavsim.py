@@ -8,7 +8,7 @@ import json
 import sys
 from pathlib import Path
 
-from onboard.cliutil import check_output_path
+from onboard.cliutil import check_output_path, parse_speed
 from onboard.errors import MfswarmError
 from onboard.ports import DEFAULT_PORT_BASE
 from onboard.scenario import LIMITS_HELP
@@ -33,8 +33,25 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--gcs", action="append", default=None, metavar="udp:HOST:PORT",
                    help="GCS endpoint that receives every vehicle's telemetry; repeatable; "
                    "'none' for no GCS (default: udp:127.0.0.1:14550)")
-    p.add_argument("--speed", type=float, default=1.0,
-                   help="simulated seconds per wall second (default: 1)")
+    p.add_argument("--speed", type=parse_speed, default=1.0, metavar="X|max",
+                   help="simulated seconds per wall second (default: 1); with --lockstep the "
+                   "most it may run, 'max' (or 0) for as fast as the participants go")
+    p.add_argument("--lockstep", action="store_true",
+                   help="lockstep: simulated time advances one physics step only when every "
+                   "participant (e.g. 'mfswarm onboard --lockstep') has handled the previous "
+                   "one; the protocol is SYSTEM_TIME on each autopilot link (docs/mavsim.md)")
+    p.add_argument("--lockstep-participants", type=int, default=None, metavar="N",
+                   help="with --lockstep: hold simulated time at 0 until N participants have "
+                   "joined (default: one per vehicle; 0: start at once); more may join later")
+    p.add_argument("--lockstep-join-timeout", type=float, default=120.0, metavar="S",
+                   help="with --lockstep: start after S wall seconds even if not all have "
+                   "joined (default: 120)")
+    p.add_argument("--lockstep-timeout", type=float, default=10.0, metavar="S",
+                   help="with --lockstep: drop a participant that has not answered a tick for "
+                   "S wall seconds, with a STATUSTEXT (default: 10); answering one re-joins")
+    p.add_argument("--autostart", type=float, default=None, metavar="ALT",
+                   help="arm every vehicle at simulated time 0 and take off to ALT m above "
+                   "home, as MAV_CMD_COMPONENT_ARM_DISARM + MAV_CMD_NAV_TAKEOFF would")
     p.add_argument("--seed", type=int, default=0,
                    help="seed of every random draw: start positions, RSS noise, radio "
                    "(default: 0)")
@@ -139,7 +156,10 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
         radio_jitter_s=args.radio_jitter, radio_telemetry_hz=args.radio_telemetry_hz,
         radio_fail=radio_fail, battery_s=args.battery_minutes * 60.0, faults=faults,
         signing_key=key, stats_path=args.stats, duration_s=args.duration, rates_hz=rates,
-        quiet=args.quiet)
+        quiet=args.quiet, lockstep=args.lockstep,
+        lockstep_participants=args.lockstep_participants,
+        lockstep_join_timeout_s=args.lockstep_join_timeout,
+        lockstep_timeout_s=args.lockstep_timeout, autostart_alt_m=args.autostart)
     cfg.validate()
     return cfg
 
@@ -152,6 +172,12 @@ def run(args: argparse.Namespace) -> int:
     stats = asyncio.run(serve(cfg))
     summary = {k: stats[k] for k in ("sim_time_s", "wall_time_s", "cpu_fraction", "tx_packets",
                                      "overruns", "lag_max_s")}
+    ls = stats.get("lockstep")
+    if ls is not None:
+        for k in ("overruns", "lag_max_s"):  # free-running figures
+            del summary[k]
+        summary["lockstep"] = {"participants": ls["participants"], "left": ls["left"],
+                               "waiting_wall_s": ls["waiting_wall_s"]}
     rx = stats["rx"]
     summary.update(rx_packets=rx["packets"], garbage_bytes=rx["garbage_bytes"],
                    bad_frames=rx["bad_frames"], unsigned_rejected=rx["unsigned_rejected"],

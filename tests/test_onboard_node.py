@@ -304,3 +304,58 @@ async def test_commands_forwarded_by_the_autopilot_are_answered_there(rig):
     await wait(lambda: any(m.get_type() == "COMMAND_ACK" and m.command == CMD_SELECT
                            and m.target_system == 255 for m in ap.drain()))
     assert node.active == int(REP.index[9])
+
+
+async def test_lockstep_node_runs_on_the_ticks_and_answers_each():
+    """In lockstep the node's clock is its autopilot's SYSTEM_TIME ticks: it asks for one to
+    join, answers each once handled (the step's setpoints before the answer, stamped with the
+    tick's time), runs nothing while the ticks are held, and leaves (SYSTEM_TIME 0) on stop."""
+    ap, sw = Autopilot(), Peer(255, 190)
+    flat = int(REP.index[100])
+    node = OnboardNode(SCN, REP, f"udpout:127.0.0.1:{ap.port}", f"udpout:127.0.0.1:{sw.port}",
+                       NodeConfig(sysid=3, lockstep=True, auto_engage=True, seed=1),
+                       primitive=flat)
+    await node.start()
+    epoch_us = 1_700_000_000_000_000
+    try:
+        await wait(lambda: any(m.command == M.MAV_CMD_REQUEST_MESSAGE and m.param1 == 2
+                               for m in ap.of("COMMAND_LONG")))
+        assert node.now() == 0.0 and node.ticks == 0
+
+        async def step(ms: int) -> list:
+            """Telemetry, then the tick at ``ms``; what the node sent up to its answer."""
+            ap.got.clear()
+            ap.tick()
+            ap.send(M.MAVLink_system_time_message(epoch_us + 1000 * ms, ms))
+            await wait(lambda: any(m.get_type() == "SYSTEM_TIME" for m in ap.drain()))
+            out = list(ap.got)
+            answer = [m for m in out if m.get_type() == "SYSTEM_TIME"]
+            assert [(m.time_unix_usec, m.time_boot_ms) for m in answer] == [
+                (epoch_us + 1000 * ms, ms)] and answer[0].get_srcComponent() == 191
+            return out[:out.index(answer[0])]
+
+        setpoints = []
+        for k in range(0, 60):  # 3 s of simulated time at 20 Hz
+            before = await step(50 * k)
+            assert node.now() == pytest.approx(0.05 * k)
+            setpoints += [(50 * k, m) for m in before
+                          if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"]
+        # --engage engaged on the node's clock; the setpoint stream runs at 10 Hz of it
+        assert node.engaged
+        assert 15 <= len(setpoints) <= 30
+        assert all(m.time_boot_ms == ms for ms, m in setpoints)
+        assert {ms % 100 for ms, _ in setpoints} == {setpoints[0][0] % 100}
+        # ticks held: the node's clock stands still, nothing streams
+        ap.drain()
+        ap.got.clear()
+        await asyncio.sleep(0.6)
+        assert not ap.of("SET_POSITION_TARGET_LOCAL_NED")
+        assert node.now() == pytest.approx(2.95)
+        # an old tick sent again is answered again without running anything
+        ap.send(M.MAVLink_system_time_message(epoch_us + 2950_000, 2950))
+        await wait(lambda: ap.of("SYSTEM_TIME"))
+        assert not ap.of("SET_POSITION_TARGET_LOCAL_NED")
+    finally:
+        await node.stop()
+    await asyncio.sleep(0.1)
+    assert [(m.time_unix_usec, m.time_boot_ms) for m in ap.of("SYSTEM_TIME")][-1] == (0, 0)

@@ -131,6 +131,7 @@ DEFAULT_RATES_HZ: dict[str, float] = {
     "LOCAL_POSITION_NED": 5.0,
     "ATTITUDE": 10.0,
     "POSITION_TARGET_LOCAL_NED": 5.0,
+    "SYSTEM_TIME": 0.0,  # off: in lockstep it is the tick, sent to the participants only
 }
 
 
@@ -162,6 +163,11 @@ class SimConfig:
     duration_s: float | None = None
     rates_hz: dict[str, float] = field(default_factory=lambda: dict(DEFAULT_RATES_HZ))
     quiet: bool = False
+    lockstep: bool = False
+    lockstep_participants: int | None = None  # None: one per vehicle
+    lockstep_join_timeout_s: float = 120.0  # wall seconds
+    lockstep_timeout_s: float = 10.0  # wall seconds
+    autostart_alt_m: float | None = None
 
     def validate(self) -> None:
         """Raise :class:`MfswarmError` naming the first impossible setting."""
@@ -173,7 +179,8 @@ class SimConfig:
                                    "(a loopback socket cannot send off the machine); add "
                                    "--bind 0.0.0.0 or an address of this machine's network")
         checks = [
-            (self.speed > 0 and math.isfinite(self.speed), "--speed", "must be > 0"),
+            (self.speed > 0 and (math.isfinite(self.speed) or self.lockstep), "--speed",
+             "must be > 0 (max, as fast as possible, needs --lockstep)"),
             (1 <= self.physics_hz <= 1000, "--physics-hz", "must be in 1..1000"),
             (0 <= self.rss_hz <= 100, "--rss-hz", "must be in 0..100 (0 = off)"),
             (self.rss_distance in ("2d", "3d"), "--rss-distance", "must be 2d or 3d"),
@@ -186,6 +193,13 @@ class SimConfig:
             (0 <= self.emitter < len(self.scenario.emitters), "--emitter",
              f"must be in 0..{len(self.scenario.emitters) - 1} (the scenario's emitters)"),
             (self.duration_s is None or self.duration_s > 0, "--duration", "must be > 0 s"),
+            (self.lockstep_participants is None or 0 <= self.lockstep_participants <= 10000,
+             "--lockstep-participants", "must be in 0..10000"),
+            (0 < self.lockstep_join_timeout_s <= 86400, "--lockstep-join-timeout",
+             "must be in (0, 86400] s"),
+            (0 < self.lockstep_timeout_s <= 3600, "--lockstep-timeout", "must be in (0, 3600] s"),
+            (self.autostart_alt_m is None or 0.5 <= self.autostart_alt_m <= 500, "--autostart",
+             "must be in 0.5..500 m above home"),
         ]
         for ok, flag, msg in checks:
             if not ok:

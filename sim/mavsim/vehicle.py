@@ -57,7 +57,7 @@ class Vehicle:
         self.idx = idx
         self.sysid = idx + 1
         self.enc = Encoder(self.sysid, M.MAV_COMP_ID_AUTOPILOT1, world.cfg.signing_key)
-        self.transport: Any = None  # asyncio DatagramTransport of the autopilot port
+        self.transport: Any = None  # the autopilot port's socket (onboard.links.DatagramSocket)
         self.peers: dict[Addr, float] = {}
         self.dests: list[Addr] = list(world.gcs)
         scn = world.cfg.scenario
@@ -147,6 +147,14 @@ class Vehicle:
                 self.transport.sendto(buf, a)
             st[0] += len(self.dests)
         st[1] += len(buf)
+
+    def send_raw(self, buf: bytes, addr: Addr) -> None:
+        """Send packed bytes to ``addr`` whatever the link state (the lockstep ticks: the
+        simulator's clock, not the vehicle's data link)."""
+        if self.transport is not None:
+            self.transport.sendto(buf, addr)
+            self.w.tx[0] += 1
+            self.w.tx[1] += len(buf)
 
     def statustext(self, severity: int, text: str) -> None:
         """Send a STATUSTEXT to all destinations (and note it in the simulator's log)."""
@@ -992,6 +1000,15 @@ class Vehicle:
         return M.MAVLink_heartbeat_message(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, base,
                                            px4.custom_mode(main, sub), status, 3)
 
+    def msg_system_time(self, t: float) -> Any:
+        """SYSTEM_TIME at simulated time ``t``; in lockstep it is the tick (sim.mavsim.lockstep)."""
+        return self.msg_system_time_us(int(round(t * 1e6)))
+
+    def msg_system_time_us(self, t_us: int) -> Any:
+        """SYSTEM_TIME at ``t_us`` simulated microseconds, exactly."""
+        clock = self.w.clock
+        return M.MAVLink_system_time_message(clock.epoch0_us + t_us, (t_us // 1000) & 0xFFFFFFFF)
+
     def msg_sys_status(self, t: float) -> Any:
         health = px4.SENSORS
         if not self.gps_ok:
@@ -1125,6 +1142,7 @@ def _wrap(a: float) -> float:
 
 _BUILDERS = {
     M.MAVLINK_MSG_ID_HEARTBEAT: Vehicle.msg_heartbeat,
+    M.MAVLINK_MSG_ID_SYSTEM_TIME: Vehicle.msg_system_time,
     M.MAVLINK_MSG_ID_SYS_STATUS: Vehicle.msg_sys_status,
     M.MAVLINK_MSG_ID_BATTERY_STATUS: Vehicle.msg_battery_status,
     M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: Vehicle.msg_global_position_int,

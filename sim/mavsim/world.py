@@ -10,9 +10,12 @@ simulated time) the world
 3. sends the telemetry that is due (a heap of per-vehicle, per-message deadlines), the RSS readings
    and the swarm-radio telemetry.
 
-If the loop falls behind the clock, it catches up with back-to-back fixed-dt steps; beyond
-``CATCHUP_TICKS`` ticks behind it steps once over the whole gap (the dynamics work at any dt, up to
-``MAX_STEP_S``) and counts an overrun. ``stats()`` reports both.
+Free-running, the loop follows the wall clock x ``speed``: if it falls behind, it catches up with
+back-to-back fixed-dt steps; beyond ``CATCHUP_TICKS`` ticks behind it steps once over the whole gap
+(the dynamics work at any dt, up to ``MAX_STEP_S``) and counts an overrun. ``stats()`` reports
+both. In lockstep (:mod:`sim.mavsim.lockstep`) every step is one fixed dt, taken when every
+participant has answered the previous one, no faster than ``speed`` (``inf``: as fast as the
+participants go).
 """
 
 from __future__ import annotations
@@ -33,12 +36,14 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from onboard.cliutil import stop_event_on_signals
+from onboard.links import DatagramSocket
 from onboard.mavcodec import FrameDecoder, RxStats
 from onboard.ports import autopilot_port, swarm_port
 from sim.dynamics import step_point_masses
 
 from .clock import SimClock
 from .config import SimConfig
+from .lockstep import Lockstep
 from .radio import SwarmRadio
 from .vehicle import STREAMS, Vehicle
 
@@ -48,23 +53,7 @@ RADIO_HB = -2
 RADIO_GPI = -3
 CATCHUP_TICKS = 20
 MAX_STEP_S = 1.0
-
-
-class _VehiclePort(asyncio.DatagramProtocol):
-    """The autopilot UDP port of one vehicle."""
-
-    def __init__(self, world: World, v: Vehicle) -> None:
-        self.world = world
-        self.v = v
-
-    def connection_made(self, transport: Any) -> None:
-        self.v.transport = transport
-
-    def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
-        self.world.vehicle_rx(self.v, data, addr)
-
-    def error_received(self, exc: Exception) -> None:
-        self.world.counters["socket_errors"] += 1
+SYSTEM_TIME = M.MAVLINK_MSG_ID_SYSTEM_TIME
 
 
 class World:
@@ -77,7 +66,7 @@ class World:
         n = cfg.vehicles
         self.n = n
         self.dt = 1.0 / cfg.physics_hz
-        self.clock = SimClock(cfg.speed)
+        self.clock = SimClock(cfg.speed, lockstep=cfg.lockstep)
         self.sim_t = 0.0
         ss = np.random.SeedSequence(cfg.seed)
         s_start, s_rss, s_radio = ss.spawn(3)
@@ -105,6 +94,7 @@ class World:
         self.decoder = FrameDecoder(cfg.signing_key, self.rx)
         self.vehicles = [Vehicle(self, i) for i in range(n)]
         self.radio = SwarmRadio(self, np.random.default_rng(s_radio))
+        self.lockstep = Lockstep(self) if cfg.lockstep else None
         self._heap: list[tuple[float, int, int, int, int]] = []
         self._defaults = {getattr(M, f"MAVLINK_MSG_ID_{name}"): (1.0 / hz if hz > 0 else -1.0)
                           for name, hz in cfg.rates_hz.items()}
@@ -159,25 +149,47 @@ class World:
     # ------------------------------------------------------------------ receive
     def vehicle_rx(self, v: Vehicle, data: bytes, addr: tuple[str, int]) -> None:
         """A datagram arrived on vehicle ``v``'s autopilot port."""
-        t = self.clock.now()
+        t = max(self.clock.now(), self.sim_t)
         msgs = self.decoder.decode(data)
+        ls = self.lockstep
+        p = None
+        if ls is not None:
+            # the lockstep messages are the simulator's clock, not the vehicle's data link:
+            # they pass link faults and dead vehicles (a companion's clock keeps running)
+            kept = []
+            for item in msgs:
+                if item[0].get_msgId() == SYSTEM_TIME:
+                    ls.on_system_time(v, addr, item[0])
+                else:
+                    kept.append(item)
+            msgs = kept
+            p = ls.participant(v, addr) if ls.started else None
         if not v.link_up(self.sim_t):
             self.counters["rx_dropped_link_down"] += len(msgs)
             return
         for msg, frame in msgs:
             if msg.get_msgId() < 0:
                 continue
-            try:
-                v.handle(msg, frame, addr, max(t, self.sim_t))
-            except Exception as exc:  # noqa: BLE001
-                # a well-formed packet with absurd content must not kill the simulator
-                self.counters["handler_errors"] += 1
-                self.log(f"vehicle {v.sysid}: dropped {msg.get_type()}: {exc!r}")
+            if p is not None:
+                p.queue.append((msg, frame))  # handled at the step boundary, in a fixed order
+            else:
+                self.handle(v, msg, frame, addr, t)
+
+    def handle(self, v: Vehicle, msg: Any, frame: bytes, addr: tuple[str, int],
+               t: float) -> None:
+        """Let vehicle ``v`` act on one message; a handler error is counted, never raised."""
+        try:
+            v.handle(msg, frame, addr, t)
+        except Exception as exc:  # noqa: BLE001
+            # a well-formed packet with absurd content must not kill the simulator
+            self.counters["handler_errors"] += 1
+            self.log(f"vehicle {v.sysid}: dropped {msg.get_type()}: {exc!r}")
 
     # ------------------------------------------------------------------ physics
     def step(self, t: float, dt: float) -> None:
         """Advance every vehicle by ``dt`` seconds to time ``t``."""
         self.sim_t = t
+        self.clock.advance(t)
         while self._faults and self._faults[0].at_s <= t:
             f = self._faults.pop(0)
             for s in f.sysids:
@@ -264,32 +276,57 @@ class World:
     # ------------------------------------------------------------------ run
     async def start(self) -> None:
         """Bind every socket (raises MfswarmError-friendly OSError messages)."""
-        loop = asyncio.get_running_loop()
         cfg = self.cfg
         for v in self.vehicles:
             port = autopilot_port(v.sysid, cfg.port_base)
-            tr, _ = await loop.create_datagram_endpoint(lambda v=v: _VehiclePort(self, v),
-                                                        local_addr=(cfg.bind, port))
-            self._transports.append(tr)
-        radio_addr = (cfg.bind, swarm_port(cfg.port_base))
-        tr, _ = await loop.create_datagram_endpoint(lambda: self.radio, local_addr=radio_addr)
-        self._transports.append(tr)
+            v.transport = DatagramSocket.bind(
+                cfg.bind, port, lambda data, addr, v=v: self.vehicle_rx(v, data, addr),
+                self._socket_error)
+            self._transports.append(v.transport)
+        radio = DatagramSocket.bind(cfg.bind, swarm_port(cfg.port_base),
+                                    self.radio.datagram_received, self._socket_error)
+        self.radio.transport = radio
+        self._transports.append(radio)
         # warm the numba kernel (JIT or cache load) before the clock starts
         step_point_masses(np.zeros((1, 2)), np.zeros((1, 2)), np.zeros((1, 2)), 0.1, 1.0, 1.0,
                           10.0, 10.0)
-        self.clock = SimClock(cfg.speed)
+        self.clock = SimClock(cfg.speed, lockstep=cfg.lockstep)
         self._cpu0 = time.process_time()
         self._wall0 = time.monotonic()
         self._schedule_initial()
 
+    def _socket_error(self, exc: Exception) -> None:
+        self.counters["socket_errors"] += 1
+
+    def autostart(self, t: float) -> None:
+        """``--autostart ALT``: arm every vehicle and take off to ALT [m] above home, through
+        the vehicles' own command handling (with its checks and STATUSTEXT)."""
+        alt = self.cfg.autostart_alt_m
+        if alt is None:
+            return
+        amsl = self.cfg.scenario.area.origin_alt_m + alt
+        nan = float("nan")
+        for v in self.vehicles:
+            r = v.command(M.MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0, 0, 0, 0, 0, 0], None, None, t)
+            if r == M.MAV_RESULT_ACCEPTED:
+                v.command(M.MAV_CMD_NAV_TAKEOFF, [0.0, 0, 0, nan, nan, nan, amsl], None, None, t)
+        self.log(f"autostart: {self.n} vehicles armed, taking off to {alt:g} m")
+
     async def run(self, stop: asyncio.Event | None = None) -> None:
         """Run until ``stop`` is set or ``duration_s`` of simulated time has passed."""
         stop = stop or asyncio.Event()
+        if self.lockstep is not None:
+            await self._run_lockstep(stop)
+        else:
+            await self._run_free(stop)
+
+    async def _run_free(self, stop: asyncio.Event) -> None:
         cfg = self.cfg
         dt = self.dt
         clock = self.clock
         k = 0
         next_stats = time.monotonic() + 1.0
+        self.autostart(0.0)
         while not stop.is_set():
             k += 1
             t_k = k * dt
@@ -330,6 +367,53 @@ class World:
             if cfg.duration_s is not None and t_k >= cfg.duration_s:
                 break
 
+    async def _run_lockstep(self, stop: asyncio.Event) -> None:
+        """Step k+1 when every participant has answered tick k; at most ``speed`` x real time.
+
+        One step: wait for the answers; read what the radio holds (on one host everything a
+        participant sent before its answer is queued by now); handle the participants' messages
+        and the radio's in a fixed order; integrate; send the telemetry, the radio deliveries
+        and then the ticks."""
+        cfg = self.cfg
+        ls = self.lockstep
+        assert ls is not None
+        dt = self.dt
+        hz = cfg.physics_hz
+        pace = 0.0 if cfg.speed == float("inf") else dt / cfg.speed
+        await ls.join_phase(stop)  # every participant has answered tick 0
+        self.autostart(0.0)
+        wall = time.monotonic()
+        next_stats = wall + 1.0
+        k = 0
+        while await ls.wait(stop):
+            t_k = self.sim_t
+            self.radio.transport.drain()
+            ls.process_queues(t_k)
+            self.radio.flush_inbox(t_k)
+            if pace > 0:
+                wall = max(wall + pace, time.monotonic() - 0.1)
+                delay = wall - time.monotonic()
+                if delay > 0:
+                    await asyncio.sleep(delay)
+            k += 1
+            t_us = round(k * 1e6 / hz)
+            t = t_us / 1e6
+            self.ticks += 1
+            self.step(t, dt)
+            self.radio.send_due(t)
+            self.send_due(t)
+            ls.send_ticks(t_us)
+            now = time.monotonic()
+            if now >= next_stats:
+                next_stats = now + 1.0
+                self.radio.expire()
+                if cfg.stats_path is not None:
+                    self.write_stats(cfg.stats_path)
+            if cfg.duration_s is not None and t >= cfg.duration_s - 1e-9:
+                break
+            if ls.pending == 0:
+                await asyncio.sleep(0)  # no one to wait for: still serve the sockets
+
     def close(self) -> None:
         for tr in self._transports:
             tr.close()
@@ -341,7 +425,8 @@ class World:
         cpu = time.process_time() - self._cpu0
         return {
             "vehicles": self.n,
-            "speed": self.cfg.speed,
+            "speed": self.cfg.speed if math.isfinite(self.cfg.speed) else "max",
+            "mode": "lockstep" if self.lockstep is not None else "free-running",
             "sim_time_s": round(self.sim_t, 3),
             "wall_time_s": round(wall, 3),
             "cpu_time_s": round(cpu, 3),
@@ -359,6 +444,7 @@ class World:
             "signing": self.cfg.signing_key is not None,
             "vehicles_dead": sum(v.dead for v in self.vehicles),
             "fields_clamped": sum(sum(v.enc.clamped.values()) for v in self.vehicles),
+            "lockstep": self.lockstep.stats() if self.lockstep is not None else None,
         }
 
     def write_stats(self, path: Path) -> None:
@@ -390,11 +476,12 @@ async def serve(cfg: SimConfig, ready_line: bool = True) -> dict:
         except (NotImplementedError, RuntimeError, AttributeError):
             pass
     if ready_line:
+        speed = f"{cfg.speed:g}" if math.isfinite(cfg.speed) else "max"
         print(f"mfswarm sim: ready: {cfg.vehicles} vehicles, autopilot ports "
               f"{autopilot_port(1, cfg.port_base)}..{autopilot_port(cfg.vehicles, cfg.port_base)}"
               f", swarm radio {swarm_port(cfg.port_base)}, gcs "
-              f"{', '.join(f'{h}:{p}' for h, p in cfg.gcs) or 'none'}, speed {cfg.speed:g}",
-              flush=True)
+              f"{', '.join(f'{h}:{p}' for h, p in cfg.gcs) or 'none'}, speed {speed}"
+              f"{', lockstep' if cfg.lockstep else ''}", flush=True)
     try:
         await world.run(stop)
     finally:

@@ -1,0 +1,282 @@
+"""Lockstep: simulated time advances only when every participant has handled the last step.
+
+The protocol (docs/mavsim.md, "Lockstep", has the message sequence) runs on each vehicle's
+autopilot link with one standard message, ``SYSTEM_TIME``:
+
+* **tick** (vehicle -> participant): after physics step k the vehicle sends ``SYSTEM_TIME``
+  (``time_unix_usec`` = UTC at boot + t_k, ``time_boot_ms`` = t_k) to each of its participants,
+  after the telemetry of step k. "The sender's master clock is now t_k."
+* **done** (participant -> vehicle): when the participant has handled everything up to t_k
+  (its setpoints for step k are sent), it echoes the two fields back in its own
+  ``SYSTEM_TIME``: "my clock has reached t_k". Step k+1 is integrated when every participant
+  has answered.
+* **join**: any component that echoes a tick joins (ask for one with ``MAV_CMD_REQUEST_MESSAGE``
+  param1 = 2). **leave**: ``SYSTEM_TIME`` with both fields 0.
+
+A participant that does not answer for ``timeout_s`` wall seconds is dropped with a STATUSTEXT
+from its vehicle and a log line; it keeps receiving a tick a second, and answering one brings it
+back. Messages from a participant are handled at the step boundary in a fixed order (vehicle,
+then join order; each participant's in the order sent), so that replies reach it before the
+next tick: with the same seeds and a flight scripted in simulated time, two runs are identical.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+from pymavlink.dialects.v20 import common as mavlink
+
+if TYPE_CHECKING:
+    from .vehicle import Vehicle
+    from .world import World
+
+M = mavlink
+Addr = tuple[str, int]
+RESEND_S = 0.25  # wall seconds before a tick is sent again to a participant that has not answered
+INVITE_S = 1.0  # wall seconds between the ticks a dropped participant still gets
+
+
+@dataclass
+class Participant:
+    """One lockstep participant: a component on a vehicle's autopilot link."""
+
+    vehicle: int  # vehicle index (sysid - 1)
+    addr: Addr
+    sysid: int
+    compid: int
+    order: int  # join order, for a fixed processing order
+    joined_s: float
+    active: bool = True
+    done: bool = True  # answered the current tick
+    sent_wall: float = 0.0  # when the current tick was last sent to it
+    first_wall: float = 0.0  # when the current tick was first sent to it
+    queue: list[tuple[Any, bytes]] = field(default_factory=list)  # (msg, frame) of this step
+    cut: int = 0  # queue[:cut] was sent before its done of the current step
+
+    @property
+    def name(self) -> str:
+        return f"{self.sysid}/{self.compid} at {self.addr[0]}:{self.addr[1]}"
+
+
+class Lockstep:
+    """The simulator's side of the protocol (module docstring). Owned by :class:`World`."""
+
+    def __init__(self, world: World) -> None:
+        cfg = world.cfg
+        self.w = world
+        self.expected = world.n if cfg.lockstep_participants is None \
+            else cfg.lockstep_participants
+        self.join_timeout = cfg.lockstep_join_timeout_s
+        self.timeout = cfg.lockstep_timeout_s
+        self.participants: dict[tuple[int, Addr], Participant] = {}
+        self.active: list[Participant] = []  # in processing order
+        self.started = False
+        self.tick_us = 0
+        self.pending = 0
+        self._fut: asyncio.Future | None = None
+        self._order = 0
+        self.left: list[dict] = []
+        self.joined: list[dict] = []
+        self.counters = {"ticks_sent": 0, "resends": 0, "answers": 0, "stale_answers": 0,
+                         "ignored_system_time": 0, "invitations": 0}
+        self.wait_wall_s = 0.0
+        self.start_wall: float | None = None
+
+    # ------------------------------------------------------------------ receiving
+    def participant(self, v: Vehicle, addr: Addr) -> Participant | None:
+        """The active participant at ``addr`` on vehicle ``v``, if any."""
+        p = self.participants.get((v.idx, addr))
+        return p if p is not None and p.active else None
+
+    def on_system_time(self, v: Vehicle, addr: Addr, msg: Any) -> None:
+        """A SYSTEM_TIME arrived on vehicle ``v``'s port from ``addr``: done, join or leave."""
+        key = (v.idx, addr)
+        p = self.participants.get(key)
+        if msg.time_unix_usec == 0 and msg.time_boot_ms == 0:
+            if p is not None and p.active:
+                self._drop(p, "left")
+            return
+        us = self.w.clock.sim_us(msg.time_unix_usec)
+        if not (0 <= us <= self.tick_us and msg.time_boot_ms == (us // 1000) & 0xFFFFFFFF):
+            # not an echo of this vehicle's clock (e.g. a companion's own UTC time)
+            self.counters["ignored_system_time"] += 1
+            return
+        self.counters["answers"] += 1
+        if p is None or not p.active:
+            p = self._join(v, addr, msg, p)
+            if us != self.tick_us:
+                self._send_tick(p, time.monotonic())
+                return
+        if us != self.tick_us:
+            self.counters["stale_answers"] += 1
+            return
+        if not p.done:
+            p.done = True
+            p.cut = len(p.queue)
+            self.pending -= 1
+            if self.pending == 0:
+                self._wake()
+
+    def _join(self, v: Vehicle, addr: Addr, msg: Any, old: Participant | None) -> Participant:
+        w = self.w
+        sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
+        if old is None:
+            self._order += 1
+            p = Participant(v.idx, addr, sysid, compid, self._order, w.sim_t)
+            self.participants[(v.idx, addr)] = p
+            what = "joined"
+        else:
+            p = old
+            p.active = True
+            what = "re-joined"
+        p.done = True
+        p.queue.clear()
+        p.cut = 0
+        self.active.append(p)
+        self.active.sort(key=lambda q: (q.vehicle, q.order))
+        self.joined.append({"vehicle": v.sysid, "participant": f"{sysid}/{compid}",
+                            "addr": f"{addr[0]}:{addr[1]}", "at_s": round(w.sim_t, 3),
+                            "event": what})
+        w.log(f"lockstep: {p.name} {what} on vehicle {v.sysid} "
+              f"({len(self.active)} participant{'s' * (len(self.active) != 1)})")
+        if self.started:
+            p.done = False
+            self.pending += 1
+        return p
+
+    def _drop(self, p: Participant, why: str) -> None:
+        """Stop waiting for ``p`` (``why``: "left" or the timeout); say so."""
+        w = self.w
+        if not p.active:
+            return
+        p.active = False
+        self.active.remove(p)
+        if not p.done:
+            p.done = True
+            self.pending -= 1
+        p.cut = len(p.queue)  # its queued messages are still handled at the boundary
+        v = w.vehicles[p.vehicle]
+        self.left.append({"vehicle": v.sysid, "participant": f"{p.sysid}/{p.compid}",
+                          "addr": f"{p.addr[0]}:{p.addr[1]}", "at_s": round(w.sim_t, 3),
+                          "reason": why})
+        text = "left" if why == "left" else f"dropped: {why}"
+        w.log(f"lockstep: {p.name} {text} at t={w.sim_t:.2f} s")
+        v.statustext(M.MAV_SEVERITY_WARNING if why == "left" else M.MAV_SEVERITY_CRITICAL,
+                     f"Lockstep: {p.sysid}/{p.compid} {'left' if why == 'left' else 'dropped'}")
+        if self.pending == 0:
+            self._wake()
+
+    def _wake(self) -> None:
+        fut = self._fut
+        if fut is not None and not fut.done():
+            fut.set_result(None)
+
+    # ------------------------------------------------------------------ stepping
+    def _send_tick(self, p: Participant, now: float) -> None:
+        v = self.w.vehicles[p.vehicle]
+        v.send_raw(v.enc.pack(v.msg_system_time_us(self.tick_us)), p.addr)
+        p.sent_wall = now
+        self.counters["ticks_sent"] += 1
+
+    def send_ticks(self, t_us: int) -> None:
+        """Physics reached ``t_us`` [simulated us]: tick every participant (after telemetry)."""
+        self.tick_us = t_us
+        now = time.monotonic()
+        for p in self.active:
+            p.done = False
+            p.first_wall = now
+            self._send_tick(p, now)
+        self.pending = len(self.active)
+        for p in self.participants.values():  # the dropped: a tick a second, to come back
+            if not p.active and p.sent_wall + INVITE_S <= now:
+                self._send_tick(p, now)
+                self.counters["invitations"] += 1
+
+    async def wait(self, stop: asyncio.Event) -> bool:
+        """Until every active participant has answered the current tick (dropping those silent
+        for ``timeout_s``); False if ``stop`` was set meanwhile."""
+        if self.pending == 0:
+            return not stop.is_set()
+        loop = asyncio.get_running_loop()
+        t0 = time.monotonic()
+        while self.pending > 0 and not stop.is_set():
+            fut = self._fut = loop.create_future()
+            h = loop.call_later(RESEND_S, fut.cancel)
+            try:
+                await fut
+            except asyncio.CancelledError:
+                if not fut.cancelled():
+                    raise
+            h.cancel()
+            if self.pending > 0:
+                now = time.monotonic()
+                for p in list(self.active):
+                    if p.done:
+                        continue
+                    if now - p.first_wall >= self.timeout:
+                        self._drop(p, f"no answer for {self.timeout:g} s")
+                    elif now - p.sent_wall >= RESEND_S:
+                        self._send_tick(p, now)
+                        self.counters["resends"] += 1
+        self._fut = None
+        self.wait_wall_s += time.monotonic() - t0
+        return not stop.is_set()
+
+    def process_queues(self, t: float) -> None:
+        """Handle what each participant sent before its done, in the fixed order."""
+        w = self.w
+        for p in sorted((q for q in self.participants.values() if q.cut),
+                        key=lambda q: (q.vehicle, q.order)):
+            batch, p.queue, p.cut = p.queue[:p.cut], p.queue[p.cut:], 0
+            if not p.active:  # dropped: nothing it sends is held back any more
+                batch += p.queue
+                p.queue = []
+            v = w.vehicles[p.vehicle]
+            for msg, frame in batch:
+                w.handle(v, msg, frame, p.addr, t)
+
+    async def join_phase(self, stop: asyncio.Event) -> None:
+        """Hold simulated time at 0 until ``expected`` participants joined or ``join_timeout``
+        wall seconds passed; the radio delivers meanwhile (without impairments)."""
+        w = self.w
+        t0 = time.monotonic()
+        if self.expected > 0:
+            w.log(f"lockstep: waiting for {self.expected} participant"
+                  f"{'s' * (self.expected != 1)} (join timeout {self.join_timeout:g} s)")
+        next_note = t0 + 10.0
+        while len(self.active) < self.expected and not stop.is_set():
+            now = time.monotonic()
+            if now - t0 >= self.join_timeout:
+                missing = sorted({v.sysid for v in w.vehicles}
+                                 - {w.vehicles[p.vehicle].sysid for p in self.active})
+                w.log(f"lockstep: join timeout: starting with {len(self.active)} of "
+                      f"{self.expected} participants (vehicles without one: "
+                      f"{','.join(map(str, missing)) or '-'})")
+                for s in missing[:20]:
+                    w.vehicles[s - 1].statustext(M.MAV_SEVERITY_WARNING,
+                                                 "Lockstep: started without a participant")
+                break
+            if now >= next_note:
+                next_note += 10.0
+                w.log(f"lockstep: {len(self.active)} of {self.expected} participants joined")
+            w.radio.flush_inbox(0.0, ideal=True)
+            try:
+                await asyncio.wait_for(stop.wait(), 0.02)
+            except TimeoutError:
+                pass
+        for p in self.active:
+            p.queue.clear()
+            p.cut = 0
+        self.started = True
+        self.start_wall = time.monotonic()
+        if self.expected > 0:
+            w.log(f"lockstep: started with {len(self.active)} participant"
+                  f"{'s' * (len(self.active) != 1)} after {time.monotonic() - t0:.1f} s")
+
+    def stats(self) -> dict:
+        return {"participants": len(self.active), "expected": self.expected,
+                "joined": self.joined, "left": self.left,
+                "waiting_wall_s": round(self.wait_wall_s, 3), **self.counters}
