@@ -1006,8 +1006,8 @@ class Vehicle:
 
     def msg_system_time_us(self, t_us: int) -> Any:
         """SYSTEM_TIME at ``t_us`` simulated microseconds, exactly."""
-        clock = self.w.clock
-        return M.MAVLink_system_time_message(clock.epoch0_us + t_us, (t_us // 1000) & 0xFFFFFFFF)
+        return M.MAVLink_system_time_message(self.w.clock.time_usec(t_us / 1e6),
+                                             (t_us // 1000) & 0xFFFFFFFF)
 
     def msg_sys_status(self, t: float) -> Any:
         health = px4.SENSORS

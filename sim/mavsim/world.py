@@ -189,7 +189,8 @@ class World:
     def step(self, t: float, dt: float) -> None:
         """Advance every vehicle by ``dt`` seconds to time ``t``."""
         self.sim_t = t
-        self.clock.advance(t)
+        if self.lockstep is not None:
+            self.clock.advance(t)
         while self._faults and self._faults[0].at_s <= t:
             f = self._faults.pop(0)
             for s in f.sysids:
