@@ -137,7 +137,7 @@ def run_gcs(args: argparse.Namespace) -> int:
 
     _check_numbers(args)
     endpoint = parse_url(args.connect)
-    swarm = parse_url(args.swarm) if args.swarm else None
+    swarm = parse_url(args.swarm, "--swarm") if args.swarm else None
     rep, notice = load_repertoire(args.repertoire)
     tlog, audit = _log_paths(args, "gcs")
     return _run_app(args, endpoint, swarm, rep, notice, tlog, audit, "")
@@ -146,7 +146,11 @@ def run_gcs(args: argparse.Namespace) -> int:
 def _run_app(args: argparse.Namespace, endpoint, swarm, rep, notice: str, tlog: Path,  # noqa: ANN001
              audit: Path, demo_notice: str) -> int:
     from .app import GcsApp
+    from .link import preflight
 
+    for ep, name in ((endpoint, "primary"), (swarm, "swarm")):
+        if ep is not None:
+            preflight(ep, name)  # before the UI owns the terminal
     app = GcsApp(endpoint=endpoint, swarm_endpoint=swarm, repertoire=rep,
                  repertoire_notice=notice, tlog_path=tlog, audit_path=audit,
                  retry_s=args.retry, timeout_s=args.ack_timeout,
@@ -268,7 +272,7 @@ def run_demo(args: argparse.Namespace) -> int:
         raise MfswarmError(f"--vehicles must be in 1..250, got {args.vehicles}")
     if not args.speed > 0:
         raise MfswarmError(f"--speed must be > 0, got {args.speed}")
-    gcs_ep = parse_url(args.gcs)
+    gcs_ep = parse_url(args.gcs, "--gcs")
     if gcs_ep.kind != "udpin":
         raise MfswarmError(f"--gcs {args.gcs!r}: expected udp:HOST:PORT (where the simulator "
                            "sends telemetry and the GCS listens)")

@@ -53,18 +53,47 @@ USED_MSGIDS = frozenset({
     mavlink.MAVLINK_MSG_ID_STATUSTEXT})
 
 
-def parse_url(url: str) -> Endpoint:
-    """Parse the ground station's ``--connect`` / ``--swarm`` URL with the one mfswarm parser
-    (:func:`onboard.links.parse_url`); multicast is not a ground-station link.
+def parse_url(url: str, flag: str = "--connect") -> Endpoint:
+    """Parse the ground station's ``--connect`` / ``--swarm`` URL (or ``demo --gcs``) with the
+    one mfswarm parser (:func:`onboard.links.parse_url`); multicast is not a ground-station link.
 
+    Args:
+        flag: the flag the URL came from, named in error messages.
     Raises:
-        MfswarmError: the URL is malformed, naming the problem and the accepted forms.
+        MfswarmError: the URL is malformed, naming the flag, the problem and the accepted forms.
     """
-    ep = _parse_url(url, "--connect")
+    ep = _parse_url(url, flag)
     if ep.kind == "udpmcast":
-        raise MfswarmError(f"--connect {url!r}: the ground station does not join multicast "
+        raise MfswarmError(f"{flag} {url!r}: the ground station does not join multicast "
                            "groups; use udpin:HOST:PORT, udpout:HOST:PORT or a serial device")
     return ep
+
+
+def preflight(endpoint: Endpoint, name: str = "primary") -> None:
+    """Check that ``endpoint`` can be opened before the terminal UI takes the screen, so that a
+    bad address is a one-line error on a normal terminal, not a message after the UI's escape
+    codes. UDP: open and close it once (the same code and messages as :meth:`MavLink.open`);
+    serial: the device must exist (it is not opened twice: that could reset the radio).
+
+    Raises:
+        MfswarmError: as :meth:`MavLink.open`.
+    """
+    if endpoint.kind == "serial":
+        if not os.path.exists(endpoint.host):
+            flag = "--swarm" if name == "swarm" else "--connect"
+            raise MfswarmError(f"{flag} {endpoint.url!r}: cannot open {endpoint.host} (no such "
+                               "device); check the device name and that the radio is plugged "
+                               "in")
+        return
+
+    async def probe() -> None:
+        link = MavLink(endpoint, lambda m, f, a: None, name=name)
+        try:
+            await link.open()
+        finally:
+            link.close()
+
+    asyncio.run(probe())
 
 
 class TlogWriter:
@@ -151,6 +180,7 @@ class MavLink:
         self.on_frame = on_frame
         self.decode_ids = decode_ids
         self.name = name
+        self.flag = "--swarm" if name == "swarm" else "--connect"  # named in error messages
         self.tlog = tlog
         self.stats = LinkStats()
         self._mav = mavlink.MAVLink(None, GCS_SYSID, GCS_COMPID)
@@ -177,7 +207,7 @@ class MavLink:
             infos = await loop.getaddrinfo(ep.host, ep.port, family=socket.AF_INET,
                                            type=socket.SOCK_DGRAM)
         except (OSError, UnicodeError) as exc:
-            raise MfswarmError(f"--connect {ep.url!r}: cannot resolve host {ep.host!r} ({exc}); "
+            raise MfswarmError(f"{self.flag} {ep.url!r}: cannot resolve host {ep.host!r} ({exc}); "
                                "check the address") from None
         addr = infos[0][4][:2]
         try:
@@ -190,9 +220,9 @@ class MavLink:
                                                             local_addr=("0.0.0.0", 0))
         except OSError as exc:
             what = "listen on" if ep.kind == "udpin" else "open a socket for"
-            raise MfswarmError(f"--connect {ep.url!r}: cannot {what} {addr[0]}:{addr[1]} "
+            raise MfswarmError(f"{self.flag} {ep.url!r}: cannot {what} {addr[0]}:{addr[1]} "
                                f"({exc.strerror or exc}); is another ground station using the "
-                               "port? choose another --connect") from None
+                               f"port? choose another {self.flag}") from None
         self._transport = tr
 
     def _open_serial(self, loop: asyncio.AbstractEventLoop) -> None:
@@ -203,7 +233,7 @@ class MavLink:
         try:
             fd = os.open(ep.host, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
         except OSError as exc:
-            raise MfswarmError(f"--connect {ep.url!r}: cannot open {ep.host} ({exc.strerror}); "
+            raise MfswarmError(f"{self.flag} {ep.url!r}: cannot open {ep.host} ({exc.strerror}); "
                                "check the device and your permissions") from None
         try:
             tty.setraw(fd)
@@ -213,7 +243,7 @@ class MavLink:
             termios.tcsetattr(fd, termios.TCSANOW, attrs)
         except (termios.error, AttributeError, OSError) as exc:
             os.close(fd)
-            raise MfswarmError(f"--connect {ep.url!r}: {ep.host} is not a usable serial port "
+            raise MfswarmError(f"{self.flag} {ep.url!r}: {ep.host} is not a usable serial port "
                                f"({exc})") from None
         self._serial_fd = fd
         loop.add_reader(fd, self._serial_readable)

@@ -40,7 +40,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "with a position: checked every 0.5 s of the node's clock")
     p.add_argument("--scenario", metavar="NAME",
                    help="scenario preset or YAML path (default: the repertoire's own)")
-    p.add_argument("--sysid", type=int, help="this drone's system id (default: the autopilot's)")
+    p.add_argument("--sysid", type=int,
+                   help="this drone's system id, 1-250 (default: the autopilot's)")
     p.add_argument("--altitude", type=float, default=20.0, help="flight altitude [m] (20)")
     p.add_argument("--setpoint-hz", type=float, default=10.0,
                    help="setpoint stream rate [Hz] (10; PX4 needs >= 2, the contract >= 4)")
@@ -83,6 +84,9 @@ def build_nodes(args: argparse.Namespace) -> list:
     primitive = rep.resolve(args.primitive) if args.primitive else None
     if args.speed == float("inf") and not args.lockstep:
         raise MfswarmError("--speed max needs --lockstep (a free-running node needs a rate)")
+    if args.sysid is not None and not 1 <= args.sysid <= 250:
+        raise MfswarmError(f"--sysid must be in 1..250 (PX4's MAV_SYS_ID range), got "
+                           f"{args.sysid}")
     if args.setpoint_hz < 2:
         raise MfswarmError(f"--setpoint-hz must be >= 2 (PX4 leaves OFFBOARD otherwise), got "
                            f"{args.setpoint_hz}")

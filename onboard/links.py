@@ -486,10 +486,13 @@ class SerialLink(Link):
             while not self._stop.is_set():
                 try:
                     data = self._port.read(512)
-                except (OSError, serial.SerialException):
+                except Exception:  # noqa: BLE001 - unplugged, or closed by close(): link gone
                     break
-                if data:
-                    loop.call_soon_threadsafe(self._feed, data)
+                if data and not self._stop.is_set():
+                    try:
+                        loop.call_soon_threadsafe(self._feed, data)
+                    except RuntimeError:  # the event loop has closed
+                        break
 
         threading.Thread(target=reader, name=f"{self.name}-serial", daemon=True).start()
 

@@ -50,6 +50,17 @@ def _canonical_bytes(a: np.ndarray) -> bytes:
     return a.tobytes()
 
 
+def load_error_text(exc: BaseException) -> str:
+    """What went wrong reading an ``.npz``/``.npy`` file, for a user: numpy's own message, except
+    that a file holding Python objects is called that (numpy says "Object arrays cannot be loaded
+    when allow_pickle=False", an option mfswarm never sets: a pickle in a data file can run
+    code)."""
+    text = str(exc) or "no detail"
+    if "allow_pickle" in text:
+        return "it holds Python objects (pickled data), which mfswarm never loads"
+    return f"{type(exc).__name__}: {text}"
+
+
 def canonical_scenario(yaml_text: str) -> str:
     """The scenario's values as canonical JSON (sorted keys, floats by repr): comments and
     formatting of the YAML do not change a repertoire's id, every value does."""
@@ -152,8 +163,7 @@ def read_flight_repertoire(path: str | Path) -> FlightRepertoire:
     except MfswarmError:
         raise
     except (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError, KeyError) as exc:
-        raise MfswarmError(f"{where}: cannot be read ({type(exc).__name__}: {exc}){redo}"
-                           ) from None
+        raise MfswarmError(f"{where}: cannot be read ({load_error_text(exc)}){redo}") from None
     text = str(m["scenario_yaml"][()])
     rid = repertoire_id_of(content_digest(text, m["dims"], m["ranges"], m))
     if rid != int(m["repertoire_id"]):

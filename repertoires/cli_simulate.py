@@ -9,6 +9,7 @@ import numpy as np
 
 from onboard.cliutil import check_output_path
 from onboard.errors import MfswarmError
+from onboard.repfile import load_error_text
 from onboard.scenario import LIMITS_HELP
 
 GENOME_HELP = ("a genome file: .npy with 32 float64, or a text/CSV file with 32 numbers "
@@ -70,17 +71,29 @@ def read_genome_file(path: Path) -> np.ndarray:
     if not path.exists():
         raise MfswarmError(f"genome file {path} does not exist")
     try:
+        with path.open("rb") as f:
+            head = f.read(2)
+    except OSError as exc:
+        raise MfswarmError(f"genome file {path}: cannot read it ({exc.strerror})") from None
+    if path.suffix == ".npz" or head == b"PK":
+        raise MfswarmError(f"genome file {path}: an .npz archive, not a genome; " + GENOME_HELP
+                           + " (a repertoire: --repertoire FILE --cell I,J,K or --label L)")
+    try:
         if path.suffix == ".npy":
             g = np.load(path, allow_pickle=False)
         else:
-            lines = [ln for ln in path.read_text().splitlines()
+            lines = [ln for ln in path.read_text(encoding="utf-8").splitlines()
                      if ln.strip() and not ln.lstrip().startswith("#")]
             rows = [ln.replace(",", " ").split() for ln in lines]
             if rows and not _all_numbers(rows[0]):
                 rows = rows[1:]  # a header line such as k1,...,s8
             g = np.array([float(x) for row in rows for x in row])
+    except UnicodeDecodeError:
+        raise MfswarmError(f"genome file {path}: not text and not .npy; " + GENOME_HELP
+                           ) from None
     except (ValueError, OSError) as exc:
-        raise MfswarmError(f"genome file {path}: cannot read numbers ({exc})") from None
+        raise MfswarmError(f"genome file {path}: cannot read numbers ({load_error_text(exc)})"
+                           ) from None
     g = np.asarray(g, dtype=np.float64).ravel()
     if g.shape != (32,):
         raise MfswarmError(f"genome file {path}: expected 32 numbers (k1..k8, t1..t8, c1..c8, "

@@ -49,6 +49,7 @@ import numpy as np
 from ribs.schedulers import Scheduler
 
 from onboard.errors import MfswarmError
+from onboard.repfile import load_error_text
 from repertoires.archive import ScenarioArchive
 from repertoires.backends import Backend, BatchResult, make_backend
 from repertoires.emitters import (
@@ -266,7 +267,7 @@ def read_checkpoint(path: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
         raise EvolveError(f"no checkpoint at {path}: nothing to resume; start the run "
                           "without --resume") from None
     except Exception as exc:  # zipfile.BadZipFile, KeyError, ValueError, JSONDecodeError
-        raise EvolveError(f"checkpoint {path} is unreadable ({type(exc).__name__}: {exc}); "
+        raise EvolveError(f"checkpoint {path} is unreadable ({load_error_text(exc)}); "
                           "delete the run directory and start again") from None
     if state.get("format") != CHECKPOINT_FORMAT:
         raise EvolveError(f"{path} is not an mfswarm evolve checkpoint")

@@ -99,6 +99,7 @@ from onboard.repfile import (  # noqa: F401  (re-exported)
     SCHEMA_VERSION,
     canonical_scenario,
     content_digest,
+    load_error_text,
     repertoire_id_of,
 )
 from onboard.scenario import Scenario, ScenarioError
@@ -821,8 +822,8 @@ class Repertoire:
         except RepertoireError:
             raise
         except (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError, KeyError) as exc:
-            raise RepertoireError(f"{where}: cannot be read ({type(exc).__name__}: "
-                                  f"{str(exc) or 'no detail'}){redo}") from None
+            raise RepertoireError(f"{where}: cannot be read ({load_error_text(exc)}){redo}"
+                                  ) from None
         try:
             scn = Scenario.from_yaml(_scalar_str(m["scenario_yaml"]), source=f"{path}:scenario")
         except ScenarioError as exc:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import tempfile
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -11,6 +12,7 @@ import numpy as np
 
 from onboard.controller import enabled_mask, validate_genomes
 from onboard.errors import MfswarmError
+from onboard.repfile import load_error_text
 from onboard.rng import rng_from_seed
 from sim.kernel import kernel_params, simulate_one
 from sim.scenario import Scenario
@@ -64,7 +66,6 @@ class Trace:
             if os.path.exists(tmp):
                 os.unlink(tmp)
             raise
-            raise
 
     @classmethod
     def load(cls, path: str | Path) -> Trace:
@@ -75,8 +76,9 @@ class Trace:
                            z["descriptors"], int(z["snapshots"]), float(z["dt_s"]),
                            float(z["comm_radius_m"]), float(z["cell_size_m"]),
                            tuple(z["area_m"].tolist()))
-        except (OSError, KeyError, ValueError) as exc:
-            raise MfswarmError(f"{path}: not a readable mfswarm trace ({exc})") from None
+        except (OSError, KeyError, ValueError, zipfile.BadZipFile) as exc:
+            raise MfswarmError(f"{path}: not a readable mfswarm trace ({load_error_text(exc)})"
+                               ) from None
 
 
 #: Largest trace :func:`simulate_trace` records [bytes] (positions, predictions and cell counts

@@ -47,9 +47,14 @@ def parse_fault(text: str, vehicles: int) -> FaultSpec:
             head, v = head.split("=", 1)
             value = float(v)
         kind = head.strip().lower()
-        sysids = parse_sysids(ids, vehicles)
     except (ValueError, IndexError) as exc:
         raise MfswarmError(f"--fault {text!r}: {hint}") from exc
+    if kind not in FAULT_KINDS:
+        raise MfswarmError(f"--fault {text!r}: {hint}")
+    try:
+        sysids = parse_sysids(ids, vehicles)
+    except ValueError as exc:  # the form is right, the vehicles are not
+        raise MfswarmError(f"--fault {text!r}: {exc}") from None
     if kind not in FAULT_KINDS or not math.isfinite(at) or at < 0 or not math.isfinite(value):
         raise MfswarmError(f"--fault {text!r}: {hint}")
     if kind == "battery" and value == 0.0:
@@ -67,14 +72,19 @@ def parse_sysids(text: str, vehicles: int) -> tuple[int, ...]:
     out: set[int] = set()
     for part in text.split(","):
         part = part.strip()
-        if "-" in part:
-            a, b = (int(x) for x in part.split("-", 1))
-            out.update(range(a, b + 1))
-        else:
-            out.add(int(part))
-    bad = [s for s in out if not 1 <= s <= vehicles]
+        try:
+            if "-" in part:
+                a, b = (int(x) for x in part.split("-", 1))
+                out.update(range(a, min(b, vehicles + 1) + 1))
+            else:
+                out.add(int(part))
+        except ValueError:
+            raise ValueError(f"sysids {text!r}: expected 3, 1,2,5, 2-4 or all") from None
+    bad = sorted(s for s in out if not 1 <= s <= vehicles)
     if bad or not out:
-        raise ValueError(f"sysids must be in 1..{vehicles}")
+        which = f"vehicle {bad[0]}" if bad else "no vehicle"
+        raise ValueError(f"{which} does not exist: this simulator has vehicles 1..{vehicles} "
+                         f"(--vehicles {vehicles})")
     return tuple(sorted(out))
 
 
