@@ -15,6 +15,7 @@ from pathlib import Path
 from onboard.cliutil import check_output_path
 from onboard.errors import MfswarmError
 from onboard.scenario import LIMITS_HELP
+from repertoires.noise import NOISE_DEFAULTS, NOISE_STRATEGIES
 
 _SCALE_HELP = """\
 where the simulations run (the result is identical for every choice):
@@ -50,6 +51,16 @@ def _nonneg(text: str) -> int:
     return v
 
 
+def _share(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not 0 <= v < 1:
+        raise argparse.ArgumentTypeError(f"must be in [0, 1), got {v}")
+    return v
+
+
 def _add_backend_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--dask", metavar="ADDRESS", default=None,
                    help="evaluate on Dask: 'local' (start a LocalCluster) or the scheduler "
@@ -81,7 +92,9 @@ def cmd_evolve(args: argparse.Namespace) -> int:
                      emitter=args.emitter, mutation=args.mutation, resume=args.resume,
                      dask=args.dask, workers=args.workers,
                      progress=False if args.quiet else None,
-                     disabled_inputs=args.disable_inputs)
+                     disabled_inputs=args.disable_inputs, noise=args.noise,
+                     noise_params={"max_samples": args.max_samples, "depth": args.depth,
+                                   "reeval_share": args.reeval_share})
     except EvolutionInterrupted as exc:
         print(f"mfswarm evolve: {exc}", file=sys.stderr)
         return 130
@@ -95,6 +108,11 @@ def cmd_evolve(args: argparse.Namespace) -> int:
         print(f"{t.simulations} simulations in {t.wall_s:.1f} s "
               f"({t.simulations / t.eval_s if t.eval_s else 0:.0f} sims/s evaluating, "
               f"archive+emitter overhead {over:.1f} %)")
+        if res.config.noise != "plain":
+            print(f"--noise {res.config.noise}: {t.genomes} genomes, {t.resimulations} of the "
+                  f"{t.simulations} simulations re-evaluated stored genomes; elites' means over "
+                  f"{int(rep.elites.n_evals.min()) if len(rep) else 0}-"
+                  f"{int(rep.elites.n_evals.max()) if len(rep) else 0} simulations")
     return 0
 
 
@@ -171,6 +189,25 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--disable-inputs", metavar="I,J", type=_inputs, default=None,
                    help="switch controller inputs off in every simulation (the ablation "
                         "study): 0-5 neighbours 1-6, 6 least-visited cell, 7 emitter estimate")
+    p.add_argument("--noise", choices=NOISE_STRATEGIES, default=None,
+                   help="noise handling (same simulation budget for all): plain, the paper's "
+                        "(default; each genome --evals simulations, filed once); adaptive "
+                        "(Justesen et al. 2019: challenged elites and their challengers get "
+                        "more samples); deep-grid (Flageat & Cully 2020: --depth genomes per "
+                        "cell, parents re-evaluated); archive-sampling (Flageat et al. 2023: "
+                        "the least-sampled elites re-evaluated every generation, --depth per "
+                        "cell). A sample is --evals simulations; means average all samples")
+    p.add_argument("--max-samples", type=_positive, default=None, metavar="N",
+                   help="--noise adaptive: most samples per genome (default "
+                        f"{NOISE_DEFAULTS['adaptive']['max_samples']})")
+    p.add_argument("--depth", type=_positive, default=None, metavar="N",
+                   help="--noise deep-grid / archive-sampling: genomes kept per cell "
+                        f"(default {NOISE_DEFAULTS['deep-grid']['depth']} / "
+                        f"{NOISE_DEFAULTS['archive-sampling']['depth']})")
+    p.add_argument("--reeval-share", type=_share, default=None, metavar="F",
+                   help="--noise archive-sampling: share of each generation's simulations "
+                        "spent re-evaluating elites, in [0, 1) (default "
+                        f"{NOISE_DEFAULTS['archive-sampling']['reeval_share']})")
     p.add_argument("--resume", action="store_true",
                    help="continue the run in DIR from its checkpoint (omitted settings are "
                         "taken from it; differing ones are refused)")

@@ -60,6 +60,14 @@ from repertoires.emitters import (
     restore_emitter_state,
     uniform_genomes,
 )
+from repertoires.noise import (
+    Evaluated,
+    NoiseError,
+    NoiseStrategy,
+    PlainStrategy,
+    make_strategy,
+    resolve_noise_params,
+)
 from repertoires.repertoire import Provenance, Repertoire, atomic_write, canonical_scenario
 from sim import Scenario
 
@@ -73,7 +81,7 @@ FIGURE = "repertoire.png"
 SUMMARY = "run.json"
 LOG_COLUMNS = ("generation", "genomes", "simulations", "filled", "coverage_pct", "qd_score",
                "max_fitness", "mean_fitness", "new_cells", "eval_s", "generation_s",
-               "sims_per_s")
+               "sims_per_s", "resimulations")
 
 
 class EvolveError(MfswarmError):
@@ -113,6 +121,10 @@ class EvolveConfig:
         mutation: ``ffi2020`` | ``uniform`` (``paper`` emitter only).
         disabled_inputs: controller inputs switched off in every simulation (the ablation
             study; 0-5 neighbours, 6 least-visited cell, 7 emitter estimate).
+        noise: the noise-handling strategy (:data:`repertoires.noise.NOISE_STRATEGIES`);
+            noise_params: its parameters (all of them, defaults filled in by
+            :func:`make_config`). For every strategy but ``plain``, ``generations`` only sets
+            the budget (:attr:`simulations`): generations run until it is spent.
     """
 
     scenario_yaml: str
@@ -125,10 +137,13 @@ class EvolveConfig:
     emitter: str
     mutation: str
     disabled_inputs: tuple[int, ...] = ()
+    noise: str = "plain"
+    noise_params: dict[str, Any] = field(default_factory=dict, hash=False)
 
     def __post_init__(self) -> None:  # JSON (checkpoint) gives a list
         object.__setattr__(self, "disabled_inputs",
                            tuple(sorted({int(i) for i in self.disabled_inputs})))
+        object.__setattr__(self, "noise_params", dict(self.noise_params or {}))
 
     def validate(self) -> None:
         """Raise :class:`EvolveError` naming the first bad setting."""
@@ -150,11 +165,32 @@ class EvolveConfig:
         if bad:
             raise EvolveError(f"--disable-inputs: input {bad[0]} out of range 0..7 (0-5 "
                               "neighbours, 6 least-visited cell, 7 emitter estimate)")
+        try:
+            full = resolve_noise_params(self.noise, self.noise_params)
+        except NoiseError as exc:
+            raise EvolveError(str(exc)) from None
+        if full != self.noise_params:
+            missing = sorted(set(full) - set(self.noise_params))
+            raise EvolveError(f"--noise {self.noise}: parameters {missing} missing (use "
+                              "make_config, which fills in the defaults)")
+        if self.noise != "plain" and self.emitter != "paper":
+            raise EvolveError(f"--noise {self.noise} breeds with the paper's operator; "
+                              f"--emitter {self.emitter} works with --noise plain only")
 
     @property
     def simulations(self) -> int:
-        """Total simulations of the run."""
+        """Total simulations of the run: for ``plain`` what its generations cost, for every
+        other strategy the budget it spends (re-evaluations included)."""
         return (self.init + self.batch * self.generations) * self.evals
+
+    @property
+    def noise_flags(self) -> str:
+        """The strategy as command-line flags (``''`` for plain)."""
+        if self.noise == "plain":
+            return ""
+        params = "".join(f" --{k.replace('_', '-')} {v}"
+                         for k, v in sorted(self.noise_params.items()))
+        return f" --noise {self.noise}{params}"
 
     def mismatch(self, other: EvolveConfig) -> list[str]:
         """Settings in which ``other`` differs from this (``generations`` may differ: a run can
@@ -163,7 +199,8 @@ class EvolveConfig:
         if canonical_scenario(self.scenario_yaml) != canonical_scenario(other.scenario_yaml):
             out.append(f"scenario ({self.scenario_name!r} in the checkpoint, "
                        f"{other.scenario_name!r} given, with different contents)")
-        for key in ("init", "batch", "evals", "seed", "emitter", "mutation", "disabled_inputs"):
+        for key in ("init", "batch", "evals", "seed", "emitter", "mutation", "disabled_inputs",
+                    "noise", "noise_params"):
             a, b = getattr(self, key), getattr(other, key)
             if a != b:
                 out.append(f"--{key} ({a} in the checkpoint, {b} given)")
@@ -178,6 +215,7 @@ class RunTotals:
     simulations: int = 0
     eval_s: float = 0.0
     wall_s: float = 0.0
+    resimulations: int = 0  # of ``simulations``: re-evaluations of genomes simulated before
 
 
 @dataclass
@@ -203,14 +241,22 @@ class EvolveResult:
 
 # ------------------------------------------------------------------------------ checkpoint
 def write_checkpoint(path: Path, config: EvolveConfig, next_generation: int,
-                     archive: ScenarioArchive, emitters: list[Any], totals: RunTotals,
+                     strategy: NoiseStrategy, totals: RunTotals,
                      log: list[dict[str, Any]]) -> None:
-    """Replace ``path`` atomically (temp file, fsync, rename) with the run's state."""
-    arrays, meta = archive.state()
+    """Replace ``path`` atomically (temp file, fsync, rename) with the run's state.
+
+    ``plain`` runs store the ribs archive (``archive_*`` arrays, its RNG in ``archive``) and the
+    emitters; the robust strategies their deep archive (``deep_*`` arrays) and RNGs
+    (``strategy``)."""
+    arrays, meta = strategy.state()
     state = {"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION,
              "config": asdict(config), "next_generation": int(next_generation),
-             "archive": meta, "emitters": emitter_state(emitters), "totals": asdict(totals),
-             "log": log}
+             "totals": asdict(totals), "log": log}
+    if isinstance(strategy, PlainStrategy):
+        state["archive"] = meta
+        state["emitters"] = emitter_state(strategy.scheduler.emitters)
+    else:
+        state["strategy"] = meta
     members = dict(arrays)
     members["state"] = np.array(json.dumps(state))
 
@@ -282,7 +328,7 @@ def read_checkpoint(path: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
 def _row_text(row: dict[str, Any]) -> list[str]:
     out = []
     for k in LOG_COLUMNS:
-        v = row[k]
+        v = row.get(k, 0)  # rows of runs written before a column existed
         out.append(repr(float(v)) if isinstance(v, float) else str(v))
     return out
 
@@ -336,14 +382,21 @@ class Progress:
         self._width = 0
 
     def update(self, done: int, genomes: int, filled: int, qd: float, max_fit: float,
-               rate: float, eta_s: float) -> None:
-        """Redraw: ``done`` of ``total_generations`` generations finished."""
+               rate: float, eta_s: float, fraction: float | None = None) -> None:
+        """Redraw: ``done`` of ``total_generations`` generations finished, or (robust
+        strategies, whose generation count follows from the budget) ``fraction`` of the
+        simulation budget spent."""
         if not self.enabled:
             return
-        frac = done / self._total if self._total else 1.0
+        if fraction is None:
+            frac = done / self._total if self._total else 1.0
+            gen = f"gen {max(done - 1, 0)}/{self._total - 1}"
+        else:
+            frac = min(max(fraction, 0.0), 1.0)
+            gen = f"gen {max(done - 1, 0)}  budget {100 * frac:.0f} %"
         n = 20
         bar = "#" * int(frac * n) + "-" * (n - int(frac * n))
-        line = (f"[{bar}] gen {max(done - 1, 0)}/{self._total - 1}  evals {genomes}  "
+        line = (f"[{bar}] {gen}  evals {genomes}  "
                 f"cells {filled}  QD {qd:.2f}  max {max_fit:.3f}  {rate:.0f} sims/s  "
                 f"ETA {_fmt_time(eta_s)}")
         pad = max(0, self._width - len(line))
@@ -412,11 +465,30 @@ def _check_out(out: Path, resume: bool) -> None:
                               "--resume, or choose another --out (nothing was overwritten)")
 
 
+def _noise_config(noise: str, params: dict[str, Any] | None) -> dict[str, Any]:
+    try:
+        return resolve_noise_params(noise, params)
+    except NoiseError as exc:
+        raise EvolveError(str(exc)) from None
+
+
+def _check_samples(cfg: EvolveConfig, scenario: Scenario) -> None:
+    """Robust strategies average samples of ``evals`` simulations: each must fly every emitter
+    case equally often, or a genome's mean leans towards some emitter positions."""
+    cases = len(scenario.emitters)
+    if cfg.noise != "plain" and cfg.evals % cases:
+        raise EvolveError(f"--noise {cfg.noise} averages samples of --evals simulations, and "
+                          f"evaluation e flies emitter case e mod {cases}: --evals must be a "
+                          f"multiple of the scenario's {cases} emitter cases, got {cfg.evals}")
+
+
 def make_config(scenario: Scenario, *, init: int | None = None, batch: int | None = None,
                 generations: int | None = None, evals: int | None = None, seed: int = 0,
                 emitter: str = "paper", mutation: str | None = None,
-                disabled_inputs: tuple[int, ...] | None = None) -> EvolveConfig:
-    """A config with the scenario's ``evolution`` defaults for every setting left ``None``."""
+                disabled_inputs: tuple[int, ...] | None = None, noise: str = "plain",
+                noise_params: dict[str, Any] | None = None) -> EvolveConfig:
+    """A config with the scenario's ``evolution`` defaults for every setting left ``None``
+    (and the strategy's defaults for every ``noise_params`` entry not given)."""
     ev = scenario.evolution
 
     def _int(v: Any) -> Any:  # numpy integers -> int (JSON); anything else is validated below
@@ -430,8 +502,10 @@ def make_config(scenario: Scenario, *, init: int | None = None, batch: int | Non
                        generations=ev.generations if generations is None else generations,
                        evals=ev.evals if evals is None else evals, seed=seed, emitter=emitter,
                        mutation=ev.mutation if mutation is None else mutation,
-                       disabled_inputs=tuple(disabled_inputs or ()))
+                       disabled_inputs=tuple(disabled_inputs or ()), noise=noise,
+                       noise_params=_noise_config(noise, noise_params))
     cfg.validate()
+    _check_samples(cfg, scenario)
     return cfg
 
 
@@ -442,9 +516,19 @@ def _resolve_resume(state: dict[str, Any], scenario: Scenario | None,
     if scenario is not None:
         given["scenario_yaml"] = scenario.yaml_text
         given["scenario_name"] = scenario.name
+    params = overrides.pop("noise_params", None) or {}
     for k, v in overrides.items():
         if v is not None:
             given[k] = v
+    if given["noise"] != saved.noise:
+        raise EvolveError(f"--resume with a different configuration: --noise ({saved.noise} "
+                          f"in the checkpoint, {given['noise']} given). Resume with the "
+                          "original settings or start a new run in another --out")
+    given["noise_params"] = dict(saved.noise_params)
+    for k, v in params.items():
+        if v is not None:
+            given["noise_params"][k] = v
+    given["noise_params"] = _noise_config(given["noise"], given["noise_params"])
     cfg = EvolveConfig(**given)
     cfg.validate()
     diff = saved.mismatch(cfg)
@@ -455,32 +539,111 @@ def _resolve_resume(state: dict[str, Any], scenario: Scenario | None,
     return cfg
 
 
-def _stats(archive: ScenarioArchive) -> tuple[int, float, float, float]:
-    n = len(archive)
-    if not n:
-        return 0, 0.0, 0.0, 0.0
-    obj = archive.data("objective")
-    return n, float(np.sum(obj)), float(np.max(obj)), float(np.mean(obj))
-
-
-def build_repertoire(archive: ScenarioArchive, scenario: Scenario, config: EvolveConfig,
+def build_repertoire(strategy: NoiseStrategy, scenario: Scenario, config: EvolveConfig,
                      totals: RunTotals, generations_done: int,
                      extra: dict[str, Any] | None = None) -> Repertoire:
-    """The archive as a :class:`Repertoire` with the run's provenance."""
-    e = archive.elites_sorted()
+    """The strategy's archive as a :class:`Repertoire` with the run's provenance."""
+    e = strategy.elites_sorted()
     budget = {"init": config.init, "batch": config.batch, "generations": generations_done,
               "evals": config.evals, "simulations": totals.simulations}
     ablation = (f" --disable-inputs {','.join(map(str, config.disabled_inputs))}"
                 if config.disabled_inputs else "")
+    noise = ({"noise": config.noise, "noise_params": dict(config.noise_params),
+              "budget_simulations": config.simulations,
+              "resimulations": totals.resimulations}
+             if config.noise != "plain" else {})
     prov = Provenance(seed=config.seed, budget=budget,
                       source=f"mfswarm evolve --scenario {config.scenario_name} --emitter "
-                             f"{config.emitter} --mutation {config.mutation}{ablation}",
+                             f"{config.emitter} --mutation {config.mutation}{ablation}"
+                             f"{config.noise_flags}",
                       extra={"emitter": config.emitter, "mutation": config.mutation,
-                             "disabled_inputs": list(config.disabled_inputs),
+                             "disabled_inputs": list(config.disabled_inputs), **noise,
                              **(extra or {})})
     return Repertoire(scenario=scenario, index=e["index"], genome=e["solution"],
                       descriptor_mean=e["measures"], descriptor_std=e["descriptor_std"],
                       fitness=e["objective"], n_evals=e["n_evals"], provenance=prov)
+
+
+def _make_strategy(cfg: EvolveConfig, scn: Scenario, state: dict[str, Any] | None,
+                   arrays: dict[str, np.ndarray] | None) -> NoiseStrategy:
+    """The run's strategy, fresh or restored from a checkpoint.
+
+    Seeds: ``SeedSequence(seed).spawn(4)``: the initial population, the ribs emitters, the ribs
+    archive (``plain``; these three are the seeds of every run before ``--noise`` existed, so
+    plain runs are unchanged) and the robust strategies' parent/mutation generator.
+    """
+    init_ss, emit_ss, arch_ss, noise_ss = np.random.SeedSequence(cfg.seed).spawn(4)
+    lo, hi = scn.bounds_arrays()
+    if cfg.noise == "plain":
+        emitter_seed = int(emit_ss.generate_state(1)[0])
+        init_rng = np.random.default_rng(init_ss)
+        if state is None:
+            archive = ScenarioArchive(scn, seed=int(arch_ss.generate_state(1)[0]))
+            emitters = make_emitters(cfg.emitter, archive, scn, mutation=cfg.mutation,
+                                     batch=cfg.batch, init=cfg.init, seed=emitter_seed)
+        else:
+            archive = ScenarioArchive.from_state(scn, arrays, state["archive"])
+            emitters = make_emitters(cfg.emitter, archive, scn, mutation=cfg.mutation,
+                                     batch=cfg.batch, init=cfg.init, seed=emitter_seed)
+            emitters = restore_emitter_state(emitters, state["emitters"], archive)
+
+        def initial() -> np.ndarray:  # drawn once, in generation 0
+            return np.minimum(uniform_genomes(init_rng, lo, hi, cfg.init), hi)
+
+        return PlainStrategy(archive=archive, scheduler=Scheduler(archive, emitters),
+                             init_genomes=initial, evals=cfg.evals)
+    strategy = make_strategy(cfg.noise, cfg.noise_params, scenario=scn, batch=cfg.batch,
+                             init=cfg.init, evals=cfg.evals, mutation=cfg.mutation,
+                             rng=np.random.default_rng(noise_ss),
+                             init_rng=np.random.default_rng(init_ss))
+    if state is not None:
+        strategy.restore(arrays, state["strategy"])
+    return strategy
+
+
+class _Evaluator:
+    """The one evaluation path of a run: every backend call goes through it, so every
+    simulation is counted (``totals``) and draws from a stream no other simulation of the run
+    uses (generation ``g``'s seed, rows numbered across the generation's calls)."""
+
+    def __init__(self, backend: Backend, cfg: EvolveConfig, totals: RunTotals) -> None:
+        self._backend = backend
+        self._cfg = cfg
+        self._totals = totals
+        self._seed = 0
+        self._row = 0
+        self.eval_s = 0.0
+        self.sims = 0
+        self.resims = 0
+        self.genomes = 0
+
+    def begin(self, generation: int) -> None:
+        """Start generation ``generation``: its seed, row 0, zero counters."""
+        self._seed = generation_seed(self._cfg.seed, generation)
+        self._row = 0
+        self.eval_s = 0.0
+        self.sims = self.resims = self.genomes = 0
+
+    def __call__(self, genomes: np.ndarray, new: int) -> Evaluated:
+        te = time.perf_counter()
+        res: BatchResult = self._backend.evaluate(genomes, self._cfg.evals, self._seed,
+                                                  first_index=self._row)
+        self.eval_s += time.perf_counter() - te
+        b = genomes.shape[0]
+        self._row += b
+        self.sims += b * self._cfg.evals
+        self.resims += (b - new) * self._cfg.evals
+        self.genomes += new
+        return Evaluated(per_eval=res.per_eval, fitness=res.fitness,
+                         descriptors=res.descriptors, descriptor_std=res.descriptor_std)
+
+    def commit(self) -> None:
+        """Add this generation's counters to the run totals."""
+        t = self._totals
+        t.genomes += self.genomes
+        t.simulations += self.sims
+        t.resimulations += self.resims
+        t.eval_s += self.eval_s
 
 
 def evolve(out: str | os.PathLike[str], scenario: Scenario | str | None = None, *,
@@ -490,7 +653,8 @@ def evolve(out: str | os.PathLike[str], scenario: Scenario | str | None = None, 
            workers: int | None = None, backend: Backend | None = None,
            progress: bool | None = None, figure: bool = True,
            stop_after: int | None = None,
-           disabled_inputs: tuple[int, ...] | None = None) -> EvolveResult:
+           disabled_inputs: tuple[int, ...] | None = None, noise: str | None = None,
+           noise_params: dict[str, Any] | None = None) -> EvolveResult:
     """Run (or continue) a MAP-Elites evolution into directory ``out``.
 
     Args:
@@ -507,6 +671,11 @@ def evolve(out: str | os.PathLike[str], scenario: Scenario | str | None = None, 
         figure: write ``repertoire.png`` at the end.
         disabled_inputs: controller inputs switched off in every simulation (the ablation
             study); part of the run's configuration.
+        noise: ``plain`` (default, the paper's method), ``adaptive``, ``deep-grid`` or
+            ``archive-sampling`` (:mod:`repertoires.noise`). noise_params: its parameters
+            (``max_samples``, ``depth``, ``reeval_share``; defaults in
+            :data:`repertoires.noise.NOISE_DEFAULTS`). Every strategy spends
+            ``(init + batch x generations) x evals`` simulations.
         stop_after: stop (as if interrupted, raising :class:`EvolutionInterrupted`) once this
             many generations in total are finished; for tests and staged runs.
     Returns:
@@ -526,14 +695,24 @@ def evolve(out: str | os.PathLike[str], scenario: Scenario | str | None = None, 
                                            "generations": generations, "evals": evals,
                                            "seed": seed, "emitter": emitter,
                                            "mutation": mutation,
-                                           "disabled_inputs": disabled_inputs})
+                                           "disabled_inputs": disabled_inputs,
+                                           "noise": noise, "noise_params": noise_params})
         done = int(state["next_generation"]) - 1  # generations after the initial batch
-        if cfg.generations < done:
+        spent = int(state["totals"]["simulations"])
+        if cfg.noise == "plain" and cfg.generations < done:
             raise EvolveError(
                 f"--generations {cfg.generations}: the run in {out} has already done {done} "
                 f"generations (budget {state['config']['generations']}); --resume continues or "
                 f"extends a run and never rewrites its history: give --generations {done} or "
                 "more, or start a new run in another --out (nothing was changed)")
+        if cfg.noise != "plain" and cfg.simulations < spent:
+            raise EvolveError(
+                f"--generations {cfg.generations}: a budget of {cfg.simulations} simulations, "
+                f"but the run in {out} has already spent {spent} (budget "
+                f"{state['config']['generations']} generations); --resume continues or "
+                "extends a run and never rewrites its history: give --generations "
+                f"{state['config']['generations']} or more, or start a new run in another "
+                "--out (nothing was changed)")
         if scn is None:
             scn = Scenario.from_yaml(cfg.scenario_yaml, source=f"{out / CHECKPOINT}")
     else:
@@ -542,29 +721,22 @@ def evolve(out: str | os.PathLike[str], scenario: Scenario | str | None = None, 
                               "default or frontiers2020, or a YAML path)")
         cfg = make_config(scn, init=init, batch=batch, generations=generations, evals=evals,
                           seed=0 if seed is None else seed, emitter=emitter or "paper",
-                          mutation=mutation, disabled_inputs=disabled_inputs)
+                          mutation=mutation, disabled_inputs=disabled_inputs,
+                          noise=noise or "plain", noise_params=noise_params)
         state, arrays = None, None
-    init_ss, emit_ss, arch_ss = np.random.SeedSequence(cfg.seed).spawn(3)
-    emitter_seed = int(emit_ss.generate_state(1)[0])
+    try:
+        strategy = _make_strategy(cfg, scn, state, arrays)
+    except (KeyError, ValueError, TypeError) as exc:
+        raise EvolveError(f"checkpoint {out / CHECKPOINT} cannot be restored: {exc}") from None
     if state is None:
-        archive = ScenarioArchive(scn, seed=int(arch_ss.generate_state(1)[0]))
-        emitters = make_emitters(cfg.emitter, archive, scn, mutation=cfg.mutation,
-                                 batch=cfg.batch, init=cfg.init, seed=emitter_seed)
         next_gen = 0
         totals = RunTotals()
         log: list[dict[str, Any]] = []
     else:
-        try:
-            archive = ScenarioArchive.from_state(scn, arrays, state["archive"])
-            emitters = make_emitters(cfg.emitter, archive, scn, mutation=cfg.mutation,
-                                     batch=cfg.batch, init=cfg.init, seed=emitter_seed)
-            emitters = restore_emitter_state(emitters, state["emitters"], archive)
-        except (KeyError, ValueError, TypeError) as exc:
-            raise EvolveError(f"checkpoint {out / CHECKPOINT} cannot be restored: {exc}") from None
         next_gen = int(state["next_generation"])
         totals = RunTotals(**state["totals"])
         log = list(state["log"])
-    scheduler = Scheduler(archive, emitters)
+    plain = cfg.noise == "plain"
     own_backend = backend is None
     if backend is None:  # before touching DIR: an unreachable cluster leaves nothing behind
         backend = make_backend(scn, dask=dask, workers=workers,
@@ -573,78 +745,71 @@ def evolve(out: str | os.PathLike[str], scenario: Scenario | str | None = None, 
         raise EvolveError(f"the given backend evaluates with inputs "
                           f"{tuple(getattr(backend, 'disabled_inputs', ()))} disabled, the run "
                           f"with {cfg.disabled_inputs}")
+
+    def unfinished() -> bool:
+        if plain:
+            return next_gen <= cfg.generations
+        return totals.simulations + cfg.evals <= cfg.simulations
+
     try:
         out.mkdir(parents=True, exist_ok=True)
         for stale in out.glob(f".{CHECKPOINT}.*.tmp"):  # left by a kill -9 during a write
             with contextlib.suppress(OSError):
                 stale.unlink()
         if not resume:  # generation "-1": a run killed during the initial batch can resume
-            write_checkpoint(out / CHECKPOINT, cfg, 0, archive, emitters, totals, log)
+            write_checkpoint(out / CHECKPOINT, cfg, 0, strategy, totals, log)
         rewrite_log(out / LOG, log)  # on resume: drops a row appended after the checkpoint
-        lo, hi = scn.bounds_arrays()
         bar = Progress(cfg.generations + 1, enabled=progress)
         t_session = time.perf_counter()
         session_eval = 0.0
         session_sims = 0
+        ev = _Evaluator(backend, cfg, totals)
         with _InterruptGuard() as guard:
             try:
-                while next_gen <= cfg.generations:
+                while unfinished():
                     if stop_after is not None and next_gen >= stop_after:
                         raise KeyboardInterrupt
                     t0 = time.perf_counter()
-                    n_before = len(archive)
-                    if next_gen == 0:
-                        genomes = np.minimum(uniform_genomes(np.random.default_rng(init_ss),
-                                                             lo, hi, cfg.init), hi)
-                    else:
-                        genomes = scheduler.ask()
-                    te = time.perf_counter()
-                    res: BatchResult = backend.evaluate(genomes, cfg.evals,
-                                                        generation_seed(cfg.seed, next_gen))
-                    dt_eval = time.perf_counter() - te
-                    b = genomes.shape[0]
-                    nev = np.full(b, cfg.evals, dtype=np.int64)
+                    n_before = strategy.stats()[0]
+                    ev.begin(next_gen)
+                    left = None if plain else (cfg.simulations - totals.simulations) // cfg.evals
+                    strategy.run_generation(next_gen, ev, left)
                     with guard.critical():
-                        if next_gen == 0:
-                            archive.add(genomes, res.fitness, res.descriptors,
-                                        descriptor_std=res.descriptor_std, n_evals=nev)
-                        else:
-                            scheduler.tell(res.fitness, res.descriptors,
-                                           descriptor_std=res.descriptor_std, n_evals=nev)
                         dt_gen = time.perf_counter() - t0
-                        totals.genomes += b
-                        totals.simulations += b * cfg.evals
-                        totals.eval_s += dt_eval
+                        ev.commit()
                         totals.wall_s += dt_gen
-                        session_eval += dt_eval
-                        session_sims += b * cfg.evals
-                        filled, qd, mx, mean = _stats(archive)
+                        session_eval += ev.eval_s
+                        session_sims += ev.sims
+                        filled, qd, mx, mean = strategy.stats()
                         row = {"generation": next_gen, "genomes": totals.genomes,
                                "simulations": totals.simulations, "filled": filled,
                                "coverage_pct": 100.0 * filled / scn.archive.n_cells,
                                "qd_score": qd, "max_fitness": mx, "mean_fitness": mean,
-                               "new_cells": filled - n_before, "eval_s": round(dt_eval, 4),
+                               "new_cells": filled - n_before, "eval_s": round(ev.eval_s, 4),
                                "generation_s": round(dt_gen, 4),
-                               "sims_per_s": round(b * cfg.evals / dt_eval, 2)
-                               if dt_eval > 0 else 0.0}
+                               "sims_per_s": round(ev.sims / ev.eval_s, 2)
+                               if ev.eval_s > 0 else 0.0,
+                               "resimulations": totals.resimulations}
                         log.append(row)
                         next_gen += 1
                         tc = time.perf_counter()
-                        write_checkpoint(out / CHECKPOINT, cfg, next_gen, archive,
-                                         scheduler.emitters, totals, log)
+                        write_checkpoint(out / CHECKPOINT, cfg, next_gen, strategy, totals, log)
                         append_log(out / LOG, row)
                         # counted in the next checkpoint (and in the result)
                         totals.wall_s += time.perf_counter() - tc
                     el = time.perf_counter() - t_session
                     rate = session_sims / session_eval if session_eval > 0 else 0.0
-                    left = cfg.batch * cfg.evals * (cfg.generations + 1 - next_gen)
-                    eta = left * (el / session_sims) if session_sims else float("nan")
-                    bar.update(next_gen, totals.genomes, filled, qd, mx, rate, eta)
+                    left_sims = (cfg.batch * cfg.evals * (cfg.generations + 1 - next_gen)
+                                 if plain else cfg.simulations - totals.simulations)
+                    eta = left_sims * (el / session_sims) if session_sims else float("nan")
+                    bar.update(next_gen, totals.genomes, filled, qd, mx, rate, eta,
+                               fraction=None if plain else totals.simulations / cfg.simulations)
             except KeyboardInterrupt:
                 bar.close()
                 raise EvolutionInterrupted(out, next_gen) from None
         bar.close()
-        rep = build_repertoire(archive, scn, cfg, totals, cfg.generations,
+        done = cfg.generations if plain else max(next_gen - 1, 0)
+        rep = build_repertoire(strategy, scn, cfg, totals, done,
                                extra={"backend": backend.description,
                                       "wall_s": round(totals.wall_s, 3),
                                       "eval_s": round(totals.eval_s, 3)})
@@ -659,7 +824,8 @@ def evolve(out: str | os.PathLike[str], scenario: Scenario | str | None = None, 
         summary = {"config": {k: v for k, v in asdict(cfg).items() if k != "scenario_yaml"},
                    "totals": asdict(totals), "elites": len(rep),
                    "coverage_pct": 100 * rep.coverage, "qd_score": rep.qd_score,
-                   "repertoire_id": rep.repertoire_id, "backend": backend.description}
+                   "repertoire_id": rep.repertoire_id, "backend": backend.description,
+                   "budget_simulations": cfg.simulations, "generations_run": next_gen - 1}
         text = json.dumps(summary, indent=2, sort_keys=True).encode()
         atomic_write(out / SUMMARY, lambda f: f.write(text))
         return EvolveResult(repertoire=rep, out=out, config=cfg, totals=totals,

@@ -1,0 +1,670 @@
+"""Noise-handling strategies of ``mfswarm evolve --noise`` (which genomes are simulated, how often,
+and which ones the repertoire keeps).
+
+A controller's descriptors are noisy: one 900 s flight of the same genome varies by a single-run
+std of 0.05-0.17 per descriptor (median 0.1 on the network axis, whose bins are 0.01 wide), while
+its fitness 2 / (1 + |k| + |t|) depends on the genome alone. Plain MAP-Elites files a genome by
+the mean of ``evals`` flights and never looks again, so the archive keeps lucky draws: a genome
+whose mean happened to land in a cell it does not belong to takes that cell, and the re-filing
+of the paper's Table 1 (100 fresh flights per elite) loses most of them. The strategies here
+spend part of the same simulation budget on deciding cells correctly.
+
+Every strategy simulates in units of one *sample* = ``evals`` simulations of one genome
+(evaluation ``e`` flies emitter case ``e mod len(emitters)``, so with ``evals`` a multiple of the
+number of emitter cases every sample flies each case equally often and a genome's accumulated mean
+is never biased towards one emitter position). A genome's descriptor estimate is the mean of all
+its simulations (explicit averaging), its ``descriptor_std`` their std and ``n_evals`` their count.
+Every simulation, including re-evaluations of stored genomes, is counted against one budget,
+``(init + batch x generations) x evals`` simulations: the plain run's. The robust strategies run
+generations until it is spent exactly.
+
+* ``plain`` (:class:`PlainStrategy`): the paper's method (MODEL 7-8), a ribs
+  :class:`~repertoires.archive.ScenarioArchive` and :class:`~ribs.schedulers.Scheduler` with any
+  ``--emitter``. Each genome one sample; filed once, never re-evaluated.
+* ``adaptive`` (:class:`AdaptiveSampling`): adaptive sampling after Justesen, Risi & Mouret,
+  "MAP-Elites for noisy domains by adaptive sampling" (GECCO 2019 companion). New genomes start
+  with one sample. One elite per cell. A newcomer that would take an occupied cell (it is
+  fitter than the elite there) *challenges* it: the elite gets one more sample, and the challenger
+  gets samples until it has as many as the elite (at most ``max_samples``) before it may replace
+  it; both are re-filed by their new means after every round (an elite whose mean left its cell is
+  moved and competes in its new cell by the same rules). Samples are thus spent where they decide
+  cells, and an elite's sample count grows with how contested its cell is. A newcomer reaching an
+  empty cell enters with the samples it has.
+* ``deep-grid`` (:class:`DeepGrid`): Deep-Grid MAP-Elites after Flageat & Cully, "Fast and stable
+  MAP-Elites in noisy domains using deep grids" (ALIFE 2020). Each cell keeps up to ``depth``
+  genomes (the fittest that landed there). Parents: a cell uniformly among the occupied ones, then
+  a genome of that cell with probability proportional to fitness; every parent chosen is
+  re-evaluated (one sample) and re-filed by its new mean, so genomes that do not belong to a cell
+  drift out of it, and the genomes below them in the cell's depth take over. The repertoire is the
+  fittest genome of each cell. Deviation: where the original replaces a genome's descriptor by its
+  latest evaluation, ours averages all of its samples (explicit averaging, which the comparison of
+  Flageat, Grillotti & Cully 2023 found to matter), so a genome's stored mean only gets better.
+* ``archive-sampling`` (:class:`ArchiveSampling`): re-evaluation of the archive with explicit
+  averaging, after the Archive-Sampling baseline of Flageat, Grillotti & Cully, "Uncertain
+  Quality-Diversity: Evaluation methodology and new methods for Quality-Diversity in Uncertain
+  Domains" (IEEE TEVC 2023), which re-evaluates every stored genome every generation and averages
+  its evaluations, in a deep archive. At this budget re-evaluating every elite every generation
+  would leave nothing for new genomes, so ours spends a share ``reeval_share`` of every
+  generation's samples on the elites (the fittest genome of each cell, ``depth`` kept per cell)
+  that have the *fewest* samples, one sample each, and re-files them; the rest are offspring of
+  the paper's operator (parents uniformly among the elites). A lucky newcomer that takes a cell
+  has one sample, so it is among the first re-evaluated; when it moves out, the genome below it
+  in the cell takes over.
+
+Randomness: each strategy draws parents and mutations from one ``numpy`` Generator seeded from
+the run's seed, and is checkpointed with it (:meth:`NoiseStrategy.state` /
+:meth:`NoiseStrategy.restore`); every decision is made in a canonical order (batch order, then
+storage order), so a resumed run, any backend and any thread count give the same result.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from onboard.errors import MfswarmError
+
+if TYPE_CHECKING:  # the CLI imports this module for its choices: keep ribs and numba out
+    from onboard.scenario import Scenario
+    from repertoires.archive import ScenarioArchive
+
+#: The ``--noise`` choices.
+NOISE_STRATEGIES = ("plain", "adaptive", "deep-grid", "archive-sampling")
+#: Each strategy's parameters and their defaults (``--max-samples``, ``--depth``,
+#: ``--reeval-share``); a parameter given to a strategy that has no such parameter is refused.
+NOISE_DEFAULTS: dict[str, dict[str, Any]] = {
+    "plain": {},
+    "adaptive": {"max_samples": 10},
+    "deep-grid": {"depth": 10},
+    "archive-sampling": {"depth": 4, "reeval_share": 0.5},
+}
+
+
+class NoiseError(MfswarmError):
+    """A bad ``--noise`` strategy or parameter."""
+
+
+def resolve_noise_params(noise: str, params: dict[str, Any] | None) -> dict[str, Any]:
+    """The full parameter dict of strategy ``noise``: its defaults overridden by ``params``.
+
+    Raises:
+        NoiseError: unknown strategy, a parameter the strategy does not have, or a bad value.
+    """
+    if noise not in NOISE_DEFAULTS:
+        raise NoiseError(f"--noise must be one of {', '.join(NOISE_STRATEGIES)}, got {noise!r}")
+    out = dict(NOISE_DEFAULTS[noise])
+    for key, value in (params or {}).items():
+        if value is None:
+            continue
+        if key not in out:
+            have = ", ".join(f"--{k.replace('_', '-')}" for k in out) or "no parameters"
+            raise NoiseError(f"--{key.replace('_', '-')} does not apply to --noise {noise} "
+                             f"(it takes {have})")
+        out[key] = value
+    for key in ("max_samples", "depth"):
+        if key in out:
+            v = out[key]
+            if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < 1:
+                raise NoiseError(f"--{key.replace('_', '-')} must be a positive integer, "
+                                 f"got {v!r}")
+            out[key] = int(v)
+    if "reeval_share" in out:
+        v = out["reeval_share"]
+        if isinstance(v, bool) or not isinstance(v, int | float) or not 0 <= float(v) < 1:
+            raise NoiseError(f"--reeval-share must be a number in [0, 1), got {v!r}")
+        out["reeval_share"] = float(v)
+    return out
+
+
+# ------------------------------------------------------------------------------ evaluation
+@dataclass(frozen=True)
+class Evaluated:
+    """One backend call's simulations, as a strategy sees them.
+
+    Attributes:
+        per_eval: (R, evals, 3) float64, every simulation's descriptors, row r = one sample.
+        fitness: (R,) float64, 2 / (1 + |k| + |t|) of each row's genome.
+        descriptors, descriptor_std: (R, 3) float64, each row's mean and std over its ``evals``.
+    """
+
+    per_eval: np.ndarray
+    fitness: np.ndarray
+    descriptors: np.ndarray
+    descriptor_std: np.ndarray
+
+
+#: ``evaluate(genomes (R, 32), new)`` simulates one sample of each row and counts it against the
+#: budget; ``new`` says how many of the leading rows are genomes never simulated before (the rest
+#: are re-evaluations).
+EvaluateFn = Callable[[np.ndarray, int], Evaluated]
+
+
+class NoiseStrategy(ABC):
+    """What every strategy provides to :func:`repertoires.evolve.evolve`.
+
+    ``run_generation`` simulates through ``evaluate`` (never more than ``budget_samples``
+    samples) and updates the archive; the rest read the archive.
+    """
+
+    name: str = ""
+
+    @abstractmethod
+    def run_generation(self, generation: int, evaluate: EvaluateFn,
+                       budget_samples: int | None) -> None:
+        """Generation 0: the initial random genomes; later ones: offspring (and
+        re-evaluations). ``budget_samples``: samples left (``None``: unlimited, plain)."""
+
+    @abstractmethod
+    def elites_sorted(self) -> dict[str, np.ndarray]:
+        """The repertoire: ``index`` (E,) int64, ``solution`` (E, 32), ``objective`` (E,),
+        ``measures`` (E, 3), ``descriptor_std`` (E, 3), ``n_evals`` (E,) int64, sorted by
+        flat cell index."""
+
+    def stats(self) -> tuple[int, float, float, float]:
+        """(elites, QD-score, max fitness, mean fitness) of the repertoire."""
+        obj = self.elites_sorted()["objective"]
+        if not obj.size:
+            return 0, 0.0, 0.0, 0.0
+        return int(obj.size), float(np.sum(obj)), float(np.max(obj)), float(np.mean(obj))
+
+    @abstractmethod
+    def state(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        """Checkpoint: (arrays, JSON-able dict)."""
+
+    @abstractmethod
+    def restore(self, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> None:
+        """Put :meth:`state` back into a freshly made strategy (same config)."""
+
+
+# ------------------------------------------------------------------------------ plain
+class PlainStrategy(NoiseStrategy):
+    """The paper's method: a ribs archive and scheduler; each genome one sample, filed once.
+
+    Args:
+        archive: the run's :class:`ScenarioArchive`. scheduler: a ribs ``Scheduler`` over it.
+        init_genomes: callable returning the (init, 32) initial population.
+        evals: simulations per sample (``n_evals`` of every elite).
+    """
+
+    name = "plain"
+
+    def __init__(self, *, archive: ScenarioArchive, scheduler: Any,
+                 init_genomes: Callable[[], np.ndarray], evals: int) -> None:
+        self.archive = archive
+        self.scheduler = scheduler
+        self._init_genomes = init_genomes
+        self._evals = int(evals)
+
+    def run_generation(self, generation: int, evaluate: EvaluateFn,
+                       budget_samples: int | None) -> None:
+        genomes = self._init_genomes() if generation == 0 else self.scheduler.ask()
+        res = evaluate(genomes, genomes.shape[0])
+        nev = np.full(genomes.shape[0], self._evals, dtype=np.int64)
+        if generation == 0:
+            self.archive.add(genomes, res.fitness, res.descriptors,
+                             descriptor_std=res.descriptor_std, n_evals=nev)
+        else:
+            self.scheduler.tell(res.fitness, res.descriptors,
+                                descriptor_std=res.descriptor_std, n_evals=nev)
+
+    def elites_sorted(self) -> dict[str, np.ndarray]:
+        return self.archive.elites_sorted()
+
+    def stats(self) -> tuple[int, float, float, float]:
+        n = len(self.archive)
+        if not n:
+            return 0, 0.0, 0.0, 0.0
+        obj = self.archive.data("objective")
+        return n, float(np.sum(obj)), float(np.max(obj)), float(np.mean(obj))
+
+    def state(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        return self.archive.state()
+
+    def restore(self, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> None:
+        raise NotImplementedError("plain runs are restored by evolve() (ribs archive + "
+                                  "emitters)")
+
+
+# ------------------------------------------------------------------------------ deep archive
+class DeepArchive:
+    """Genomes with accumulated descriptor statistics, up to ``depth`` per cell.
+
+    Storage is append-only (slot ``s`` = the ``s``-th genome stored); each genome keeps the sum
+    and sum of squares of its simulations' descriptors and their count, so its mean is the
+    mean of every simulation it ever had. A *placed* genome sits in the cell of its current mean;
+    each cell's list is ordered by fitness (descending), then slot (older first), so the elite of
+    a cell is its first genome and a newcomer never displaces an equally fit one.
+
+    Args:
+        scenario: binning (its ``archive`` section).
+        depth: genomes kept per cell (1 = one elite per cell).
+    """
+
+    def __init__(self, scenario: Scenario, *, depth: int) -> None:
+        if depth < 1:
+            raise ValueError(f"depth must be >= 1, got {depth}")
+        self._scn_archive = scenario.archive
+        self._depth = int(depth)
+        self._cap = 0
+        self._n = 0
+        self.genome = np.zeros((0, 32))
+        self.fitness = np.zeros(0)
+        self.dsum = np.zeros((0, 3))
+        self.dsq = np.zeros((0, 3))
+        self.count = np.zeros(0, dtype=np.int64)
+        self.cell = np.zeros(0, dtype=np.int64)  # placed cell, -1 = not placed
+        self._cells: dict[int, list[int]] = {}
+
+    # ---------------------------------------------------------------------------- storage
+    @property
+    def depth(self) -> int:
+        """Genomes kept per cell."""
+        return self._depth
+
+    @property
+    def size(self) -> int:
+        """Slots used (placed or not)."""
+        return self._n
+
+    def _grow(self, need: int) -> None:
+        if need <= self._cap:
+            return
+        cap = max(need, 2 * self._cap, 1024)
+        for name, shape, dtype in (("genome", (32,), np.float64), ("fitness", (), np.float64),
+                                   ("dsum", (3,), np.float64), ("dsq", (3,), np.float64),
+                                   ("count", (), np.int64), ("cell", (), np.int64)):
+            old = getattr(self, name)
+            new = np.zeros((cap, *shape), dtype=dtype)
+            if name == "cell":
+                new[:] = -1
+            new[:old.shape[0]] = old
+            setattr(self, name, new)
+        self._cap = cap
+
+    def new(self, genomes: np.ndarray, fitness: np.ndarray) -> np.ndarray:
+        """Store (B, 32) genomes with their (B,) fitness, unplaced and without samples;
+        returns their (B,) slots."""
+        b = genomes.shape[0]
+        self._grow(self._n + b)
+        slots = np.arange(self._n, self._n + b)
+        self.genome[slots] = genomes
+        self.fitness[slots] = fitness
+        self._n += b
+        return slots
+
+    def accumulate(self, slots: np.ndarray, per_eval: np.ndarray) -> None:
+        """Add row r's simulations ``per_eval[r]`` ((evals, 3)) to genome ``slots[r]``; a slot
+        may repeat (several samples), rows are added in order, simulations in order."""
+        slots = np.asarray(slots, dtype=np.int64)
+        for e in range(per_eval.shape[1]):
+            x = per_eval[:, e, :]
+            np.add.at(self.dsum, slots, x)
+            np.add.at(self.dsq, slots, x * x)
+        np.add.at(self.count, slots, per_eval.shape[1])
+
+    def mean(self, slots: Any) -> np.ndarray:
+        """(k, 3) descriptor means of ``slots`` (over all their simulations)."""
+        s = np.asarray(slots, dtype=np.int64)
+        return self.dsum[s] / self.count[s][:, None]
+
+    def std(self, slots: Any) -> np.ndarray:
+        """(k, 3) descriptor std (ddof 0) of ``slots``."""
+        s = np.asarray(slots, dtype=np.int64)
+        m = self.mean(s)
+        return np.sqrt(np.maximum(self.dsq[s] / self.count[s][:, None] - m * m, 0.0))
+
+    def cell_of(self, slots: Any) -> np.ndarray:
+        """(k,) flat cells of the current means of ``slots``."""
+        m = self.mean(slots)
+        cells = self._scn_archive.index_of(m).reshape(-1, 3)
+        return self._scn_archive.flat_index(cells).astype(np.int64).reshape(-1)
+
+    def samples(self, slot: int, evals: int) -> int:
+        """Samples (of ``evals`` simulations) of ``slot``."""
+        return int(self.count[slot]) // evals
+
+    # ---------------------------------------------------------------------------- cells
+    def elite(self, cell: int) -> int | None:
+        """Slot of the fittest genome placed in ``cell``, or None."""
+        members = self._cells.get(int(cell))
+        return members[0] if members else None
+
+    def members(self, cell: int) -> list[int]:
+        """Slots placed in ``cell``, fittest first (a copy)."""
+        return list(self._cells.get(int(cell), ()))
+
+    def occupied(self) -> np.ndarray:
+        """(C,) int64 occupied flat cells, ascending."""
+        return np.array(sorted(self._cells), dtype=np.int64)
+
+    def elite_slots(self) -> np.ndarray:
+        """(C,) slots of every cell's elite, in ascending cell order."""
+        return np.array([self._cells[c][0] for c in sorted(self._cells)], dtype=np.int64)
+
+    def place(self, slot: int) -> int | None:
+        """Place ``slot`` in the cell of its current mean; if the cell then holds more than
+        ``depth`` genomes the least fit (newest among equals) is dropped. Returns the dropped
+        slot (possibly ``slot`` itself) or None."""
+        slot = int(slot)
+        c = int(self.cell_of([slot])[0])
+        members = self._cells.setdefault(c, [])
+        f = self.fitness[slot]
+        i = 0
+        while i < len(members) and (self.fitness[members[i]] > f
+                                    or (self.fitness[members[i]] == f and members[i] < slot)):
+            i += 1
+        members.insert(i, slot)
+        self.cell[slot] = c
+        if len(members) > self._depth:
+            out = members.pop()
+            self.cell[out] = -1
+            return out
+        return None
+
+    def unplace(self, slot: int) -> None:
+        """Take ``slot`` out of its cell (it stays stored, with its samples)."""
+        slot = int(slot)
+        c = int(self.cell[slot])
+        if c < 0:
+            return
+        members = self._cells[c]
+        members.remove(slot)
+        if not members:
+            del self._cells[c]
+        self.cell[slot] = -1
+
+    def refile(self, slot: int) -> int | None:
+        """Move a placed ``slot`` to the cell of its current mean if that changed (as
+        :meth:`place`); returns the dropped slot or None."""
+        c = int(self.cell_of([slot])[0])
+        if c == int(self.cell[slot]):
+            return None
+        self.unplace(slot)
+        return self.place(slot)
+
+    def elites_sorted(self) -> dict[str, np.ndarray]:
+        """Every cell's elite, by ascending cell (the repertoire); see
+        :meth:`NoiseStrategy.elites_sorted`."""
+        s = self.elite_slots()
+        return {"index": self.occupied(), "solution": self.genome[s].copy(),
+                "objective": self.fitness[s].copy(),
+                "measures": self.mean(s) if s.size else np.zeros((0, 3)),
+                "descriptor_std": self.std(s) if s.size else np.zeros((0, 3)),
+                "n_evals": self.count[s].copy()}
+
+    # ---------------------------------------------------------------------------- checkpoint
+    def state(self) -> dict[str, np.ndarray]:
+        """The placed genomes (in slot order) with their statistics; unplaced ones are never
+        used again and are not saved. Slot order is preserved by :meth:`from_state`, so every
+        ordering decision after a restore is the same."""
+        s = np.flatnonzero(self.cell[:self._n] >= 0)
+        return {"deep_genome": self.genome[s].copy(), "deep_fitness": self.fitness[s].copy(),
+                "deep_dsum": self.dsum[s].copy(), "deep_dsq": self.dsq[s].copy(),
+                "deep_count": self.count[s].copy(), "deep_cell": self.cell[s].copy()}
+
+    @classmethod
+    def from_state(cls, scenario: Scenario, depth: int,
+                   arrays: dict[str, np.ndarray]) -> DeepArchive:
+        """Rebuild from :meth:`state`; raises ValueError if the genomes do not re-file into the
+        cells they were saved in (another scenario)."""
+        arc = cls(scenario, depth=depth)
+        g = np.asarray(arrays["deep_genome"], dtype=np.float64)
+        slots = arc.new(g, np.asarray(arrays["deep_fitness"], dtype=np.float64))
+        arc.dsum[slots] = arrays["deep_dsum"]
+        arc.dsq[slots] = arrays["deep_dsq"]
+        arc.count[slots] = arrays["deep_count"]
+        saved = np.asarray(arrays["deep_cell"], dtype=np.int64)
+        if slots.size:
+            if np.any(arc.count[slots] < 1):
+                raise ValueError("checkpoint deep archive has a genome without simulations")
+            if not np.array_equal(arc.cell_of(slots), saved):
+                raise ValueError("checkpoint deep archive does not re-file into the same cells; "
+                                 "was it written under another scenario?")
+        for s in slots:  # in slot order: each cell's order is rebuilt exactly
+            if arc.place(int(s)) is not None:
+                raise ValueError("checkpoint deep archive holds more genomes per cell than "
+                                 f"--depth {depth}")
+        return arc
+
+
+# ------------------------------------------------------------------------------ robust base
+class _RobustStrategy(NoiseStrategy):
+    """Shared parts: the deep archive, the paper's mutation, parent choice, budget split.
+
+    Args:
+        scenario: bounds, sigmas, binning. batch: offspring per generation. init: initial
+            random genomes. evals: simulations per sample. mutation: ``ffi2020`` | ``uniform``.
+        rng: parent choice and mutation. init_rng: the initial population (the plain run's
+            stream, so generation 0 flies the same genomes).
+        depth: genomes kept per cell.
+    """
+
+    def __init__(self, *, scenario: Scenario, batch: int, init: int, evals: int, mutation: str,
+                 rng: np.random.Generator, init_rng: np.random.Generator, depth: int) -> None:
+        from repertoires.emitters import gene_sigmas
+
+        self._scn = scenario
+        self._batch = int(batch)
+        self._init = int(init)
+        self._evals = int(evals)
+        self._mutation = mutation
+        self._lo, self._hi = scenario.bounds_arrays()
+        self._sigmas = gene_sigmas(scenario.evolution.mutation_sigma)
+        self.rng = rng
+        self._init_rng = init_rng
+        self.archive = DeepArchive(scenario, depth=depth)
+
+    def _initial(self, budget_samples: int | None) -> np.ndarray:
+        from repertoires.emitters import uniform_genomes
+
+        n = self._init if budget_samples is None else min(self._init, budget_samples)
+        return np.minimum(uniform_genomes(self._init_rng, self._lo, self._hi, n), self._hi)
+
+    def _mutate(self, parents: np.ndarray) -> np.ndarray:
+        from repertoires.emitters import mutate
+
+        return mutate(parents, self.rng, self._mutation, self._sigmas, self._lo, self._hi)[0]
+
+    def _uniform_elite_parents(self, n: int) -> np.ndarray:
+        """(n,) slots: cells uniformly among the occupied ones, each cell's elite."""
+        elites = self.archive.elite_slots()
+        return elites[self.rng.integers(0, elites.size, size=n)]
+
+    def _new(self, genomes: np.ndarray, evaluate: EvaluateFn) -> np.ndarray:
+        """Simulate one sample of each new genome; returns their slots."""
+        res = evaluate(genomes, genomes.shape[0])
+        slots = self.archive.new(genomes, res.fitness)
+        self.archive.accumulate(slots, res.per_eval)
+        return slots
+
+    def _resample(self, slots: list[int] | np.ndarray, evaluate: EvaluateFn) -> None:
+        """One more sample of each slot (a slot may repeat)."""
+        s = np.asarray(slots, dtype=np.int64)
+        if not s.size:
+            return
+        res = evaluate(self.archive.genome[s], 0)
+        self.archive.accumulate(s, res.per_eval)
+
+    def elites_sorted(self) -> dict[str, np.ndarray]:
+        return self.archive.elites_sorted()
+
+    def state(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        return self.archive.state(), {"rng": self.rng.bit_generator.state,
+                                      "init_rng": self._init_rng.bit_generator.state}
+
+    def restore(self, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> None:
+        self.archive = DeepArchive.from_state(self._scn, self.archive.depth, arrays)
+        self.rng.bit_generator.state = meta["rng"]
+        self._init_rng.bit_generator.state = meta["init_rng"]
+
+
+# ------------------------------------------------------------------------------ adaptive
+class AdaptiveSampling(_RobustStrategy):
+    """Adaptive sampling (Justesen, Risi & Mouret 2019), batched by generation (module
+    docstring). ``max_samples``: the most samples a genome gets (challenger and elite)."""
+
+    name = "adaptive"
+
+    def __init__(self, *, max_samples: int = 10, **kw: Any) -> None:
+        super().__init__(depth=1, **kw)
+        self._max = int(max_samples)
+
+    def run_generation(self, generation: int, evaluate: EvaluateFn,
+                       budget_samples: int | None) -> None:
+        left = math.inf if budget_samples is None else budget_samples
+        if generation == 0:
+            genomes = self._initial(budget_samples)
+        else:
+            n = int(min(self._batch, left))
+            genomes = self._mutate(self.archive.genome[self._uniform_elite_parents(n)])
+        if not genomes.shape[0]:
+            return
+        pending = [int(s) for s in self._new(genomes, evaluate)]
+        left -= len(pending)
+        self._resolve(pending, evaluate, left)
+
+    def _resolve(self, pending: list[int], evaluate: EvaluateFn, left: float) -> None:
+        """File candidates (unplaced genomes with samples) in order, sampling challengers and
+        challenged elites in rounds until every candidate is placed or dropped."""
+        arc, ev = self.archive, self._evals
+        challenged: dict[int, tuple[int, int]] = {}  # candidate -> (cell, elite) last challenged
+        exhausted = False
+        while pending:
+            requests: list[int] = []
+            waiting: list[int] = []
+            sampled_elites: set[int] = set()
+            cells = arc.cell_of(pending)
+            for s, c in zip(pending, cells, strict=True):
+                c = int(c)
+                inc = arc.elite(c)
+                if inc is None:
+                    arc.place(s)
+                    continue
+                if arc.fitness[s] <= arc.fitness[inc]:
+                    continue  # dropped: it cannot win this cell
+                n_s, n_inc = arc.samples(s, ev), arc.samples(inc, ev)
+                if inc in sampled_elites:
+                    n_inc += 1  # already getting its sample of this round
+                elif (challenged.get(s) != (c, inc) and n_s <= n_inc < self._max
+                      and not exhausted):
+                    sampled_elites.add(inc)  # challenged: the elite gets one more sample
+                    requests.append(inc)
+                    n_inc += 1
+                challenged[s] = (c, inc)
+                need = min(n_inc, self._max) - n_s
+                if need <= 0:
+                    arc.unplace(inc)  # replaced: one genome per cell
+                    arc.place(s)
+                elif not exhausted:
+                    requests.extend([s] * need)
+                    waiting.append(s)
+                # else: no budget left to decide; the challenger is dropped
+            if not requests:
+                return
+            if len(requests) > left:  # the run's last round: what the budget affords
+                requests = requests[:int(left)]
+                exhausted = True
+            left -= len(requests)
+            self._resample(requests, evaluate)
+            moved = []
+            for inc in sorted(sampled_elites):
+                if arc.cell[inc] >= 0 and int(arc.cell_of([inc])[0]) != int(arc.cell[inc]):
+                    arc.unplace(inc)
+                    moved.append(inc)  # competes in its new cell by the same rules
+            pending = waiting + moved
+
+
+# ------------------------------------------------------------------------------ deep grid
+class DeepGrid(_RobustStrategy):
+    """Deep-Grid MAP-Elites (Flageat & Cully 2020) with explicit averaging (module
+    docstring). ``depth``: genomes kept per cell."""
+
+    name = "deep-grid"
+
+    def __init__(self, *, depth: int = 10, **kw: Any) -> None:
+        super().__init__(depth=depth, **kw)
+
+    def _deep_parents(self, n: int) -> np.ndarray:
+        """(n,) slots: a cell uniformly among the occupied ones, then a genome of it with
+        probability proportional to fitness."""
+        cells = self.archive.occupied()
+        pick = cells[self.rng.integers(0, cells.size, size=n)]
+        u = self.rng.random(n)
+        out = np.empty(n, dtype=np.int64)
+        for i, (c, x) in enumerate(zip(pick, u, strict=True)):
+            m = self.archive.members(int(c))
+            cum = np.cumsum(self.archive.fitness[m])
+            out[i] = m[min(int(np.searchsorted(cum, x * cum[-1], side="right")), len(m) - 1)]
+        return out
+
+    def run_generation(self, generation: int, evaluate: EvaluateFn,
+                       budget_samples: int | None) -> None:
+        arc = self.archive
+        left = math.inf if budget_samples is None else budget_samples
+        if generation == 0:
+            slots = self._new(self._initial(budget_samples), evaluate)
+            for s in slots:
+                arc.place(int(s))
+            return
+        n = int(min(self._batch, left))
+        if n < 1:
+            return
+        parents = self._deep_parents(n)
+        children = self._mutate(arc.genome[parents])
+        reeval = np.unique(parents)[:max(0, int(min(left - n, n)))]
+        self._resample(reeval, evaluate)
+        for s in reeval:  # re-filed by their new means
+            arc.refile(int(s))
+        for s in self._new(children, evaluate):
+            arc.place(int(s))
+
+
+# ------------------------------------------------------------------------------ archive sampling
+class ArchiveSampling(_RobustStrategy):
+    """Budgeted archive re-evaluation with explicit averaging, in a deep archive (module
+    docstring). ``depth``: genomes kept per cell; ``reeval_share``: share of each generation's
+    samples spent re-evaluating the least-sampled elites."""
+
+    name = "archive-sampling"
+
+    def __init__(self, *, depth: int = 4, reeval_share: float = 0.5, **kw: Any) -> None:
+        super().__init__(depth=depth, **kw)
+        self._share = float(reeval_share)
+
+    def run_generation(self, generation: int, evaluate: EvaluateFn,
+                       budget_samples: int | None) -> None:
+        arc = self.archive
+        left = math.inf if budget_samples is None else budget_samples
+        if generation == 0:
+            for s in self._new(self._initial(budget_samples), evaluate):
+                arc.place(int(s))
+            return
+        n_re = int(round(self._batch * self._share / (1.0 - self._share)))
+        n_off = int(min(self._batch, left))
+        if n_off < 1:
+            return
+        elites = arc.elite_slots()
+        order = np.lexsort((arc.occupied(), arc.count[elites]))  # fewest samples, then cell
+        reeval = elites[order[:int(min(n_re, elites.size, left - n_off))]]
+        parents = self._uniform_elite_parents(n_off)
+        children = self._mutate(arc.genome[parents])
+        self._resample(reeval, evaluate)
+        for s in np.sort(reeval):
+            arc.refile(int(s))
+        for s in self._new(children, evaluate):
+            arc.place(int(s))
+
+
+def make_strategy(noise: str, params: dict[str, Any], **kw: Any) -> _RobustStrategy:
+    """A robust strategy (not ``plain``) with the shared keyword arguments of
+    :class:`_RobustStrategy` and its own ``params``."""
+    cls = {"adaptive": AdaptiveSampling, "deep-grid": DeepGrid,
+           "archive-sampling": ArchiveSampling}.get(noise)
+    if cls is None:
+        raise NoiseError(f"no robust strategy {noise!r}")
+    return cls(**params, **kw)
