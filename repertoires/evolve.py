@@ -200,10 +200,14 @@ class EvolveConfig:
             out.append(f"scenario ({self.scenario_name!r} in the checkpoint, "
                        f"{other.scenario_name!r} given, with different contents)")
         for key in ("init", "batch", "evals", "seed", "emitter", "mutation", "disabled_inputs",
-                    "noise", "noise_params"):
+                    "noise"):
             a, b = getattr(self, key), getattr(other, key)
             if a != b:
                 out.append(f"--{key} ({a} in the checkpoint, {b} given)")
+        for key in sorted(set(self.noise_params) | set(other.noise_params)):
+            a, b = self.noise_params.get(key), other.noise_params.get(key)
+            if a != b:
+                out.append(f"--{key.replace('_', '-')} ({a} in the checkpoint, {b} given)")
         return out
 
 
