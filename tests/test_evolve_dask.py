@@ -67,6 +67,19 @@ def test_dask_local_cluster_run_equals_local(scn: Scenario, dask_backend: DaskBa
     same_repertoire(dask.repertoire, local.repertoire)
 
 
+@pytest.mark.parametrize("noise", ["adaptive", "deep-grid", "archive-sampling"])
+def test_dask_robust_strategies_equal_local(scn: Scenario, dask_backend: DaskBackend,
+                                            tmp_path, noise: str) -> None:
+    """Every --noise strategy (several backend calls per generation, re-evaluations in their
+    own stream rows) gives the local result on Dask."""
+    b = dict(BUDGET, evals=5)
+    local = evolve(tmp_path / "local", scn, noise=noise, progress=False, figure=False, **b)
+    dask = evolve(tmp_path / "dask", scn, noise=noise, progress=False, figure=False,
+                  backend=dask_backend, **b)
+    same_repertoire(dask.repertoire, local.repertoire)
+    assert dask.totals.simulations == local.totals.simulations == (20 + 20 * 3) * 5
+
+
 def test_dask_worker_killed_midway(scn: Scenario, dask_backend: DaskBackend,
                                    genomes: np.ndarray) -> None:
     """kill -9 a worker process while it evaluates: its tasks are rerun, the result is exact."""
