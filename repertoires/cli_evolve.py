@@ -94,7 +94,8 @@ def cmd_evolve(args: argparse.Namespace) -> int:
                      progress=False if args.quiet else None,
                      disabled_inputs=args.disable_inputs, noise=args.noise,
                      noise_params={"max_samples": args.max_samples, "depth": args.depth,
-                                   "reeval_share": args.reeval_share})
+                                   "reeval_share": args.reeval_share},
+                     predict=args.predict)
     except EvolutionInterrupted as exc:
         print(f"mfswarm evolve: {exc}", file=sys.stderr)
         return 130
@@ -108,6 +109,9 @@ def cmd_evolve(args: argparse.Namespace) -> int:
         print(f"{t.simulations} simulations in {t.wall_s:.1f} s "
               f"({t.simulations / t.eval_s if t.eval_s else 0:.0f} sims/s evaluating, "
               f"archive+emitter overhead {over:.1f} %)")
+        if rep.predictions is not None:
+            print(f"predictions: {int(rep.predictions.evals[0]) if len(rep) else 0} fresh "
+                  "simulations per elite (mean and q10-q90 of one flight) in repertoire.npz")
         if res.config.noise != "plain":
             print(f"--noise {res.config.noise}: {t.genomes} genomes, {t.resimulations} of the "
                   f"{t.simulations} simulations re-evaluated stored genomes; elites' means over "
@@ -208,6 +212,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="--noise archive-sampling: share of each generation's simulations "
                         "spent re-evaluating elites, in [0, 1) (default "
                         f"{NOISE_DEFAULTS['archive-sampling']['reeval_share']})")
+    p.add_argument("--predict", type=_nonneg, default=None, metavar="N",
+                   help="at the end, add single-flight predictions (mean and q10-q90 of one "
+                        "flight) from N fresh simulations per elite to repertoire.npz, as "
+                        "'mfswarm repertoire predict' does; 100 or more for an operator "
+                        "(default: none; not counted in the evolution budget)")
     p.add_argument("--resume", action="store_true",
                    help="continue the run in DIR from its checkpoint (omitted settings are "
                         "taken from it; differing ones are refused)")

@@ -79,6 +79,7 @@ LOG = "log.csv"
 REPERTOIRE = "repertoire.npz"
 FIGURE = "repertoire.png"
 SUMMARY = "run.json"
+PREDICTION_CHECKPOINT = ".predictions.npz"
 LOG_COLUMNS = ("generation", "genomes", "simulations", "filled", "coverage_pct", "qd_score",
                "max_fitness", "mean_fitness", "new_cells", "eval_s", "generation_s",
                "sims_per_s", "resimulations")
@@ -246,16 +247,17 @@ class EvolveResult:
 # ------------------------------------------------------------------------------ checkpoint
 def write_checkpoint(path: Path, config: EvolveConfig, next_generation: int,
                      strategy: NoiseStrategy, totals: RunTotals,
-                     log: list[dict[str, Any]]) -> None:
+                     log: list[dict[str, Any]], predict: int | None = None) -> None:
     """Replace ``path`` atomically (temp file, fsync, rename) with the run's state.
 
     ``plain`` runs store the ribs archive (``archive_*`` arrays, its RNG in ``archive``) and the
     emitters; the robust strategies their deep archive (``deep_*`` arrays) and RNGs
-    (``strategy``)."""
+    (``strategy``). ``predict``: the ``--predict`` of the run (what the end of the run writes;
+    not part of the evolution's configuration), remembered for ``--resume``."""
     arrays, meta = strategy.state()
     state = {"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION,
              "config": asdict(config), "next_generation": int(next_generation),
-             "totals": asdict(totals), "log": log}
+             "totals": asdict(totals), "log": log, "predict": predict}
     if isinstance(strategy, PlainStrategy):
         state["archive"] = meta
         state["emitters"] = emitter_state(strategy.scheduler.emitters)
@@ -658,7 +660,8 @@ def evolve(out: str | os.PathLike[str], scenario: Scenario | str | None = None, 
            progress: bool | None = None, figure: bool = True,
            stop_after: int | None = None,
            disabled_inputs: tuple[int, ...] | None = None, noise: str | None = None,
-           noise_params: dict[str, Any] | None = None) -> EvolveResult:
+           noise_params: dict[str, Any] | None = None,
+           predict: int | None = None) -> EvolveResult:
     """Run (or continue) a MAP-Elites evolution into directory ``out``.
 
     Args:
@@ -680,6 +683,12 @@ def evolve(out: str | os.PathLike[str], scenario: Scenario | str | None = None, 
             (``max_samples``, ``depth``, ``reeval_share``; defaults in
             :data:`repertoires.noise.NOISE_DEFAULTS`). Every strategy spends
             ``(init + batch x generations) x evals`` simulations.
+        predict: at the end, add single-flight predictions from this many fresh simulations
+            per elite (:func:`repertoires.predictions.add_predictions`, prediction seed 0,
+            streams no evolution simulation uses; 0 = none) to ``repertoire.npz``. They are not
+            part of the evolution budget (``run.json`` reports them apart). Interrupted, they
+            continue on ``--resume`` from ``DIR/.predictions.npz``; on resume the checkpoint's
+            value is used unless given.
         stop_after: stop (as if interrupted, raising :class:`EvolutionInterrupted`) once this
             many generations in total are finished; for tests and staged runs.
     Returns:
@@ -740,6 +749,11 @@ def evolve(out: str | os.PathLike[str], scenario: Scenario | str | None = None, 
         next_gen = int(state["next_generation"])
         totals = RunTotals(**state["totals"])
         log = list(state["log"])
+        if predict is None:
+            predict = state.get("predict")
+    if predict is not None and (isinstance(predict, bool) or not isinstance(predict, int)
+                                or predict < 0):
+        raise EvolveError(f"--predict must be a non-negative integer, got {predict!r}")
     plain = cfg.noise == "plain"
     own_backend = backend is None
     if backend is None:  # before touching DIR: an unreachable cluster leaves nothing behind
@@ -761,7 +775,7 @@ def evolve(out: str | os.PathLike[str], scenario: Scenario | str | None = None, 
             with contextlib.suppress(OSError):
                 stale.unlink()
         if not resume:  # generation "-1": a run killed during the initial batch can resume
-            write_checkpoint(out / CHECKPOINT, cfg, 0, strategy, totals, log)
+            write_checkpoint(out / CHECKPOINT, cfg, 0, strategy, totals, log, predict)
         rewrite_log(out / LOG, log)  # on resume: drops a row appended after the checkpoint
         bar = Progress(cfg.generations + 1, enabled=progress)
         t_session = time.perf_counter()
@@ -797,7 +811,8 @@ def evolve(out: str | os.PathLike[str], scenario: Scenario | str | None = None, 
                         log.append(row)
                         next_gen += 1
                         tc = time.perf_counter()
-                        write_checkpoint(out / CHECKPOINT, cfg, next_gen, strategy, totals, log)
+                        write_checkpoint(out / CHECKPOINT, cfg, next_gen, strategy, totals, log,
+                                         predict)
                         append_log(out / LOG, row)
                         # counted in the next checkpoint (and in the result)
                         totals.wall_s += time.perf_counter() - tc
@@ -817,6 +832,18 @@ def evolve(out: str | os.PathLike[str], scenario: Scenario | str | None = None, 
                                extra={"backend": backend.description,
                                       "wall_s": round(totals.wall_s, 3),
                                       "eval_s": round(totals.eval_s, 3)})
+        prediction_s = 0.0
+        if predict:
+            from repertoires.predictions import add_predictions
+
+            tp = time.perf_counter()
+            try:
+                rep = add_predictions(rep, evals=int(predict), seed=0, backend=backend,
+                                      progress=bool(bar.enabled),
+                                      checkpoint=out / PREDICTION_CHECKPOINT)
+            except KeyboardInterrupt:
+                raise EvolutionInterrupted(out, next_gen) from None
+            prediction_s = time.perf_counter() - tp
         rep.save(out / REPERTOIRE)
         if figure:
             from repertoires.figures import save_repertoire_figure
@@ -829,7 +856,10 @@ def evolve(out: str | os.PathLike[str], scenario: Scenario | str | None = None, 
                    "totals": asdict(totals), "elites": len(rep),
                    "coverage_pct": 100 * rep.coverage, "qd_score": rep.qd_score,
                    "repertoire_id": rep.repertoire_id, "backend": backend.description,
-                   "budget_simulations": cfg.simulations, "generations_run": next_gen - 1}
+                   "budget_simulations": cfg.simulations, "generations_run": next_gen - 1,
+                   "predictions": ({"evals": int(predict), "seed": 0,
+                                    "simulations": int(predict) * len(rep),
+                                    "wall_s": round(prediction_s, 3)} if predict else None)}
         text = json.dumps(summary, indent=2, sort_keys=True).encode()
         atomic_write(out / SUMMARY, lambda f: f.write(text))
         return EvolveResult(repertoire=rep, out=out, config=cfg, totals=totals,

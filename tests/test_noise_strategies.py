@@ -399,3 +399,61 @@ def test_checkpoint_without_noise_fields_still_resumes(scn: Scenario, tmp_path: 
     res = evolve(d, resume=True, progress=False, figure=False)
     same_repertoire(res.repertoire, ref)
     assert res.config.noise == "plain"
+
+
+# ------------------------------------------------------------------------------ predictions
+class _InterruptAt:
+    """A backend that raises KeyboardInterrupt (as Ctrl-C would) on its ``at``-th call."""
+
+    def __init__(self, inner, at: int) -> None:
+        self._inner, self._at, self.calls = inner, at, 0
+        self.description = inner.description
+        self.disabled_inputs = inner.disabled_inputs
+
+    def evaluate(self, *a, **kw):
+        self.calls += 1
+        if self.calls == self._at:
+            raise KeyboardInterrupt
+        return self._inner.evaluate(*a, **kw)
+
+    def close(self) -> None:
+        pass
+
+
+def test_predict_at_the_end_and_after_an_interruption(reference: dict[str, Repertoire],
+                                                      scn: Scenario, tmp_path: Path,
+                                                      monkeypatch: pytest.MonkeyPatch) -> None:
+    import repertoires.predictions
+    from repertoires.backends import LocalBackend
+    from repertoires.evolve import PREDICTION_CHECKPOINT
+    from repertoires.predictions import add_predictions
+
+    want = add_predictions(reference["deep-grid"], evals=8, seed=0)
+    res = evolve(tmp_path / "a", scn, noise="deep-grid", predict=8, progress=False,
+                 figure=False, **BUDGET)
+    p = Repertoire.load(tmp_path / "a" / "repertoire.npz").predictions
+    assert p is not None and set(p.evals.tolist()) == {8}
+    for f in ("mean", "q10", "q90"):
+        np.testing.assert_array_equal(getattr(p, f), getattr(want.predictions, f), err_msg=f)
+    assert res.repertoire.repertoire_id == reference["deep-grid"].repertoire_id
+    summary = json.loads((tmp_path / "a" / "run.json").read_text())
+    assert summary["predictions"]["simulations"] == 8 * len(want)
+    assert summary["totals"]["simulations"] == (20 + 20 * 3) * 5  # not in the budget
+    # Ctrl-C during the predictions (the evolution is finished, 16 elites per prediction
+    # slice): --resume finishes them from their checkpoint
+    monkeypatch.setattr(repertoires.predictions, "SLICE_ROWS", 16)
+    local = LocalBackend(scn)
+    probe = _InterruptAt(local, at=10**9)  # counts the evolution's backend calls
+    evolve(tmp_path / "probe", scn, noise="deep-grid", backend=probe, progress=False,
+           figure=False, **BUDGET)
+    calls = probe.calls
+    d = tmp_path / "b"
+    with pytest.raises(EvolutionInterrupted):
+        evolve(d, scn, noise="deep-grid", predict=8, backend=_InterruptAt(local, calls + 2),
+               progress=False, figure=False, **BUDGET)
+    assert (d / PREDICTION_CHECKPOINT).exists() and not (d / "repertoire.npz").exists()
+    back = evolve(d, resume=True, progress=False, figure=False)  # --predict from the checkpoint
+    for f in ("mean", "q10", "q90"):
+        np.testing.assert_array_equal(getattr(back.repertoire.predictions, f),
+                                      getattr(want.predictions, f), err_msg=f)
+    assert not (d / PREDICTION_CHECKPOINT).exists()
