@@ -7,25 +7,36 @@ One run, in ``DIR``:
   ``batch`` offspring of the archive as it stood at the start of the generation, evaluate each
   ``evals`` times (descriptors averaged, fitness 2 / (1 + |k| + |t|)) and file them in order
   into a :class:`~repertoires.archive.ScenarioArchive` (strict improvement);
+* with ``--noise`` other than ``plain`` (:mod:`repertoires.noise`: adaptive sampling, Deep-Grid,
+  archive sampling) generations also re-evaluate stored genomes, every genome's descriptors are
+  the mean of all its simulations, and generations run until the same budget,
+  ``(init + batch x generations) x evals`` simulations, is spent exactly (the last generation is
+  cut to fit); ``log.csv``'s ``resimulations`` column counts the re-evaluations;
 * after every generation ``DIR/checkpoint`` is replaced atomically (the one it replaces is kept
   as ``DIR/checkpoint.prev``, so that a damaged checkpoint costs one generation, not the run)
   and a row is appended to ``DIR/log.csv``; at the end ``DIR/repertoire.npz`` (the repertoire
   file), ``DIR/repertoire.png`` (the flattened-slices figure) and ``DIR/run.json`` (summary and
   timing) are written.
 
-Randomness: ``SeedSequence(seed).spawn(3)`` seeds the initial population, the emitters and the
-archive's parent sampling; generation ``g`` is simulated with seed
-:func:`generation_seed` ``(seed, g)`` and genome ``i`` of the batch uses stream ``(that seed, i,
-e)``. Nothing depends on the wall clock, the backend or the number of workers, so a run killed at
-any moment (``kill -9`` too) and continued with ``--resume`` from its last checkpoint produces
-exactly the repertoire of an uninterrupted run with the same seed.
+Randomness: ``SeedSequence(seed).spawn(4)`` seeds the initial population, the emitters, the
+archive's parent sampling (``plain``) and the robust strategies' parent and mutation draws;
+generation ``g`` is simulated with seed :func:`generation_seed` ``(seed, g)`` and genome ``i``
+of the batch uses stream ``(that seed, i, e)`` (a robust strategy's later backend calls in a
+generation continue the row numbering, so no two simulations of a run share a stream). Nothing
+depends on the wall clock, the backend or the number of workers, so a run killed at any moment
+(``kill -9`` too) and continued with ``--resume`` from its last checkpoint produces exactly the
+repertoire of an uninterrupted run with the same seed.
 
 Checkpoint format (``DIR/checkpoint``, a ``.npz`` zip readable with ``allow_pickle=False``):
 ``state`` (0-d str, JSON: format tag, version, the run's config, ``next_generation``, the RNG
-state of the archive and the emitters, cumulative counters and timings, the log rows) and
-``archive_index, archive_solution, archive_objective, archive_measures, archive_descriptor_std,
-archive_n_evals`` (the elites, in ribs' occupancy order). CMA-ME emitter state is a version-
-tagged pickle inside the JSON (see :func:`repertoires.emitters.emitter_state`).
+state of the archive and the emitters, cumulative counters and timings, the log rows, the
+``--predict`` to write at the end) and, for ``plain``, ``archive_index, archive_solution,
+archive_objective, archive_measures, archive_descriptor_std, archive_n_evals`` (the elites, in
+ribs' occupancy order; CMA-ME emitter state is a version-tagged pickle inside the JSON, see
+:func:`repertoires.emitters.emitter_state`), for the robust strategies ``deep_*`` (every stored
+genome with its simulation sums, :meth:`repertoires.noise.DeepArchive.state`) and their RNG
+states in ``state["strategy"]``. Checkpoints written before ``--noise`` existed resume as
+``plain`` runs.
 """
 
 from __future__ import annotations
