@@ -94,7 +94,8 @@ def cmd_evolve(args: argparse.Namespace) -> int:
                      progress=False if args.quiet else None,
                      disabled_inputs=args.disable_inputs, noise=args.noise,
                      noise_params={"max_samples": args.max_samples, "depth": args.depth,
-                                   "reeval_share": args.reeval_share},
+                                   "reeval_share": args.reeval_share,
+                                   "final_share": args.final_share},
                      predict=args.predict)
     except EvolutionInterrupted as exc:
         print(f"mfswarm evolve: {exc}", file=sys.stderr)
@@ -217,6 +218,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "flight) from N fresh simulations per elite to repertoire.npz, as "
                         "'mfswarm repertoire predict' does; 100 or more for an operator "
                         "(default: none; not counted in the evolution budget)")
+    p.add_argument("--final-share", type=_share, default=None, metavar="F",
+                   help="--noise archive-sampling: share of the budget kept for the end, "
+                        "spent only re-evaluating elites (default "
+                        f"{NOISE_DEFAULTS['archive-sampling']['final_share']})")
     p.add_argument("--resume", action="store_true",
                    help="continue the run in DIR from its checkpoint (omitted settings are "
                         "taken from it; differing ones are refused)")

@@ -612,7 +612,8 @@ def _make_strategy(cfg: EvolveConfig, scn: Scenario, state: dict[str, Any] | Non
     strategy = make_strategy(cfg.noise, cfg.noise_params, scenario=scn, batch=cfg.batch,
                              init=cfg.init, evals=cfg.evals, mutation=cfg.mutation,
                              rng=np.random.default_rng(noise_ss),
-                             init_rng=np.random.default_rng(init_ss))
+                             init_rng=np.random.default_rng(init_ss),
+                             budget=cfg.simulations // cfg.evals)
     if state is not None:
         strategy.restore(arrays, state["strategy"])
     return strategy

@@ -81,7 +81,7 @@ NOISE_DEFAULTS: dict[str, dict[str, Any]] = {
     "plain": {},
     "adaptive": {"max_samples": 10},
     "deep-grid": {"depth": 10},
-    "archive-sampling": {"depth": 4, "reeval_share": 0.5},
+    "archive-sampling": {"depth": 4, "reeval_share": 0.5, "final_share": 0.0},
 }
 
 
@@ -113,11 +113,13 @@ def resolve_noise_params(noise: str, params: dict[str, Any] | None) -> dict[str,
                 raise NoiseError(f"--{key.replace('_', '-')} must be a positive integer, "
                                  f"got {v!r}")
             out[key] = int(v)
-    if "reeval_share" in out:
-        v = out["reeval_share"]
-        if isinstance(v, bool) or not isinstance(v, int | float) or not 0 <= float(v) < 1:
-            raise NoiseError(f"--reeval-share must be a number in [0, 1), got {v!r}")
-        out["reeval_share"] = float(v)
+    for key in ("reeval_share", "final_share"):
+        if key in out:
+            v = out[key]
+            if isinstance(v, bool) or not isinstance(v, int | float) or not 0 <= float(v) < 1:
+                raise NoiseError(f"--{key.replace('_', '-')} must be a number in [0, 1), "
+                                 f"got {v!r}")
+            out[key] = float(v)
     return out
 
 
@@ -442,10 +444,13 @@ class _RobustStrategy(NoiseStrategy):
         rng: parent choice and mutation. init_rng: the initial population (the plain run's
             stream, so generation 0 flies the same genomes).
         depth: genomes kept per cell.
+        budget: the run's whole budget in samples (None: unknown; strategies that plan their
+            spending over the run need it).
     """
 
     def __init__(self, *, scenario: Scenario, batch: int, init: int, evals: int, mutation: str,
-                 rng: np.random.Generator, init_rng: np.random.Generator, depth: int) -> None:
+                 rng: np.random.Generator, init_rng: np.random.Generator, depth: int,
+                 budget: int | None = None) -> None:
         from repertoires.emitters import gene_sigmas
 
         self._scn = scenario
@@ -457,6 +462,7 @@ class _RobustStrategy(NoiseStrategy):
         self._sigmas = gene_sigmas(scenario.evolution.mutation_sigma)
         self.rng = rng
         self._init_rng = init_rng
+        self.budget = budget
         self.archive = DeepArchive(scenario, depth=depth)
 
     def _initial(self, budget_samples: int | None) -> np.ndarray:
@@ -627,14 +633,43 @@ class DeepGrid(_RobustStrategy):
 # ------------------------------------------------------------------------------ archive sampling
 class ArchiveSampling(_RobustStrategy):
     """Budgeted archive re-evaluation with explicit averaging, in a deep archive (module
-    docstring). ``depth``: genomes kept per cell; ``reeval_share``: share of each generation's
-    samples spent re-evaluating the least-sampled elites."""
+    docstring).
+
+    Args:
+        depth: genomes kept per cell.
+        reeval_share: share of each generation's samples spent re-evaluating elites.
+        final_share: share of the whole budget kept for the end: once no more than that is
+            left, generations only re-evaluate (as many samples as a generation had before),
+            so the repertoire's elites are the best-sampled genomes of the run.
+    Re-evaluation goes to the elites with the fewest samples, one sample at a time (a
+    generation's samples are handed out like water filling the lowest counts; ties by cell).
+    """
 
     name = "archive-sampling"
 
-    def __init__(self, *, depth: int = 4, reeval_share: float = 0.5, **kw: Any) -> None:
+    def __init__(self, *, depth: int = 4, reeval_share: float = 0.5, final_share: float = 0.0,
+                 **kw: Any) -> None:
         super().__init__(depth=depth, **kw)
         self._share = float(reeval_share)
+        self._final = float(final_share)
+
+    def _least_sampled(self, n: int) -> np.ndarray:
+        """(n',) slots for n' = min(n, ...) samples: repeatedly the elite with the fewest
+        samples (counting those already handed out), ties by cell; a slot may repeat."""
+        import heapq
+
+        arc = self.archive
+        elites = arc.elite_slots()
+        if not elites.size or n < 1:
+            return np.zeros(0, dtype=np.int64)
+        heap = [(int(c), i) for i, c in enumerate(arc.count[elites])]
+        heapq.heapify(heap)
+        out = []
+        for _ in range(int(n)):
+            c, i = heapq.heappop(heap)
+            out.append(int(elites[i]))
+            heapq.heappush(heap, (c + self._evals, i))
+        return np.array(out, dtype=np.int64)
 
     def run_generation(self, generation: int, evaluate: EvaluateFn,
                        budget_samples: int | None) -> None:
@@ -645,19 +680,21 @@ class ArchiveSampling(_RobustStrategy):
                 arc.place(int(s))
             return
         n_re = int(round(self._batch * self._share / (1.0 - self._share)))
-        n_off = int(min(self._batch, left))
-        if n_off < 1:
+        final = (budget_samples is not None and self.budget is not None
+                 and left <= self._final * self.budget)
+        n_off = 0 if final else int(min(self._batch, left))
+        n_re = int(min(self._batch + n_re if final else n_re, left - n_off))
+        if n_off + n_re < 1:
             return
-        elites = arc.elite_slots()
-        order = np.lexsort((arc.occupied(), arc.count[elites]))  # fewest samples, then cell
-        reeval = elites[order[:int(min(n_re, elites.size, left - n_off))]]
-        parents = self._uniform_elite_parents(n_off)
-        children = self._mutate(arc.genome[parents])
+        reeval = self._least_sampled(n_re)
+        children = (self._mutate(arc.genome[self._uniform_elite_parents(n_off)])
+                    if n_off else None)
         self._resample(reeval, evaluate)
-        for s in np.sort(reeval):
+        for s in np.unique(reeval):
             arc.refile(int(s))
-        for s in self._new(children, evaluate):
-            arc.place(int(s))
+        if children is not None:
+            for s in self._new(children, evaluate):
+                arc.place(int(s))
 
 
 def make_strategy(noise: str, params: dict[str, Any], **kw: Any) -> _RobustStrategy:

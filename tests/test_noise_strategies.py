@@ -238,6 +238,19 @@ def test_archive_sampling_reevaluates_the_least_sampled_elites(scn: Scenario) ->
     reeval = [ids for ids, new in fake.calls if new == 0]
     assert sorted(reeval[0]) == [1, 3]  # the two elites with one sample, one more each
     assert arc.count[1] == 10 and arc.count[3] == 10 and arc.count[0] == 20
+    # the end of the budget (final_share): only re-evaluation, a generation's worth of
+    # samples (2 offspring + 2), handed to the lowest counts first
+    st._final, st.budget = 0.5, 20
+    elites = arc.elite_slots()
+    counts = {int(e): int(arc.count[e]) for e in elites}
+    want = []
+    for _ in range(4):  # water filling, ties to the lower cell (elites are in cell order)
+        e = min(counts, key=lambda k: (counts[k], list(counts).index(k)))
+        want.append(int(arc.genome[e, 0]))
+        counts[e] += 5
+    fake.calls.clear()
+    st.run_generation(2, fake, budget_samples=10)
+    assert fake.calls == [(want, 0)]
 
 
 # ------------------------------------------------------------------------------ runs
@@ -352,7 +365,7 @@ def test_cli_noise_flags_and_refusals(scn: Scenario, tmp_path: Path,
                  "--reeval-share", "0.25"]) == 0
     cfg = json.loads((d / "run.json").read_text())["config"]
     assert cfg["noise"] == "archive-sampling"
-    assert cfg["noise_params"] == {"depth": 2, "reeval_share": 0.25}
+    assert cfg["noise_params"] == {"depth": 2, "reeval_share": 0.25, "final_share": 0.0}
     capsys.readouterr()
     for extra, msg in (
             (["--noise", "adaptive", "--depth", "3"], "--depth does not apply to --noise "
