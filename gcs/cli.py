@@ -42,7 +42,31 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="the swarm network, if separate (e.g. udpout:127.0.0.1:14600 for "
                    "'mfswarm sim'): onboard-node commands go there and emitter predictions "
                    "come from there (default: none, everything on --connect)")
+    p.add_argument("--replay", type=Path, default=None, metavar="FILE.tlog",
+                   help="play a recorded flight back instead of connecting (p pause, < > "
+                   "speed, b/f seek 10 s, B/F 60 s, J jump to a time; commands disabled)")
+    p.add_argument("--rate", type=float, default=1.0, metavar="X",
+                   help="replay speed: log seconds per wall second (1)")
     p.set_defaults(func=run_gcs)
+
+    r = sub.add_parser(
+        "report", help="a post-flight report (HTML + PNGs) from a telemetry log",
+        description="Read a telemetry log (.tlog: mfswarm gcs's, MAVProxy's, QGroundControl's) "
+        "and write one self-contained HTML page plus its figures as PNGs: trajectories, each "
+        "primitive's time segments, the descriptors over time against the repertoire's "
+        "predicted band, the command/acknowledgement timeline, failsafes and STATUSTEXT "
+        "events, link loss per vehicle. A log cut off mid-packet is reported with a warning; "
+        "a file that is not a tlog is refused (exit 2).")
+    r.add_argument("tlog", type=Path, metavar="FLIGHT.tlog", help="the telemetry log")
+    r.add_argument("--repertoire", type=Path, default=None, metavar="FILE",
+                   help="the repertoire flown (its area, descriptor rules and predictions; "
+                   "default: repertoires/default.npz)")
+    r.add_argument("--out", type=Path, default=None, metavar="DIR",
+                   help="output directory (default: FLIGHT.report/ beside the log)")
+    r.add_argument("--audit", type=Path, default=None, metavar="FILE",
+                   help="the ground station's audit log (default: FLIGHT.audit.jsonl beside "
+                   "the log, if there)")
+    r.set_defaults(func=run_report)
 
     d = sub.add_parser(
         "demo", help="simulator + onboard nodes + ground station in one command",
@@ -141,6 +165,35 @@ def run_gcs(args: argparse.Namespace) -> int:
     rep, notice = load_repertoire(args.repertoire)
     tlog, audit = _log_paths(args, "gcs")
     return _run_app(args, endpoint, swarm, rep, notice, tlog, audit, "")
+
+
+def run_report(args: argparse.Namespace) -> int:
+    """Entry point of ``mfswarm report``."""
+    from .report import make_report
+
+    tlog = args.tlog
+    if not tlog.exists():
+        raise MfswarmError(f"{tlog}: no such file")
+    rep, notice = load_repertoire(args.repertoire)
+    audit = args.audit
+    if audit is None:
+        guess = tlog.with_suffix(".audit.jsonl")
+        audit = guess if guess.exists() else None
+    elif not audit.exists():
+        raise MfswarmError(f"--audit {audit}: no such file")
+    out = args.out or tlog.with_suffix(".report")
+    path = (args.repertoire or (DEFAULT_REPERTOIRE if DEFAULT_REPERTOIRE.exists()
+                                else PUBLISHED_REPERTOIRE))
+    text = f"{path.name} 0x{rep.repertoire_id:06x} ({len(rep)} elites)" + \
+        (f"; {notice}" if notice else "")
+    page, flight = make_report(tlog, out, repertoire=rep, repertoire_text=text,
+                               audit_path=audit)
+    for w in flight.warnings:
+        print(f"mfswarm report: warning: {w}", file=sys.stderr)
+    print(f"mfswarm report: {page} ({len(flight.tracks)} vehicles, {flight.duration_s:.0f} s, "
+          f"{len(flight.swarm_segments)} primitive segment(s), {len(flight.sweeps)} command "
+          "sweep(s))")
+    return 0
 
 
 def _run_app(args: argparse.Namespace, endpoint, swarm, rep, notice: str, tlog: Path,  # noqa: ANN001

@@ -57,6 +57,48 @@ class FlightLog:
         return out
 
 
+def _entry_counts(pos: np.ndarray, scn: Scenario, upto: list[int]) -> list[np.ndarray]:
+    """Cell-entry counts (MODEL 4.1) over the samples ``pos[:k]`` for each ``k`` in ``upto``
+    (ascending); ``pos``: (T, n, 2) positions [m] at the physics steps."""
+    nx, ny = scn.grid_shape
+    counts = np.zeros((nx, ny), dtype=np.int64)
+    prev = [(-1, -1)] * pos.shape[1]
+    out = []
+    k = 0
+    for stop in upto:
+        while k < min(stop, len(pos)):
+            for a in range(pos.shape[1]):
+                c = coverage_cell(pos[k, a, 0], pos[k, a, 1], scn.cell_size_m, nx, ny)
+                if c != prev[a]:
+                    counts[c] += 1
+                    prev[a] = c
+            k += 1
+        out.append(counts.copy())
+    return out
+
+
+def _network(pos: np.ndarray, scn: Scenario) -> float:
+    """network_percent of one snapshot (n, 2) under ``scn``'s grouping and disc rules."""
+    d = scn.descriptors
+    return network_percent(np.ascontiguousarray(pos), scn.comm_radius_m,
+                           d.network_grouping == "ffi2020", d.network_disc == "polygon64",
+                           d.network_pi)
+
+
+def _localization(log: FlightLog, scn: Scenario, before_t: float) -> float:
+    """localization_value of each node's last ``history`` predictions before ``before_t``."""
+    H = scn.localization.history
+    ids = sorted(log.predictions)
+    hist = np.zeros((max(1, len(ids)), H, 2))
+    count = np.zeros(max(1, len(ids)), dtype=np.int64)
+    for k, s in enumerate(ids):
+        pr = [p for p in sorted(log.predictions[s]) if p[0] < before_t][-H:]
+        for j, (_, x, y) in enumerate(pr):
+            hist[k, j] = (x, y)
+        count[k] = len(pr)
+    return localization_value(hist, count, scn.descriptors.localization_normaliser_m)
+
+
 def flight_descriptors(log: FlightLog, scn: Scenario) -> np.ndarray:
     """(3,) exploration, network, localization of a recorded flight under ``scn``'s rules."""
     t = scn.time
@@ -64,33 +106,42 @@ def flight_descriptors(log: FlightLog, scn: Scenario) -> np.ndarray:
     end_t = snaps[-1]
     times = np.arange(0.0, end_t + 1e-9, t.physics_dt_s)
     pos = log.sampled_positions(times)
-    nx, ny = scn.grid_shape
-    counts = np.zeros((nx, ny), dtype=np.int64)
-    prev = [(-1, -1)] * pos.shape[1]
-    for k in range(len(times)):
-        if times[k] >= end_t:
-            break  # the end snapshot is the state after the step before it
-        for a in range(pos.shape[1]):
-            c = coverage_cell(pos[k, a, 0], pos[k, a, 1], scn.cell_size_m, nx, ny)
-            if c != prev[a]:
-                counts[c] += 1
-                prev[a] = c
+    # the end snapshot is the state after the step before it: count the samples before end_t
+    n_before = int(np.searchsorted(times, end_t - 1e-9, side="right"))
+    (counts,) = _entry_counts(pos, scn, [n_before])
     d = scn.descriptors
     expl = exploration_value(counts, d.exploration_normaliser)
     snap_idx = [int(round(s / t.physics_dt_s)) - (1 if s > 0 else 0) for s in snaps]
     mid, end = snap_idx[(len(snaps) - 1) // 2], snap_idx[-1]
-    grouping = d.network_grouping == "ffi2020"
-    poly = d.network_disc == "polygon64"
-    net = min(1.0, 0.5 * sum(network_percent(np.ascontiguousarray(pos[i]), scn.comm_radius_m,
-                                             grouping, poly, d.network_pi) for i in (mid, end)))
-    H = scn.localization.history
-    ids = sorted(log.predictions)
-    hist = np.zeros((max(1, len(ids)), H, 2))
-    count = np.zeros(max(1, len(ids)), dtype=np.int64)
-    for k, s in enumerate(ids):
-        pr = [p for p in sorted(log.predictions[s]) if p[0] < end_t][-H:]
-        for j, (_, x, y) in enumerate(pr):
-            hist[k, j] = (x, y)
-        count[k] = len(pr)
-    loc = localization_value(hist, count, d.localization_normaliser_m)
+    net = min(1.0, 0.5 * sum(_network(pos[i], scn) for i in (mid, end)))
+    loc = _localization(log, scn, end_t)
     return np.array([expl, net, loc])
+
+
+def descriptor_series(log: FlightLog, scn: Scenario, times: np.ndarray) -> np.ndarray:
+    """(T, 3) the descriptors as they stand at each of ``times`` [s] (ascending, from the start
+    of the behaviour), by the rules of :func:`flight_descriptors`:
+
+    * exploration: the cell-entry counts so far over the scenario's normaliser (which is set for
+      the whole evaluation, so it grows towards the final value and equals it at the end
+      snapshot);
+    * network: one snapshot's network coverage at that time (the final value is the mean of the
+      middle and end snapshots, capped at 1);
+    * localization: the spread of each node's last ``history`` predictions before that time.
+    """
+    times = np.asarray(times, dtype=np.float64)
+    out = np.full((len(times), 3), np.nan)
+    if not log.positions or len(times) == 0:
+        return out
+    dt = scn.time.physics_dt_s
+    steps = np.arange(0.0, float(times.max()) + 1e-9, dt)
+    pos = log.sampled_positions(steps)
+    upto = [int(np.searchsorted(steps, x - 1e-9, side="right")) for x in times]
+    counts = _entry_counts(pos, scn, upto)
+    d = scn.descriptors
+    for i, x in enumerate(times):
+        k = max(0, min(len(steps) - 1, upto[i] - 1))
+        out[i, 0] = exploration_value(counts[i], d.exploration_normaliser)
+        out[i, 1] = min(1.0, _network(pos[k], scn))
+        out[i, 2] = _localization(log, scn, x) if log.predictions else np.nan
+    return out

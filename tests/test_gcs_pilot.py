@@ -158,6 +158,23 @@ async def test_fly_with_the_real_onboard_nodes(rep: Repertoire, tmp_path: Path) 
                          "return", "disengage", "disarm"}
     assert done["engage"]["accepted"] == list(range(1, n + 1))
     assert sum(e["event"] == "ack" for e in events) >= 5 * n
+    # the post-flight report reads this flight back from the ground station's own records
+    from gcs.report import make_report
+
+    page, flight = make_report(tmp_path / "gcs.tlog", tmp_path / "report", repertoire=rep,
+                               audit_path=tmp_path / "gcs.audit.jsonl")
+    names = [sw.name for sw in flight.sweeps]
+    for name in ("ARM", "NAV_TAKEOFF", "SELECT_PRIMITIVE", "ENGAGE", "DISENGAGE",
+                 "NAV_RETURN_TO_LAUNCH", "NAV_LAND"):
+        assert name in names, names
+    for name in ("SELECT_PRIMITIVE", "ENGAGE"):
+        sw = next(s for s in flight.sweeps if s.name == name)
+        assert sw.counts() == {"ACCEPTED": n}, (name, sw.targets)
+    assert sorted(flight.tracks) == list(range(1, n + 1))
+    assert [seg.cell for seg in flight.swarm_segments] == [elite.index]
+    assert all(v.segments for v in flight.tracks.values())
+    assert "select primitive" in page.read_text() and (tmp_path / "report" /
+                                                        "trajectories.png").exists()
 
 
 async def test_ack_sweep_retries_silence_denial_and_selection(rep: Repertoire,

@@ -1,0 +1,556 @@
+"""What a recorded flight did, from its tlog: per vehicle the trajectory, the autopilot modes, the
+primitive each onboard node flew and when, the link quality; for the swarm the primitive
+segments and their descriptors over time against the repertoire's prediction; the command and
+acknowledgement timeline; failsafes and STATUSTEXT events.
+
+No plotting here (:mod:`gcs.report.figures` draws, :mod:`gcs.report.page` writes the page).
+Times are seconds since the log's first packet ("log time"); descriptors use the vehicles' own
+clock (``time_boot_ms``), which runs ``clock_rate`` times the log's (1 on real vehicles, the
+``--speed`` of a simulator).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections import Counter, defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import common as M
+
+from onboard.geo import latlon_to_area
+from sim.flightlog import FlightLog, descriptor_series, flight_descriptors
+
+from ..commands import MAV_CMD_ENGAGE, MAV_CMD_SELECT_PRIMITIVE, RESULT_NAMES
+from ..fleet import LOST_S, NO_PRIMITIVE, ONBOARD_COMPID, STALE_S, Fleet
+from ..tlog import Tlog
+
+AXES = ("exploration", "network", "localization")
+#: Link-loss windows [s of log time].
+LOSS_WINDOW_S = 10.0
+#: A first transmission (confirmation 0) this long after the previous one starts a new sweep [s].
+SWEEP_JOIN_S = 1.0
+#: A swarm segment shorter than this is not analysed [s of vehicle time].
+MIN_SEGMENT_S = 20.0
+#: STATUSTEXT words that mark a failsafe.
+FAILSAFE_WORDS = ("failsafe", "fail-safe", "emergency", "lost", "critical battery")
+_AUTOPILOTS = {M.MAV_AUTOPILOT_PX4: "PX4", M.MAV_AUTOPILOT_ARDUPILOTMEGA: "ArduPilot",
+               M.MAV_AUTOPILOT_GENERIC: "generic"}
+
+
+def command_name(command: int, param1: float = math.nan) -> str:
+    """A command's short name: mfswarm's own (``SELECT_PRIMITIVE``, ``ENGAGE`` /
+    ``DISENGAGE``), ``DISARM`` for ARM_DISARM 0, else pymavlink's without ``MAV_CMD_``."""
+    if command == MAV_CMD_SELECT_PRIMITIVE:
+        return "SELECT_PRIMITIVE"
+    if command == MAV_CMD_ENGAGE:
+        return "ENGAGE" if param1 >= 0.5 else "DISENGAGE"
+    if command == M.MAV_CMD_COMPONENT_ARM_DISARM:
+        return "ARM" if param1 >= 0.5 else "DISARM"
+    if command == M.MAVLINK_MSG_ID_SET_MODE and math.isnan(param1):
+        return "SET_MODE"
+    e = mavutil.mavlink.enums["MAV_CMD"].get(command)
+    return e.name.removeprefix("MAV_CMD_") if e is not None else f"CMD_{command}"
+
+
+@dataclass
+class Segment:
+    """What one onboard node did from ``t0`` to ``t1`` [log s]: ``cell`` (flat index, None: no
+    primitive) and whether it was engaged (flying it)."""
+
+    t0: float
+    t1: float
+    cell: int | None
+    engaged: bool
+
+
+@dataclass
+class Track:
+    """One vehicle. Arrays are (K,) over its position reports; x, y [m] in the report's frame
+    (east, north), alt [m] above home."""
+
+    sysid: int
+    autopilot: str = "?"
+    t: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    boot: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    lat: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    lon: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    x: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    y: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    alt: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    modes: list[tuple[float, str]] = field(default_factory=list)
+    armed: list[tuple[float, bool]] = field(default_factory=list)
+    segments: list[Segment] = field(default_factory=list)
+    first: float = math.inf
+    last: float = -math.inf
+    rx: int = 0
+    lost: int = 0
+    loss_t: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    loss_pct: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    silences: list[tuple[float, float]] = field(default_factory=list)
+
+    @property
+    def loss_total_pct(self) -> float:
+        n = self.rx + self.lost
+        return 100.0 * self.lost / n if n else math.nan
+
+
+@dataclass
+class TargetResult:
+    sysid: int
+    attempts: int = 0
+    result: str = ""  # MAV_RESULT name, '' = no final ack
+    latency_s: float = math.nan
+
+
+@dataclass
+class Sweep:
+    """One command to a set of vehicles and what each answered."""
+
+    t: float
+    name: str
+    command: int
+    compid: int
+    source: int
+    targets: dict[int, TargetResult] = field(default_factory=dict)
+    broadcast: bool = False
+
+    def counts(self) -> Counter:
+        return Counter(r.result or "NO ACK" for r in self.targets.values())
+
+
+@dataclass
+class Event:
+    t: float
+    sysid: int
+    compid: int
+    severity: int
+    text: str
+    failsafe: bool = False
+
+
+@dataclass
+class SwarmSegment:
+    """The swarm flying one primitive: from ``t0`` to ``t1`` [log s], ``vehicles`` engaged on
+    ``cell``. ``tau`` [vehicle s since t0] and ``series`` (len(tau), 3) the descriptors over
+    time; ``final`` (3,) the scenario's descriptors when the segment reached the end snapshot
+    (else None); ``band`` the predicted band per axis (lo, mid, hi) and ``band_kind``."""
+
+    t0: float
+    t1: float
+    cell: int
+    vehicles: list[int]
+    label: str = ""
+    tau: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    series: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    final: np.ndarray | None = None
+    band: np.ndarray | None = None  # (3, 3): per axis (lo, mid, hi)
+    band_kind: str = ""
+    note: str = ""
+
+
+@dataclass
+class Flight:
+    """Everything the report shows."""
+
+    source: Path
+    start_unix: float
+    duration_s: float
+    n_messages: int
+    warnings: list[str]
+    tracks: dict[int, Track]
+    sweeps: list[Sweep]
+    events: list[Event]
+    swarm_segments: list[SwarmSegment]
+    ground: list[int]
+    clock_rate: float
+    frame: str
+    area: tuple[float, float] | None
+    audit: list[dict[str, Any]]
+    types: Counter
+    notes: list[str] = field(default_factory=list)
+
+
+# ------------------------------------------------------------------------------ analysis
+
+def _fit_rate(t: np.ndarray, boot: np.ndarray) -> float:
+    """Slope of the vehicle's clock against the log's (robust: from the first to the last
+    report, restarts excluded)."""
+    if len(t) < 5 or t[-1] - t[0] < 2.0:
+        return math.nan
+    d = np.diff(boot)
+    if (d < -1.0).any():  # the vehicle rebooted: use the longest run
+        cut = np.flatnonzero(d < -1.0)
+        bounds = np.concatenate([[0], cut + 1, [len(t)]])
+        k = int(np.argmax(np.diff(bounds)))
+        t, boot = t[bounds[k]:bounds[k + 1]], boot[bounds[k]:bounds[k + 1]]
+        if len(t) < 5 or t[-1] - t[0] < 2.0:
+            return math.nan
+    return float((boot[-1] - boot[0]) / (t[-1] - t[0]))
+
+
+def analyse(tlog: Tlog, repertoire: Any = None, audit_path: Path | None = None) -> Flight:
+    """Read the story of a flight out of ``tlog`` (see the module docstring).
+
+    Args:
+        tlog: from :func:`gcs.tlog.read_tlog`.
+        repertoire: a :class:`repertoires.repertoire.Repertoire` (its scenario gives the area
+            frame, the descriptor rules and the predictions), or None.
+        audit_path: the ground station's audit log (JSON lines), or None.
+    """
+    order = np.argsort(np.asarray(tlog.times), kind="stable")
+    t_unix = np.asarray(tlog.times)[order]
+    msgs = [tlog.messages[i] for i in order]
+    start = float(t_unix[0])
+    ts = t_unix - start
+    types = Counter(m.get_type() for m in msgs)
+    scn = repertoire.scenario if repertoire is not None else None
+
+    # ground stations: whoever sends a GCS heartbeat, and sysid 255
+    ground = sorted({m.get_srcSystem() for m in msgs if m.get_type() == "HEARTBEAT"
+                     and m.type == M.MAV_TYPE_GCS} | {255})
+    tracks: dict[int, Track] = {}
+    pos: dict[int, list[tuple[float, float, float, float, float]]] = defaultdict(list)
+    onboard_state: dict[int, list[tuple[float, int | None, bool]]] = defaultdict(list)
+    preds: dict[int, list[tuple[float, float, float]]] = defaultdict(list)
+    events: list[Event] = []
+    commands: list[tuple[float, Any]] = []
+    acks: list[tuple[float, Any]] = []
+    fleet = Fleet()  # its sequence tracking gives the link loss (the GCS's own rule)
+    loss_rows: dict[int, list[tuple[float, float]]] = defaultdict(list)
+    next_roll = LOSS_WINDOW_S
+    heard: dict[int, list[float]] = defaultdict(list)
+    last_seq: dict[tuple[int, int], int] = {}
+
+    totals: dict[int, list[int]] = defaultdict(lambda: [0, 0])
+
+    def roll(at: float) -> None:
+        """Close a link-loss window (the counts since the last one) at log time ``at``."""
+        for s, fv in fleet.vehicles.items():
+            totals[s][0] += fv._win_rx
+            totals[s][1] += fv._win_lost
+            fv.loss_pct = math.nan
+        fleet.roll_link_window()
+        for s, fv in fleet.vehicles.items():
+            if math.isfinite(fv.loss_pct):
+                loss_rows[s].append((at, fv.loss_pct))
+
+    def track(s: int) -> Track:
+        if s not in tracks:
+            tracks[s] = Track(s)
+        return tracks[s]
+
+    for t, m in zip(ts, msgs):
+        typ = m.get_type()
+        src, comp = m.get_srcSystem(), m.get_srcComponent()
+        if t >= next_roll:
+            roll(next_roll)
+            next_roll = (math.floor(t / LOSS_WINDOW_S) + 1) * LOSS_WINDOW_S
+        if src in ground:
+            if typ in ("COMMAND_LONG", "COMMAND_INT", "SET_MODE"):
+                commands.append((t, m))
+            continue
+        if not 1 <= src <= 250:
+            continue
+        if comp == M.MAV_COMP_ID_AUTOPILOT1 and src in fleet:
+            fleet.track_seq(src, comp, m.get_seq(), m.get_msgId())
+        # a packet heard twice (direct and relayed over the swarm network) or late: its state
+        # is not news (modes would flap, tracks jump back)
+        key = (src, comp)
+        d = (m.get_seq() - last_seq.get(key, m.get_seq() - 1)) & 0xFF
+        if d == 0 or d >= 128:
+            continue
+        last_seq[key] = m.get_seq()
+        if typ == "COMMAND_ACK":
+            acks.append((t, m))
+        if comp == ONBOARD_COMPID:
+            if typ == "HEARTBEAT":
+                cm = int(m.custom_mode)
+                onboard_state[src].append((t, None if cm == NO_PRIMITIVE else cm,
+                                           m.system_status in (M.MAV_STATE_ACTIVE,
+                                                               M.MAV_STATE_CRITICAL)))
+            elif typ == "DEBUG_VECT" and str(m.name).rstrip("\x00") == "EMIT":
+                if math.isfinite(m.x) and math.isfinite(m.y):
+                    preds[src].append((t, float(m.y), float(m.x)))  # (east, north)
+            elif typ == "STATUSTEXT":
+                events.append(_event(t, src, comp, m))
+            continue
+        if comp != M.MAV_COMP_ID_AUTOPILOT1:
+            continue
+        v = track(src)
+        v.first = min(v.first, t)
+        v.last = max(v.last, t)
+        heard[src].append(t)
+        if src not in fleet:
+            fleet.handle(m, t)
+            fleet.track_seq(src, comp, m.get_seq(), m.get_msgId())
+        else:
+            fleet.handle(m, t)
+        if typ == "HEARTBEAT" and m.type not in (M.MAV_TYPE_GCS, M.MAV_TYPE_ONBOARD_CONTROLLER):
+            v.autopilot = _AUTOPILOTS.get(m.autopilot, f"autopilot {m.autopilot}")
+            name = (fleet.get(src).mode if m.autopilot == M.MAV_AUTOPILOT_PX4
+                    else mavutil.mode_string_v10(m))
+            if not v.modes or v.modes[-1][1] != name:
+                v.modes.append((t, name))
+            armed = bool(m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
+            if not v.armed or v.armed[-1][1] != armed:
+                v.armed.append((t, armed))
+        elif typ == "GLOBAL_POSITION_INT":
+            pos[src].append((t, m.time_boot_ms / 1000.0, m.lat * 1e-7, m.lon * 1e-7,
+                             m.relative_alt / 1000.0))
+        elif typ == "STATUSTEXT":
+            events.append(_event(t, src, comp, m))
+    duration = float(ts[-1]) if len(ts) else 0.0
+
+    # link loss per vehicle (sequence gaps of the autopilot's packets) and silences
+    roll(duration)
+    for s, v in tracks.items():
+        rows = loss_rows.get(s, [])
+        v.loss_t = np.array([r[0] for r in rows])
+        v.loss_pct = np.array([r[1] for r in rows])
+        h = np.array(heard[s])
+        if len(h) > 1:
+            gaps = np.flatnonzero(np.diff(h) > STALE_S)
+            v.silences = [(float(h[g]), float(h[g + 1])) for g in gaps]
+        if duration - v.last > STALE_S:
+            v.silences.append((v.last, duration))
+        v.rx, v.lost = totals[s]
+
+    # positions: the repertoire's area frame when the flight is in it, else a local one
+    notes: list[str] = []
+    all_ll = np.array([(p[2], p[3]) for s in pos for p in pos[s]]).reshape(-1, 2)
+    frame = "none"
+    area = None
+    origin = None
+    if len(all_ll):
+        if scn is not None:
+            o = (scn.area.origin_lat_deg, scn.area.origin_lon_deg)
+            x, y = latlon_to_area(float(np.median(all_ll[:, 0])), float(np.median(all_ll[:, 1])),
+                                  *o)
+            if -2 * scn.area.width_m <= x <= 3 * scn.area.width_m and \
+                    -2 * scn.area.height_m <= y <= 3 * scn.area.height_m:
+                origin, frame, area = o, "area", (scn.area.width_m, scn.area.height_m)
+            else:
+                notes.append(f"the flight is {math.hypot(x, y) / 1000:.1f} km from the "
+                             "repertoire's area: drawn in a local frame, descriptors not "
+                             "compared")
+        if origin is None:
+            origin = (float(all_ll[:, 0].min()), float(all_ll[:, 1].min()))
+            frame = "local"
+    rates = []
+    for s, rows in pos.items():
+        a = np.array(rows)
+        v = track(s)
+        v.t, v.boot, v.lat, v.lon, v.alt = a[:, 0], a[:, 1], a[:, 2], a[:, 3], a[:, 4]
+        xy = np.array([latlon_to_area(la, lo, *origin) for la, lo in zip(v.lat, v.lon)])
+        v.x, v.y = xy[:, 0], xy[:, 1]
+        r = _fit_rate(v.t, v.boot)
+        if math.isfinite(r):
+            rates.append(r)
+    rate = float(np.median(rates)) if rates else 1.0
+    if abs(rate - 1.0) < 0.05:
+        rate = 1.0
+    elif rates:
+        notes.append(f"the vehicles' clock runs {rate:.2f} x the log's (a simulator at "
+                     f"--speed {rate:.3g}?): descriptor times are vehicle seconds")
+
+    # onboard segments
+    for s, rows in onboard_state.items():
+        v = track(s)
+        segs: list[Segment] = []
+        for t, cell, eng in rows:
+            # a state holds until the node says otherwise, across silences up to LOST_S (a lossy
+            # link must not cut a primitive into pieces)
+            if segs and segs[-1].cell == cell and segs[-1].engaged == eng and \
+                    t - segs[-1].t1 <= LOST_S:
+                segs[-1].t1 = t
+            else:
+                if segs and t - segs[-1].t1 <= LOST_S:
+                    segs[-1].t1 = t
+                segs.append(Segment(t, t, cell, eng))
+        v.segments = segs
+
+    sweeps = _sweeps(commands, acks, tracks)
+    for e in events:
+        low = e.text.lower()
+        e.failsafe = e.severity <= M.MAV_SEVERITY_CRITICAL or any(w in low for w in
+                                                                  FAILSAFE_WORDS)
+    swarm = _swarm_segments(tracks, duration)
+    label_of = {}
+    if repertoire is not None:
+        e = repertoire.elites
+        label_of = {int(e.index[i]): str(e.label[i]) for i in range(len(e)) if e.label[i]}
+    for seg in swarm:
+        seg.label = label_of.get(seg.cell, "")
+        if scn is not None and frame == "area":
+            _descriptors(seg, tracks, preds, repertoire, rate)
+        elif scn is None:
+            seg.note = "no repertoire: descriptors not computed (give --repertoire)"
+        else:
+            seg.note = "the flight is outside the repertoire's area: descriptors not computed"
+    audit = _read_audit(audit_path) if audit_path is not None else []
+    return Flight(tlog.path, start, duration, len(msgs), list(tlog.warnings), tracks, sweeps,
+                  events, swarm, ground, rate, frame, area, audit, types, notes)
+
+
+def _event(t: float, src: int, comp: int, m: Any) -> Event:
+    text = m.text if isinstance(m.text, str) else m.text.decode("utf-8", "replace")
+    return Event(t, src, comp, int(m.severity), text.split("\x00", 1)[0])
+
+
+def _sweeps(commands: list[tuple[float, Any]], acks: list[tuple[float, Any]],
+            tracks: dict[int, Track]) -> list[Sweep]:
+    """Group commands into sweeps and match the acknowledgements (module docstring)."""
+    sweeps: list[Sweep] = []
+    current: dict[tuple[int, int], Sweep] = {}
+    last_first: dict[tuple[int, int], float] = {}
+    for t, m in commands:
+        if m.get_type() == "SET_MODE":
+            cmd, comp, conf, p1 = M.MAVLINK_MSG_ID_SET_MODE, 1, 0, math.nan
+            target = m.target_system
+        else:
+            cmd, comp, conf = int(m.command), int(m.target_component), \
+                int(getattr(m, "confirmation", 0))
+            p1 = float(m.param1)
+            target = int(m.target_system)
+        key = (cmd, comp)
+        sw = current.get(key)
+        if sw is None or (conf == 0 and t - last_first.get(key, -1e9) > SWEEP_JOIN_S):
+            sw = Sweep(t, command_name(cmd, p1), cmd, comp, m.get_srcSystem())
+            sweeps.append(sw)
+            current[key] = sw
+        if conf == 0:
+            last_first[key] = t
+        if target == 0:
+            sw.broadcast = True
+            ids = [s for s, v in tracks.items() if v.first <= t]
+        else:
+            ids = [target]
+        for s in ids:
+            sw.targets.setdefault(s, TargetResult(s)).attempts += 1
+    # acks: the first final answer of each target after its sweep started, before the next
+    by_key: dict[tuple[int, int], list[Sweep]] = defaultdict(list)
+    for sw in sweeps:
+        by_key[(sw.command, sw.compid)].append(sw)
+    for t, a in acks:
+        cmd = int(a.command)
+        comp = a.get_srcComponent()
+        cands = by_key.get((cmd, comp)) or by_key.get((cmd, 0)) or []
+        sw = None
+        for c in cands:
+            if c.t <= t:
+                sw = c
+        if sw is None:
+            continue
+        r = sw.targets.get(a.get_srcSystem())
+        if r is None:
+            if not sw.broadcast:
+                continue
+            r = sw.targets.setdefault(a.get_srcSystem(), TargetResult(a.get_srcSystem(), 1))
+        if r.result and r.result != "IN_PROGRESS":
+            continue
+        r.result = RESULT_NAMES.get(int(a.result), str(int(a.result)))
+        if r.result != "IN_PROGRESS":
+            r.latency_s = t - sw.t
+    return sweeps
+
+
+def _swarm_segments(tracks: dict[int, Track], duration: float) -> list[SwarmSegment]:
+    """Maximal intervals where at least half the vehicles with a node fly the same engaged
+    primitive (sampled every second of log time)."""
+    nodes = [v for v in tracks.values() if v.segments]
+    if not nodes:
+        return []
+    out: list[SwarmSegment] = []
+    grid = np.arange(0.0, duration + 1.0, 1.0)
+    prev = None
+    for t in grid:
+        flying: dict[int, list[int]] = defaultdict(list)
+        for v in nodes:
+            now = [sg for sg in v.segments if sg.t0 <= t <= sg.t1 + 1.0]
+            if now and now[-1].engaged and now[-1].cell is not None:
+                flying[now[-1].cell].append(v.sysid)
+        best = max(flying.items(), key=lambda kv: len(kv[1]), default=None)
+        cell = best[0] if best and len(best[1]) >= max(1, math.ceil(len(nodes) / 2)) else None
+        if cell is not None and prev is not None and prev.cell == cell:
+            prev.t1 = float(t)
+            prev.vehicles = sorted(set(prev.vehicles) | set(best[1]))
+        elif cell is not None:
+            prev = SwarmSegment(float(t), float(t), cell, sorted(best[1]))
+            out.append(prev)
+        else:
+            prev = None
+    return out
+
+
+def _descriptors(seg: SwarmSegment, tracks: dict[int, Track],
+                 preds: dict[int, list[tuple[float, float, float]]], rep: Any,
+                 rate: float) -> None:
+    """The segment's descriptors over time (vehicle seconds since its start) and the predicted
+    band of its primitive."""
+    scn = rep.scenario
+    log = FlightLog()
+    for s in seg.vehicles:
+        v = tracks[s]
+        k = (v.t >= seg.t0) & (v.t <= seg.t1)
+        for t, x, y in zip(v.t[k], v.x[k], v.y[k]):
+            log.add_position(s, (t - seg.t0) * rate, x, y)
+        for t, x, y in preds.get(s, []):
+            if seg.t0 <= t <= seg.t1:
+                log.add_prediction(s, (t - seg.t0) * rate, x, y)
+    length = (seg.t1 - seg.t0) * rate
+    if not log.positions or length < MIN_SEGMENT_S:
+        seg.note = f"{length:.0f} s long: too short for descriptors"
+        return
+    end_t = (scn.time.n_snapshots - 1) * scn.time.snapshot_period_s
+    seg.tau = np.arange(10.0, min(length, end_t) + 1e-9, 10.0)
+    seg.series = descriptor_series(log, scn, seg.tau)
+    if length >= end_t:
+        seg.final = flight_descriptors(log, scn)
+    else:
+        seg.note = (f"{length:.0f} s of the {end_t:.0f} s an evaluation lasts: the final "
+                    "descriptors are not comparable; the curves show how far it got")
+    if len(seg.vehicles) != scn.agents:
+        seg.note = (seg.note + "; " if seg.note else "") + \
+            f"{len(seg.vehicles)} vehicles flew it (the repertoire was evolved with " \
+            f"{scn.agents})"
+    if rep.has_cell(seg.cell):
+        el = rep.flat(seg.cell)
+        p = getattr(el, "prediction", None)
+        if p is not None:
+            seg.band = np.column_stack([p.q10, p.mean, p.q90])
+            seg.band_kind = (f"one flight's q10-q90 and mean (the file's prediction block, "
+                             f"{int(p.evals) if hasattr(p, 'evals') else '?'} simulations)")
+        else:
+            m, sd = np.asarray(el.descriptor), np.asarray(el.descriptor_std)
+            sd = np.where(np.isfinite(sd), sd, 0.0)
+            seg.band = np.column_stack([m - sd, m, m + sd])
+            seg.band_kind = ("the filed evolution mean ± std (this repertoire has no "
+                             "prediction block: the spread of a mean of "
+                             f"{int(el.n_evals)} evaluations, narrower than one flight's)")
+    else:
+        seg.note = (seg.note + "; " if seg.note else "") + \
+            f"cell {seg.cell} is not in the repertoire given: no prediction"
+
+
+def _read_audit(path: Path) -> list[dict[str, Any]]:
+    out = []
+    try:
+        for line in path.read_text(errors="replace").splitlines():
+            try:
+                out.append(json.loads(line))
+            except json.JSONDecodeError:
+                continue
+    except OSError:
+        return []
+    return out
+
+
+def lost_vehicles(flight: Flight) -> list[int]:
+    """Vehicles silent for longer than the GCS's LOST threshold at some point."""
+    return sorted(s for s, v in flight.tracks.items()
+                  if any(b - a > LOST_S for a, b in v.silences))
