@@ -34,16 +34,25 @@ from onboard.errors import MfswarmError
 from repertoires.repertoire import Repertoire
 
 from . import commands as cmd
-from .fleet import Fleet
+from .fleet import AckState, Fleet
 from .link import Endpoint, MavLink, TlogWriter
 from .live import LiveDescriptors, bands_of
 from .repertoire_view import LabelScreen, QueryScreen, RepertoireView
+from .replay import GROUND_SYSIDS, JumpScreen, ReplayBar, fmt_time, parse_time
 from .widgets.fleet_board import FleetBoard, board_height
 from .widgets.fleet_table import COMPACT_WIDTH, FULL_WIDTH, FleetFilter, FleetTable
 from .widgets.panels import DescriptorPanel, HealthBar, StatusLine, health_text
 from .widgets.swarm_map import SwarmMap
 
 VIEWS = ("fleet", "map", "repertoire")
+M_ARM = cmd.M.MAV_CMD_COMPONENT_ARM_DISARM
+#: The actions that command vehicles (disabled while replaying).
+_COMMAND_ACTIONS = frozenset({"arm", "disarm", "takeoff", "land", "return_home", "fly_cursor",
+                              "engage", "disengage", "emergency_land"})
+#: Table ack-column names of the commands a replay shows (as the live sweeps name them).
+_SHORT = {M_ARM: "ARM", cmd.M.MAV_CMD_NAV_TAKEOFF: "TKO", cmd.M.MAV_CMD_NAV_LAND: "LND",
+          cmd.M.MAV_CMD_NAV_RETURN_TO_LAUNCH: "RTL", cmd.MAV_CMD_SELECT_PRIMITIVE: "SEL",
+          cmd.MAV_CMD_ENGAGE: "ENG"}
 #: Lines of the fleet view that are not table rows: header, health bar, status line, footer,
 #: the descriptor panel (4) and the table's header.
 CHROME_LINES = 9
@@ -200,6 +209,17 @@ class GcsApp(App[int]):
                 tooltip="disengage: the onboard nodes stop, the vehicles hold"),
         Binding("exclamation_mark", "emergency_land", "LAND ALL", key_display="!",
                 tooltip="EMERGENCY: land every vehicle heard (asks first)"),
+        Binding("p", "replay_pause", "Pause/play", tooltip="replay: pause or play"),
+        Binding("less_than_sign", "replay_speed(False)", "Slower", key_display="<",
+                show=False, tooltip="replay: half the speed"),
+        Binding("greater_than_sign", "replay_speed(True)", "Faster", key_display=">",
+                show=False, tooltip="replay: twice the speed"),
+        Binding("b", "replay_skip(-10)", "-10 s", show=False, tooltip="replay: back 10 s"),
+        Binding("f", "replay_skip(10)", "+10 s", show=False, tooltip="replay: forward 10 s"),
+        Binding("B", "replay_skip(-60)", "-60 s", show=False, tooltip="replay: back 60 s"),
+        Binding("F", "replay_skip(60)", "+60 s", show=False, tooltip="replay: forward 60 s"),
+        Binding("J", "replay_jump", "Jump", show=False,
+                tooltip="replay: jump to a time (75, 1:15, +30, 50%, end)"),
         Binding("q,ctrl+q", "quit", "Quit",
                 tooltip="quit (asks first while a vehicle is armed; the demo stops what it "
                 "started)"),
@@ -232,14 +252,16 @@ class GcsApp(App[int]):
         self.fatal: str | None = None
         scn = repertoire.scenario if repertoire is not None else None
         origin = (scn.area.origin_lat_deg, scn.area.origin_lon_deg) if scn else (59.89, 10.62)
-        self.fleet = Fleet(origin, clock)
-        self.live = LiveDescriptors(
+        self._origin = origin
+        self._live_args = dict(
             width_m=scn.area.width_m if scn else 1000.0,
             height_m=scn.area.height_m if scn else 1000.0,
             cell_size_m=scn.cell_size_m if scn else 100.0,
             comm_radius_m=scn.comm_radius_m if scn else 200.0,
             v_max_mps=scn.vehicle.max_speed_mps if scn else 10.0,
             loc_norm_m=scn.descriptors.localization_normaliser_m if scn else 500.0)
+        self.fleet = Fleet(origin, clock)
+        self.live = LiveDescriptors(**self._live_args)
         self.tlog = TlogWriter(tlog_path, wallclock) if tlog_path else None
         self.audit = cmd.AuditLog(audit_path, wallclock)
         self.link: MavLink | None = None
@@ -259,6 +281,7 @@ class GcsApp(App[int]):
         self._alerts: list[str] = []
         self._main: Screen | None = None
         self.layout_mode = "auto"
+        self._engaged_reset = False
         self.layout: FleetLayout | None = None
         self._layout_key: tuple | None = None
 
@@ -281,6 +304,8 @@ class GcsApp(App[int]):
                 yield SwarmMap(*geometry, id="minimap")
             yield SwarmMap(*geometry, id="map")
             yield RepertoireView(self.repertoire, self.repertoire_notice, id="repertoire")
+        if self.replay is not None:
+            yield ReplayBar(id="replay")
         yield StatusLine(id="status")
         yield Footer()
 
@@ -294,7 +319,9 @@ class GcsApp(App[int]):
     async def on_mount(self) -> None:
         self._main = self.screen
         rep = self.repertoire
-        self.sub_title = (f"{self.endpoint.url if self.endpoint else 'no link'} | "
+        where = (f"replay of {self.replay.path.name}" if self.replay is not None else
+                 self.endpoint.url if self.endpoint else "no link")
+        self.sub_title = (f"{where} | "
                           + (f"repertoire 0x{rep.repertoire_id:06x} ({len(rep)} elites)"
                              if rep is not None else "no repertoire"))
         if self.repertoire_notice:
@@ -319,7 +346,13 @@ class GcsApp(App[int]):
             self.exit(2, return_code=2)
             return
         self._q(FleetTable).focus()
-        if self.live_timers:
+        if self.replay is not None:
+            self.notify("REPLAY of a recorded flight: commands are disabled", timeout=6)
+            if self.live_timers:
+                self.set_interval(0.1, self.replay_tick)
+                self.set_interval(self.refresh_s, self.refresh_view)
+            self.replay_tick()
+        elif self.live_timers:
             self.set_interval(self.refresh_s, self.refresh_view)
             self.set_interval(1.0, self._every_second)
             self.set_interval(5.0, self.fleet.roll_link_window)
@@ -581,6 +614,148 @@ class GcsApp(App[int]):
         e = rep.elites
         return {int(e.index[i]): str(e.label[i]) for i in range(len(e)) if e.label[i]}
 
+    # ------------------------------------------------------------------ replay
+    def _replay_refuses(self) -> bool:
+        if self.replay is None:
+            return False
+        self.notify("replay: commands are disabled (this is a recorded flight)",
+                    severity="warning", timeout=4)
+        return True
+
+    def _new_model(self) -> None:
+        """A fresh fleet and live descriptors (a replay seeking back rebuilds from the start)."""
+        self.fleet = Fleet(self._origin, self.clock)
+        self.fleet.on_ack = self.dispatcher.on_ack
+        self.fleet.on_statustext = self._statustext
+        self.live = LiveDescriptors(**self._live_args)
+        self._alerts.clear()
+        self._replay_cmds: dict[int, tuple[int, str, float]] = {}
+        self._next_sample = 0.0
+        self._next_roll = 5.0
+        self._layout_key = None
+        try:
+            self._q(FleetTable)._reset()
+        except NoMatches:
+            pass
+
+    def replay_tick(self) -> None:
+        """Advance the replay and feed what it reached to the model."""
+        rp = self.replay
+        if not hasattr(self, "_replay_cmds"):
+            self._new_model()
+        self._replay_feed(rp.advance())
+        try:
+            self._q(ReplayBar).update(rp.status())
+        except NoMatches:
+            pass
+
+    def _replay_feed(self, msgs: list[tuple[float, Any]]) -> None:
+        for t, m in msgs:
+            while t >= self._next_sample:  # once a second of log time, as live
+                self.sample_descriptors()
+                self._next_sample += 1.0
+                self._replay_timeouts(t)
+            while t >= self._next_roll:
+                self.fleet.roll_link_window(t)
+                self._next_roll += 5.0
+            self._replay_message(t, m)
+
+    def _replay_timeouts(self, t: float) -> None:
+        """A recorded command nobody answered within the ack timeout shows 'no ack', as the
+        live ground station gave up on it."""
+        for s, (_c, short, sent) in self._replay_cmds.items():
+            v = self.fleet.get(s)
+            if v is not None and v.ack is not None and v.ack.state == "pending" and \
+                    t - sent > self.dispatcher.timeout_s:
+                v.ack = AckState(short, "timeout", v.ack.attempts)
+                self.fleet.dirty.add(s)
+
+    def _replay_message(self, t: float, m: Any) -> None:
+        """One recorded message: the ground station's commands and the vehicles' acks set the
+        table's ack column; the rest goes to the model as if heard now."""
+        typ = m.get_type()
+        src = m.get_srcSystem()
+        if src in GROUND_SYSIDS:
+            if typ == "COMMAND_LONG":
+                short = _SHORT.get(int(m.command), str(int(m.command))[:4])
+                if int(m.command) in (cmd.MAV_CMD_ENGAGE, M_ARM) and m.param1 < 0.5:
+                    short = "DIS" if int(m.command) == cmd.MAV_CMD_ENGAGE else "DSRM"
+                ids = ([v for v in self.fleet.sysids()] if m.target_system == 0
+                       else [m.target_system])
+                for s in ids:
+                    v = self.fleet.get(s)
+                    if v is None:
+                        continue
+                    first = m.confirmation == 0 and (v.ack is None or v.ack.command != short
+                                                    or v.ack.state != "pending")
+                    v.ack = AckState(short, "pending", 1 if first else
+                                         (v.ack.attempts + 1 if v.ack else 1))
+                    self._replay_cmds[s] = (int(m.command), short, t)
+                    self.fleet.dirty.add(s)
+                self.status = f"{fmt_time(t)}: the ground station sent {short} to " + (
+                    "all" if m.target_system == 0 else f"vehicle {m.target_system}")
+            return
+        if typ == "COMMAND_ACK" and 1 <= src <= 250:
+            v = self.fleet.get(src)
+            want = self._replay_cmds.get(src)
+            if v is not None and want is not None and want[0] == int(m.command) and \
+                    v.ack is not None and v.ack.state == "pending":
+                name = cmd.RESULT_NAMES.get(int(m.result), str(int(m.result)))
+                if name != "IN_PROGRESS":
+                    v.ack = AckState(want[1], "ok" if name == "ACCEPTED" else "rejected",
+                                         v.ack.attempts, name)
+                    self.fleet.dirty.add(src)
+                    if want[0] == cmd.MAV_CMD_ENGAGE and want[1] == "ENG" and name == \
+                            "ACCEPTED" and not self._engaged_reset:
+                        self.live.reset()
+                        self._engaged_reset = True
+                    if want[1] != "ENG":
+                        self._engaged_reset = False
+        self.ingest(m, t)
+
+    def replay_seek(self, t: float) -> None:
+        rp = self.replay
+        if rp.seek(t):
+            self._new_model()
+        self._replay_feed(rp.take_until(rp.position))
+        self._mark_all_dirty()
+        self._q(ReplayBar).update(rp.status())
+        self.refresh_view()
+
+    def action_replay_pause(self) -> None:
+        if self.replay is not None:
+            self.replay.toggle()
+            self._q(ReplayBar).update(self.replay.status())
+
+    def action_replay_speed(self, up: bool) -> None:
+        if self.replay is not None:
+            self.replay.faster(up)
+            self._q(ReplayBar).update(self.replay.status())
+
+    def action_replay_skip(self, seconds: float) -> None:
+        if self.replay is not None:
+            self.replay_seek(self.replay.position + seconds)
+
+    def action_replay_jump(self) -> None:
+        rp = self.replay
+        if rp is None:
+            return
+
+        def done(text: str | None) -> None:
+            if text is not None:
+                self.replay_seek(parse_time(text, rp.position, rp.duration))
+
+        self.push_screen(JumpScreen(rp.position, rp.duration), done)
+
+    def check_action(self, action: str, parameters: tuple[object, ...]) -> bool | None:
+        """The replay keys exist only while replaying; while replaying the command keys are
+        shown disabled (None)."""
+        if action.startswith("replay_"):
+            return self.replay is not None
+        if self.replay is not None and action in _COMMAND_ACTIONS:
+            return None
+        return True
+
     # ------------------------------------------------------------------ views
     def action_view(self, name: str) -> None:
         self._q(ContentSwitcher).current = name
@@ -663,7 +838,9 @@ class GcsApp(App[int]):
     def _start(self, specs: list[cmd.CommandSpec], targets: list[int] | None = None,
                chain: bool = False) -> bool:
         """Run sweeps one after the other on a worker; with ``chain`` each next one goes only to
-        the vehicles that accepted the previous. False if there is no target."""
+        the vehicles that accepted the previous. False if there is no target (or replaying)."""
+        if self._replay_refuses():
+            return False
         targets = self.targets() if targets is None else targets
         if not targets:
             self.notify("no vehicle selected (or none heard): nothing sent", severity="warning")
@@ -802,6 +979,8 @@ class GcsApp(App[int]):
             "keep flying under their ground-station-loss rule.)"), answer)
 
     def action_emergency_land(self) -> None:
+        if self._replay_refuses():
+            return
         everyone = self.fleet.sysids()  # every vehicle ever heard: a packet may get through
         if not everyone:
             self.notify("no vehicle heard: nothing to land", severity="warning")

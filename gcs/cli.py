@@ -160,11 +160,35 @@ def run_gcs(args: argparse.Namespace) -> int:
     from .link import parse_url
 
     _check_numbers(args)
+    if args.replay is not None:
+        return _run_replay(args)
     endpoint = parse_url(args.connect)
     swarm = parse_url(args.swarm, "--swarm") if args.swarm else None
     rep, notice = load_repertoire(args.repertoire)
     tlog, audit = _log_paths(args, "gcs")
     return _run_app(args, endpoint, swarm, rep, notice, tlog, audit, "")
+
+
+def _run_replay(args: argparse.Namespace) -> int:
+    """``mfswarm gcs --replay FILE.tlog [--rate X]``: the ground station on a recorded flight."""
+    from .app import GcsApp
+    from .replay import Replay
+    from .tlog import read_tlog
+
+    if not (args.rate > 0 and args.rate <= 1000):
+        raise MfswarmError(f"--rate must be in (0, 1000] log seconds per second, got "
+                           f"{args.rate}")
+    tlog = read_tlog(args.replay)
+    for w in tlog.warnings:
+        print(f"mfswarm gcs --replay: warning: {w}", file=sys.stderr)
+    rep, notice = load_repertoire(args.repertoire)
+    replay = Replay(tlog, args.rate)
+    app = GcsApp(repertoire=rep, repertoire_notice=notice, clock=replay.clock, replay=replay)
+    try:
+        app.run()
+    finally:
+        app.close()
+    return int(app.return_code or 0)
 
 
 def run_report(args: argparse.Namespace) -> int:
