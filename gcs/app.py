@@ -774,8 +774,10 @@ class GcsApp(App[int]):
                             b.tooltip or b.description or b.action))
             return out
 
+        everywhere = [b for b in self.BINDINGS if not b.action.startswith("replay_")]
+        replay = [b for b in self.BINDINGS if b.action.startswith("replay_")]
         return [
-            ("Everywhere", rows(self.BINDINGS) + self.HELP_EXTRA),
+            ("Everywhere", rows(everywhere) + self.HELP_EXTRA),
             ("Fleet table (1)", [("up/down", "move the cursor")] + rows(FleetTable.BINDINGS)),
             ("Map (2)", rows(SwarmMap.BINDINGS)),
             ("Repertoire (3)", [("up/down", "exploration bin +/-"),
@@ -785,6 +787,7 @@ class GcsApp(App[int]):
              + [r for r in rows(RepertoireView.BINDINGS) if r[0] not in
                 ("left", "right", "comma", "full_stop", "up", "down", "left_square_bracket",
                  "right_square_bracket", ",", ".", "[", "]")]),
+            ("Replay (mfswarm gcs --replay FILE.tlog)", rows(replay)),
         ]
 
     def action_help(self) -> None:
