@@ -341,17 +341,24 @@ def swarm_setpoints(pos: np.ndarray, lv: np.ndarray, lv_ok: np.ndarray, emitter:
         f = _sigmoid_well(r, ks[lane], ts[lane], cs[lane], ss[lane], clip, sat, tail)
         fxs[lane] = f * ux
         fys[lane] = f * uy
+    # each agent's neighbour forces summed in rank order (velocity_setpoint's order), over all
+    # agents at once: the loops over agents vectorise
+    sx = lanes[LANE_DX]  # the offsets are no longer needed: reuse their rows for the sums
+    sy = lanes[LANE_DY]
     for a in range(n):
-        fx = 0.0
-        fy = 0.0
-        for rank in range(m):
-            if enabled[rank]:
-                fx += fxs[rank * n + a]
-                fy += fys[rank * n + a]
+        sx[a] = 0.0
+        sy[a] = 0.0
+    for rank in range(m):
+        if enabled[rank]:
+            base = rank * n
+            for a in range(n):
+                sx[a] += fxs[base + a]
+                sy[a] += fys[base + a]
+    for a in range(n):
         gx, gy = least_visited_force(lv[a, 0], lv[a, 1], lv_ok[a], params, enabled, ctrl)
         hx = fxs[6 * n + a] if enabled[7] else 0.0
         hy = fys[6 * n + a] if enabled[7] else 0.0
-        out[a, 0], out[a, 1] = setpoint_from_force(fx + gx + hx, fy + gy + hy, ctrl)
+        out[a, 0], out[a, 1] = setpoint_from_force(sx[a] + gx + hx, sy[a] + gy + hy, ctrl)
 
 
 def validate_genomes(genomes: np.ndarray) -> np.ndarray:

@@ -87,7 +87,7 @@ def pdoa_search_into(ux: np.ndarray, uy: np.ndarray, up: np.ndarray, n_candidate
     Candidate i is :func:`pdoa_candidate` of the generator's next word i; the generator moves
     on by n_candidates words. Q is evaluated through differences to sample 0,
     A_j - A_0 = (P_j - P_0) + 5 alpha log10(d_j^2 / d_0^2), which needs m - 1 logarithms per
-    candidate instead of m. A
+    candidate instead of m (and one division: d_j^2 times 1 / d_0^2). A
     candidate that coincides exactly with a sample (Q undefined) is skipped; if every one does,
     the first candidate is returned.
     """
@@ -111,6 +111,7 @@ def pdoa_search_into(ux: np.ndarray, uy: np.ndarray, up: np.ndarray, n_candidate
             by = y
         if d0 == 0.0:
             continue
+        inv0 = fdiv(1.0, d0)
         # Q = sum_{k<l} (diff_k - diff_l)^2 grows as samples are added; a candidate whose
         # partial sum already reaches the best Q cannot win, so its remaining logs are skipped.
         # This is exact: the returned point is the one the full evaluation returns.
@@ -124,7 +125,7 @@ def pdoa_search_into(ux: np.ndarray, uy: np.ndarray, up: np.ndarray, n_candidate
             if d2 == 0.0:
                 ok = False
                 break
-            dj = (up[j] - up[0]) + c * fast_log(fdiv(d2, d0))
+            dj = (up[j] - up[0]) + c * fast_log(d2 * inv0)
             diff[j] = dj
             for k in range(j):
                 d = diff[k] - dj
@@ -157,8 +158,9 @@ def _search3(ux: np.ndarray, uy: np.ndarray, up: np.ndarray, n_candidates: int, 
         d0 = (x - x0) * (x - x0) + (y - y0) * (y - y0)
         d1 = (x - x1) * (x - x1) + (y - y1) * (y - y1)
         d2 = (x - x2) * (x - x2) + (y - y2) * (y - y2)
-        a1 = p1 + c * fast_log(fdiv(d1, d0))
-        a2 = p2 + c * fast_log(fdiv(d2, d0))
+        inv0 = fdiv(1.0, d0)  # one division for both ratios
+        a1 = p1 + c * fast_log(d1 * inv0)
+        a2 = p2 + c * fast_log(d2 * inv0)
         q = a1 * a1 + (a2 * a2 + (a1 - a2) * (a1 - a2))
         skip = (d0 == 0.0) | (d1 == 0.0) | (d2 == 0.0)
         qs[i] = np.inf if skip else q
