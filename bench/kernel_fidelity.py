@@ -142,8 +142,10 @@ def main(argv: list[str] | None = None) -> int:
     g_pr = np.stack([el.genome for _, el in chosen]).astype(np.float64)
     t0 = time.perf_counter()
     result: dict = {"baseline_commit": a.baseline, "scenario": rep.scenario.name,
-                    "seeds": {"elites": {"old": 7, "new": 8},
-                              "primitives": {"old": 0, "new": 1}}}
+                    # the new kernel gets the seeds of the documented commands (published_check
+                    # seed 7, analyze uncertainty seed 0), so its figures are theirs
+                    "seeds": {"elites": {"old": 8, "new": 7},
+                              "primitives": {"old": 1, "new": 0}}}
     with tempfile.TemporaryDirectory(prefix="mfswarm-fidelity-") as td:
         tmp = Path(td)
         runs = {}
