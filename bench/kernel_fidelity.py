@@ -11,9 +11,9 @@ independent samples of the model; each gets its own seed as well, so no run of o
 start with a run of the other. Tests (scipy.stats), per descriptor:
 
 * elites: the paired difference of the two kernels' 5-run means over the 2742 elites,
-  mean / standard error (a z that is N(0, 1) if the model is unchanged), and each kernel's
-  summary figures against the published descriptors (bin recovery, mean absolute difference,
-  correlation);
+  mean / standard error (a z that is N(0, 1) if the model is unchanged), Hotelling's T^2 of the
+  three descriptors together, and each kernel's summary figures against the published
+  descriptors (bin recovery, mean absolute difference, correlation);
 * primitives: Welch's t-test of the means, the Brown-Forsythe test of the spreads and the
   two-sample Kolmogorov-Smirnov test of the distributions, for each of 16 x 3 pairs; with 48
   tests about 2.4 come out below p = 0.05 by chance, so the figure to read is the count and the
@@ -76,6 +76,16 @@ def elites_check(old: np.ndarray, new: np.ndarray, pub: np.ndarray, cells_pub: n
             row[f"std_of_one_simulation_{tag}"] = float((old if tag == "old" else new)[:, :, i]
                                                         .std(axis=1).mean())
         out["per_descriptor"][name] = row
+    # the three descriptors together (they are correlated): Hotelling's T^2 of the paired
+    # differences, F(3, N - 3) under "same model"
+    from scipy import stats
+
+    n, k = d.shape
+    dm = d.mean(axis=0)
+    t2 = float(n * dm @ np.linalg.solve(np.cov(d, rowvar=False), dm))
+    f = t2 * (n - k) / (k * (n - 1))
+    out["hotelling_t2"] = t2
+    out["hotelling_p"] = float(stats.f.sf(f, k, n - k))
     return out
 
 
@@ -177,6 +187,8 @@ def main(argv: list[str] | None = None) -> int:
               f"(z = {r['z']:+.2f}); same bin {r['same_bin_old']:.3f} -> {r['same_bin_new']:.3f}, "
               f"|diff| to published {r['mean_abs_difference_to_published_old']:.4f} -> "
               f"{r['mean_abs_difference_to_published_new']:.4f}")
+    print(f"    all three together: Hotelling T^2 = {result['elites']['hotelling_t2']:.2f}, "
+          f"p = {result['elites']['hotelling_p']:.3g}")
     pr = result["primitives"]
     print(f"  16 boundary primitives x {pr['runs']} runs, 48 (primitive, descriptor) pairs:")
     for key in ("means", "spreads", "distributions"):

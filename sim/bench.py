@@ -146,7 +146,10 @@ def baseline_tree(commit: str = BASELINE_COMMIT, repo: Path = REPO_ROOT,
         with subprocess.Popen(["git", "-C", str(repo), "archive", "--format=tar", full],
                               stdout=subprocess.PIPE) as git:
             with tarfile.open(fileobj=git.stdout, mode="r|") as tar:
-                tar.extractall(tmp, filter="data")
+                if hasattr(tarfile, "data_filter"):  # Python >= 3.11.4
+                    tar.extractall(tmp, filter="data")
+                else:  # our own repository's archive
+                    tar.extractall(tmp)  # noqa: S202
         if git.returncode != 0:
             raise MfswarmError(f"bench sim: git archive {full} failed (exit {git.returncode})")
         (tmp / ".complete").write_text(full + "\n")

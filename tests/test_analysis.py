@@ -118,7 +118,10 @@ def test_transitions_curves(published: Repertoire, tmp_path: Path) -> None:
     assert np.all(np.diff(t) == 10.0)
     ex = np.array([float(x["exploration_surrogate_mean"]) for x in r])
     net = np.array([float(x["network_mean"]) for x in r])
-    assert np.all((ex >= 0) & (ex <= 1)) and np.all((net > 0.19) & (net <= 1))
+    # the surrogate's "maximum" 1 is one entry per agent per cell_size / v_max seconds along an
+    # axis; a diagonal path crosses column and row lines, up to (sqrt(2) v T + 2 cell) / cell
+    # entries per agent in T = 10 s: 3.41 times the normaliser (HHH's 10-run mean reaches 1.04)
+    assert np.all((ex >= 0) & (ex <= 3.42)) and np.all((net > 0.19) & (net <= 1))
     before, after = t <= 900, t > 900
     # the still primitive explores less than the roaming one, on both sides of the switch
     assert ex[before].mean() < ex[after].mean()
