@@ -134,4 +134,4 @@ def test_search_returns_the_full_evaluations_argmin():
         assert got == cands[int(np.argmin(qs))]
         r = rng_from_seed(seed)
         pdoa_search(sx, sy, p, 60, 1000.0, 1000.0, 2.0, r)
-        assert r[0] == s0 + np.uint64(60) * np.uint64(0x9E3779B97F4A7C15)
+        assert int(r[0]) == (int(s0) + 60 * 0x9E3779B97F4A7C15) % 2**64  # 60 Weyl steps
