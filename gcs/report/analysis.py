@@ -461,12 +461,14 @@ def _sweeps(commands: list[tuple[float, Any]], acks: list[tuple[float, Any]],
 
 def _swarm_segments(tracks: dict[int, Track], duration: float) -> list[SwarmSegment]:
     """Maximal intervals where at least half the vehicles with a node fly the same engaged
-    primitive (sampled every second of log time)."""
+    primitive (sampled every second of log time and at every state change)."""
     nodes = [v for v in tracks.values() if v.segments]
     if not nodes:
         return []
     out: list[SwarmSegment] = []
-    grid = np.arange(0.0, duration + 1.0, 1.0)
+    # every second, and at every node's state change (a short engagement falls between seconds)
+    grid = sorted(set(np.arange(0.0, duration + 1.0, 1.0).tolist())
+                  | {x for v in nodes for sg in v.segments for x in (sg.t0, sg.t1)})
     prev = None
     for t in grid:
         flying: dict[int, list[int]] = defaultdict(list)
