@@ -5,9 +5,11 @@ scenario lengthened to 1800 s, without the stop after the last snapshot). Run ``
 emitter case ``r mod 5`` from stream ``(seed + r, 0, r mod 5)``. Every ``sample_s`` seconds
 (t = sample_s, 2 sample_s, ..., < 1800) we record
 
-* **exploration surrogate**: the rate of new cell visits since the previous sample, as a
-  fraction of the maximum: (cell entries in (t - sample_s, t]) / (agents * v_max * sample_s /
-  cell_size); 1 = every agent enters a new cell every cell_size / v_max seconds;
+* **exploration surrogate**: the rate of new cell visits since the previous sample, relative to
+  a straight flight at full speed: (cell entries in (t - sample_s, t]) / (agents * v_max *
+  sample_s / cell_size); 1 = every agent enters a new cell every cell_size / v_max seconds. It is
+  not a maximum: an agent zig-zagging over a cell corner enters a cell at every physics step, so
+  the surrogate is bounded only by cell_size / (v_max * dt) (10 in the presets);
 * **network coverage**: the network descriptor of that instant (union area of the largest
   group's discs / (n pi R^2 / 2), capped at 1, with the scenario's grouping and disc rules);
 * **localization spread**: the localization descriptor of that instant (mean distance of every
