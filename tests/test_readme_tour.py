@@ -138,6 +138,16 @@ def test_the_tour_in_the_demo(tmp_path: Path) -> None:
         while children_alive(base) and time.monotonic() < deadline:
             time.sleep(0.2)
         assert not children_alive(base), children_alive(base)
+        # after the flight: the report of the demo's own tlog (and its audit log beside it)
+        (tlog,) = tmp_path.glob("demo-*.tlog")
+        r = subprocess.run([sys.executable, "-m", "mfswarm_cli", "report", str(tlog), "--out",
+                            str(tmp_path / "report")], cwd=ROOT, capture_output=True,
+                           text=True, timeout=120)
+        assert r.returncode == 0, r.stderr
+        assert f"{n} vehicles" in r.stdout and "1 primitive segment(s)" in r.stdout, r.stdout
+        html = (tmp_path / "report" / "report.html").read_text()
+        assert "primitive HHH #" in html and "SELECT_PRIMITIVE" in html
+        assert f"{n}/{n}</span>" in html  # every node acknowledged the primitive
     finally:
         text = screen(session)
         tmux("kill-session", "-t", session)
