@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import json
 import os
 import platform
 import random
@@ -39,6 +38,7 @@ sys.path.insert(0, str(ROOT))
 from gcs.app import GcsApp  # noqa: E402
 from gcs.cli import PUBLISHED_REPERTOIRE  # noqa: E402
 from gcs.link import parse_url  # noqa: E402
+from onboard.atomic import write_json_atomic  # noqa: E402
 from repertoires.repertoire import Repertoire  # noqa: E402
 from sim.flighttest import free_port as free_udp_port  # noqa: E402
 
@@ -162,11 +162,7 @@ def main() -> int:
               f"{v['refresh_ms_max']:<8.1f} {draw:>17} {v['cpu_ms_per_refresh_period']:>14.1f} "
               f"{v['cpu_cores']:>6.2f} {v['rx_packets_per_s']:>6} {v['rss_peak_mb']:>7.1f}")
     print(f"goals met: {res['meets_goals']}")
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=args.out.parent, prefix=".gcs.", suffix=".json")
-    with os.fdopen(fd, "w") as f:
-        json.dump(res, f, indent=1)
-    os.replace(tmp, args.out)
+    write_json_atomic(args.out, res, indent=1)
     print(f"wrote {args.out}")
     return 0
 

@@ -32,6 +32,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from onboard.atomic import write_json_atomic  # noqa: E402
 from sim.mavsim.config import DEFAULT_RATES_HZ  # noqa: E402
 
 # messages/s per vehicle promised by the default rates (POSITION_TARGET only in OFFBOARD)
@@ -216,10 +217,7 @@ def main(argv: list[str] | None = None) -> int:
         "largest_real_time_n_with_radio_members": max(rpass) if rpass else 0,
         "radio_runs": radio_rows,
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = args.out.with_name(args.out.name + ".tmp")
-    tmp.write_text(json.dumps(result, indent=1))
-    os.replace(tmp, args.out)
+    write_json_atomic(args.out, result, indent=1)
     print(f"largest N in real time: {largest} (GCS only), "
           f"{result['largest_real_time_n_with_radio_members']} (with radio members); "
           f"written {args.out}")

@@ -39,6 +39,7 @@ sys.path.insert(0, str(ROOT))
 
 from pymavlink.dialects.v20 import common as M  # noqa: E402
 
+from onboard.atomic import write_json_atomic  # noqa: E402
 from sim.mavsim.fuzz import HostileTraffic  # noqa: E402
 
 
@@ -185,10 +186,7 @@ def main(argv: list[str] | None = None) -> int:
         "stderr_tail": stderr.strip().splitlines()[-3:],
         "passed": passed,
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp_out = args.out.with_name(args.out.name + ".tmp")
-    tmp_out.write_text(json.dumps(result, indent=1))
-    os.replace(tmp_out, args.out)
+    write_json_atomic(args.out, result, indent=1)
     s = result["sim"]
     print(f"fuzzed {args.vehicles} vehicles for {fuzz_wall:.1f} s: {sent} datagrams "
           f"({result['sent_per_s']:.0f}/s; {traffic.counts}); simulator decoded "

@@ -76,7 +76,6 @@ import json
 import math
 import os
 import re
-import tempfile
 import zipfile
 import zlib
 from collections.abc import Iterator, Mapping
@@ -87,6 +86,7 @@ from typing import Any
 
 import numpy as np
 
+from onboard.atomic import atomic_write as _atomic_write
 from onboard.errors import MfswarmError
 
 # The file format's constants and the id live in onboard.repfile (the drone reads the same file
@@ -1117,48 +1117,16 @@ def check_cells(mean: np.ndarray, index: np.ndarray, scenario: Scenario, where: 
 
 
 def atomic_write(path: Path, write: Any) -> None:
-    """Write a file atomically: ``write(f)`` fills a temporary binary file in the same directory,
-    which is fsync'ed and renamed over ``path`` (then the directory is fsync'ed). On any error the
-    temporary file is removed and an existing ``path`` is untouched."""
-    path = Path(path)
-    directory = path.parent if str(path.parent) else Path(".")
+    """Write a file atomically (:func:`onboard.atomic.atomic_write`: temp file in the same
+    directory, fsync'ed, the mode of a normal file, renamed over ``path``, directory fsync'ed; an
+    existing ``path`` is untouched on any error). A file that cannot be created is a
+    :class:`RepertoireError` naming it."""
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
-    except OSError as exc:
-        raise RepertoireError(f"cannot write {path}: {exc.strerror}") from None
-    try:
-        try:
-            mode = path.stat().st_mode & 0o777
-        except OSError:
-            mode = 0o666 & ~_umask()
-        os.chmod(tmp, mode)
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
+        _atomic_write(path, write)
+    except RepertoireError:
         raise
-    try:
-        dfd = os.open(directory, os.O_RDONLY)
-    except OSError:  # pragma: no cover - platforms without directory fds
-        return
-    try:
-        os.fsync(dfd)
-    except OSError:  # pragma: no cover
-        pass
-    finally:
-        os.close(dfd)
-
-
-def _umask() -> int:
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return mask
+    except MfswarmError as exc:  # the temporary file could not be created
+        raise RepertoireError(str(exc)) from None
 
 
 def _as_array(name: str, value: Any, dtype: Any, ndim: int,

@@ -3,13 +3,12 @@ agents closer than the comm radius, coverage shading per cell, emitter predictio
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from onboard.atomic import atomic_write
 from sim.trace import Trace
 
 
@@ -76,12 +75,4 @@ def plot_trace(trace: Trace, path: str | Path, *, title: str = "", last_s: float
 
     fig = Figure(figsize=(6.4, 6.4), layout="tight")
     draw_trace(fig.add_subplot(), trace, title, last_s=last_s)
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent or ".", prefix=f".{path.name}.", suffix=".png")
-    os.close(fd)
-    try:
-        fig.savefig(tmp, dpi=dpi, format="png")
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    atomic_write(path, lambda f: fig.savefig(f, dpi=dpi, format="png"))

@@ -35,6 +35,7 @@ from pathlib import Path
 import numba
 import numpy as np
 
+from onboard.atomic import write_json_atomic  # noqa: F401  (re-exported: bench scripts use it)
 from onboard.errors import MfswarmError
 from sim.descriptors import network_percent
 from sim.kernel import P_PRED_CAND, P_PRED_EVERY, kernel_params, simulate_batch
@@ -322,18 +323,6 @@ def _cpu_name() -> str:
                   if ln.startswith("flags")), [])
     simd = [f for f in ("avx2", "fma", "avx512f") if f in flags]
     return f"{model} ({' '.join(simd)})" if model else ""
-
-
-def write_json_atomic(path: Path, data: dict) -> None:
-    """Write ``data`` as JSON to ``path`` via a temp file + rename."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    with os.fdopen(fd, "w") as f:
-        json.dump(data, f, indent=2)
-        f.write("\n")
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
 
 
 def format_result(r: dict) -> str:

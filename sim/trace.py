@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import os
-import tempfile
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from onboard.atomic import atomic_write
 from onboard.controller import enabled_mask, validate_genomes
 from onboard.errors import MfswarmError
 from onboard.repfile import load_error_text
@@ -47,25 +46,13 @@ class Trace:
 
     def save(self, path: str | Path) -> None:
         """Write an ``.npz`` (numpy only, no pickle) atomically."""
-        path = Path(path)
-        fd, tmp = tempfile.mkstemp(dir=path.parent or ".", prefix=f".{path.name}.",
-                                   suffix=".npz")
-        try:
-            with os.fdopen(fd, "wb") as f:
-                np.savez_compressed(
-                    f, positions=self.positions, predictions=self.predictions,
-                    counts=self.counts, emitter=self.emitter, descriptors=self.descriptors,
-                    snapshots=np.int64(self.snapshots), dt_s=np.float64(self.dt_s),
-                    comm_radius_m=np.float64(self.comm_radius_m),
-                    cell_size_m=np.float64(self.cell_size_m),
-                    area_m=np.asarray(self.area_m, dtype=np.float64))
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
+        arrays = dict(positions=self.positions, predictions=self.predictions,
+                      counts=self.counts, emitter=self.emitter, descriptors=self.descriptors,
+                      snapshots=np.int64(self.snapshots), dt_s=np.float64(self.dt_s),
+                      comm_radius_m=np.float64(self.comm_radius_m),
+                      cell_size_m=np.float64(self.cell_size_m),
+                      area_m=np.asarray(self.area_m, dtype=np.float64))
+        atomic_write(path, lambda f: np.savez_compressed(f, **arrays))
 
     @classmethod
     def load(cls, path: str | Path) -> Trace:

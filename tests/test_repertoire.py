@@ -301,8 +301,10 @@ def test_interrupted_save_leaves_old_file(rep: Repertoire, tmp_path: Path,
 
 
 def test_save_keeps_mode_and_writes_new(rep: Repertoire, tmp_path: Path) -> None:
+    umask = os.umask(0o022)
+    os.umask(umask)
     p = rep.save(tmp_path / "r.npz")
-    assert p.stat().st_mode & 0o777 == 0o666 & ~repmod._umask()
+    assert p.stat().st_mode & 0o777 == 0o666 & ~umask
     os.chmod(p, 0o640)
     rep.save(p)
     assert p.stat().st_mode & 0o777 == 0o640
