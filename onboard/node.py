@@ -147,11 +147,17 @@ class OnboardNode:
         repertoire: the primitives this node may fly (None: it refuses every selection).
         autopilot_url, swarm_url: connection strings (see :mod:`onboard.links`).
         config: :class:`NodeConfig`. primitive: flat cell index to start with (not engaged).
+
+    Raises:
+        ScenarioError: an elite of ``repertoire`` lies outside ``scenario``'s genome bounds
+            (:meth:`FlightRepertoire.check_genomes`).
     """
 
     def __init__(self, scenario: Scenario, repertoire: FlightRepertoire | None,
                  autopilot_url: str, swarm_url: str, config: NodeConfig | None = None,
                  primitive: int | None = None) -> None:
+        if repertoire is not None:
+            repertoire.check_genomes(scenario)  # every genome it may fly, before any link opens
         self.scn = scenario
         self.rep = repertoire
         self.cfg = config or NodeConfig()

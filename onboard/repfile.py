@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from onboard.errors import MfswarmError
-from onboard.scenario import load_yaml
+from onboard.scenario import Scenario, ScenarioError, load_yaml
 
 FORMAT_TAG = "mfswarm-repertoire"
 #: 1: the original layout; 2: adds the optional prediction block (readers of 2 read 1 as well).
@@ -119,6 +119,33 @@ class FlightRepertoire:
         if i < len(self.index) and self.index[i] == flat_index:
             return self.genome[i]
         return None
+
+    def elite_name(self, row: int) -> str:
+        """Row ``row`` as an operator knows it: ``'HHH' (cell 4,60,7, flat 4667)``."""
+        flat = int(self.index[row])
+        cell = ",".join(str(int(x)) for x in np.unravel_index(flat, self.dims))
+        label = str(self.label[row])
+        return (f"{label!r} " if label else "") + f"(cell {cell}, flat {flat})"
+
+    def check_genomes(self, scenario: Scenario) -> None:
+        """Refuse to fly this repertoire under ``scenario`` when an elite's genome lies outside
+        that scenario's genome bounds (:meth:`Scenario.check_genomes`, the one bounds check).
+        A repertoire is checked against its own scenario when it is saved; a drone may be
+        given another one (``mfswarm onboard --scenario``), e.g. one with the paper text's
+        k in [-2, 2], and must not fly genes that scenario forbids.
+
+        Raises:
+            ScenarioError: one line naming the file, the first offending elite (label, cell),
+                the gene, its value and the bounds.
+        """
+        try:
+            scenario.check_genomes(self.genome, f"repertoire file {self.path}: elite",
+                                   self.elite_name)
+        except ScenarioError as exc:
+            own = Scenario.from_yaml(self.scenario_yaml, source=f"{self.path}:scenario").name
+            raise ScenarioError(f"{exc}; the repertoire was evolved under scenario {own!r}: "
+                                "fly it under that one (no --scenario) or under one whose "
+                                "genome bounds hold it") from None
 
     def resolve(self, primitive: str) -> int:
         """Flat index of a primitive given as a label, 'I,J,K' or a flat index number."""

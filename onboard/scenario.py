@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 import re
 import reprlib
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -666,13 +667,16 @@ class Scenario:
         return controller_constants(c.setpoint_gain_mps, c.input_divisor, c.exponent_clip,
                                     c.min_spread_m, c.least_visited_min_weight, c.neighbours)
 
-    def check_genomes(self, genomes: np.ndarray, what: str = "genome") -> None:
+    def check_genomes(self, genomes: np.ndarray, what: str = "genome",
+                      row_name: Callable[[int], str] | None = None) -> None:
         """Refuse genes outside :attr:`genome_bounds`: the one bounds check for every genome
-        that enters a simulation or a repertoire (files, the command line, the API).
+        that enters a simulation, a repertoire or a drone (files, the command line, the API,
+        the onboard node's repertoire).
 
         Args:
             genomes: (B, 32) or (32,) float64.
-            what: names the genome in the message; a row number is added for B > 1.
+            what: names the genome in the message; for B > 1 the row is added: its number, or
+                ``row_name(row)`` (e.g. an elite's label and cell).
         Raises:
             ScenarioError: the first gene that is not finite or lies outside its bounds.
         """
@@ -682,7 +686,7 @@ class Scenario:
         out = ~((rows >= lo) & (rows <= hi))  # NaN is outside too
         if out.any():
             r, c = (int(x) for x in np.argwhere(out)[0])
-            row = f" {r}" if g.ndim == 2 else ""
+            row = "" if g.ndim != 2 else f" {row_name(r)}" if row_name else f" {r}"
             raise ScenarioError(f"{what}{row}: gene {GENE_NAMES[c]} = {float(rows[r, c])!r} lies "
                                 f"outside the scenario {self.name!r} bounds [{lo[c]:g}, "
                                 f"{hi[c]:g}]")

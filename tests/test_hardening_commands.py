@@ -97,3 +97,44 @@ def test_files_holding_python_objects_are_called_that(tmp_path: Path,
     assert standalone(cli_simulate.register, ["simulate", "--genome",
                                               str(tmp_path / "a.npz")]) == 2
     one_line(capsys, "an .npz archive, not a genome", "--repertoire FILE")
+
+
+def test_onboard_refuses_genomes_outside_its_scenario_bounds(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """``--scenario`` with the paper text's k in [-2, 2] and a repertoire evolved with k in
+    [-5, 5]: the node names the first elite it must not fly, the gene and the bound, and no
+    link opens. The repertoire's own scenario is accepted."""
+    import yaml
+
+    from onboard.cli import build_nodes, register
+    from onboard.repfile import read_flight_repertoire
+    from onboard.scenario import PRESET_DIR, Scenario
+
+    rep_path = Path(__file__).resolve().parents[1] / "repertoires" / "default.npz"
+    rep = read_flight_repertoire(rep_path)
+    data = yaml.safe_load((PRESET_DIR / "default.yaml").read_text())
+    data["name"] = "paper-k"
+    data["genome"] = {"bounds": "paper_text"}
+    narrow = tmp_path / "paper-k.yaml"
+    narrow.write_text(yaml.safe_dump(data))
+    lo, hi = Scenario.load(str(narrow)).bounds_arrays()
+    rows = np.flatnonzero(~((rep.genome >= lo) & (rep.genome <= hi)).all(axis=1))
+    assert len(rows), "the test needs an elite outside k in [-2, 2]"
+    r = int(rows[0])
+    gene = int(np.flatnonzero(~((rep.genome[r] >= lo) & (rep.genome[r] <= hi)))[0])
+
+    assert standalone(register, ["onboard", "--sim", "2", "--port-base", "47000",
+                                 "--duration", "1",  # were it to start, it stops by itself
+                                 "--repertoire", str(rep_path), "--scenario", str(narrow)]) == 2
+    one_line(capsys, f"repertoire file {rep_path}: elite {rep.elite_name(r)}",
+             f"gene k{gene + 1} = {float(rep.genome[r, gene])!r}", "'paper-k' bounds [-2, 2]",
+             "evolved under scenario 'default'")
+    # its own scenario (no --scenario) and the same bounds written out are fine
+    import argparse
+
+    ns = argparse.Namespace(repertoire=rep_path, scenario=None, primitive=None, speed=1.0,
+                            lockstep=False, sysid=None, setpoint_hz=10.0, altitude=20.0,
+                            hold_on_gcs_loss=False, fence_margin=20.0, seed=0, engage=False,
+                            sim=1, autopilot=None, swarm=None, port_base=47100,
+                            host="127.0.0.1")
+    assert len(build_nodes(ns)) == 1
