@@ -265,9 +265,19 @@ def velocity_setpoint(pos: np.ndarray, me: int, lv_dir: np.ndarray, lv_valid: bo
 (LANE_DX, LANE_DY, LANE_K, LANE_T, LANE_C, LANE_S, LANE_FX, LANE_FY, LANE_ROWS) = range(9)
 
 
+@njit(cache=True)
 def swarm_lanes(n: int) -> np.ndarray:
-    """A lanes scratch for a swarm of ``n`` agents: (LANE_ROWS, 7 n) float64 zeros."""
-    return np.zeros((LANE_ROWS, 7 * n), dtype=np.float64)
+    """A lanes scratch for a swarm of ``n`` agents: (LANE_ROWS, :func:`lanes_width` (n))
+    float64 zeros."""
+    return np.zeros((LANE_ROWS, lanes_width(n)), dtype=np.float64)
+
+
+@njit(cache=True, inline="always")
+def lanes_width(n: int) -> int:
+    """7 n lanes rounded up to a whole number of 4-lane (AVX2 float64) vectors: the force loop
+    runs over the padding too (zero lanes, never read), because a scalar remainder of even two
+    lanes costs a tenth of the loop."""
+    return (7 * n + 3) & ~3
 
 
 @njit(cache=True)
@@ -303,7 +313,7 @@ def swarm_setpoints(pos: np.ndarray, lv: np.ndarray, lv_ok: np.ndarray, emitter:
             bool; emitter: (n, 2) each agent's emitter estimate [m].
         params: (4, 8) decoded genome, already written to ``lanes`` by
             :func:`swarm_lane_params`; enabled: (8,) bool; ctrl: (CTRL_LEN,).
-        lanes: (LANE_ROWS, 7 n) scratch (:func:`swarm_lanes`); nb_d2: (6,) float64 and
+        lanes: (LANE_ROWS, lanes_width(n)) scratch (:func:`swarm_lanes`); nb_d2: (6,) float64 and
             nb_i: (n, 6) int64 scratch.
         out: (n, 2) setpoints [m/s], written.
     """
@@ -336,7 +346,7 @@ def swarm_setpoints(pos: np.ndarray, lv: np.ndarray, lv_ok: np.ndarray, emitter:
     ss = lanes[LANE_S]
     fxs = lanes[LANE_FX]
     fys = lanes[LANE_FY]
-    for lane in range(7 * n):
+    for lane in range(lanes.shape[1]):  # the padding lanes too (no scalar remainder)
         ux, uy, r = unit(dxs[lane], dys[lane])
         f = _sigmoid_well(r, ks[lane], ts[lane], cs[lane], ss[lane], clip, sat, tail)
         fxs[lane] = f * ux

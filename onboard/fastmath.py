@@ -78,6 +78,33 @@ def fdiv(typingctx, a, b):
     return sig, codegen
 
 
+@intrinsic
+def f32_bits(typingctx, x):
+    """The IEEE 754 bit pattern of a float32 as an int32 (a register reinterpretation)."""
+    if not isinstance(x, types.Float) or x.bitwidth != 32:
+        return None
+    sig = types.int32(types.float32)
+
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.IntType(32))
+
+    return sig, codegen
+
+
+@intrinsic
+def fdivf(typingctx, a, b):
+    """a / b for float32 as the bare IEEE division (see :func:`fdiv`); a zero b gives +-inf or
+    nan, as IEEE says."""
+    if not (isinstance(a, types.Float) and isinstance(b, types.Float)):
+        return None
+    sig = types.float32(types.float32, types.float32)
+
+    def codegen(context, builder, signature, args):
+        return builder.fdiv(args[0], args[1])
+
+    return sig, codegen
+
+
 # ---------------------------------------------------------------- constants (fdlibm)
 _LN2_HI = 6.93147180369123816490e-01  # 0x3fe62e42 fee00000
 _LN2_LO = 1.90821492927058770002e-10  # 0x3dea39ef 35793c76
@@ -170,3 +197,137 @@ def fast_exp(x: float) -> float:
     y = y * bits_f64((k1 + np.int64(1023)) << 52) * bits_f64((k2 + np.int64(1023)) << 52)
     y = _INF if x > _EXP_HI else y
     return 0.0 if x < _EXP_LO else y
+
+
+# ---------------------------------------------------------------- float32 (8 AVX2 lanes)
+@intrinsic
+def _logf_split(typingctx, x):
+    """(f, k) with x = 2^k (1 + f), sqrt(2)/2 <= 1 + f < sqrt(2), for a normal positive float32
+    x, as float32: the range reduction of :func:`fast_logf` on 32-bit integer lanes (numba would
+    widen int32 arithmetic to int64, which halves the vector width)."""
+    if not isinstance(x, types.Float) or x.bitwidth != 32:
+        return None
+    sig = types.UniTuple(types.float32, 2)(types.float32)
+
+    def codegen(context, builder, signature, args):
+        i32 = ir.IntType(32)
+        hx = builder.bitcast(args[0], i32)
+        mant = builder.and_(hx, ir.Constant(i32, 0x007FFFFF))
+        big = builder.icmp_unsigned(">", mant, ir.Constant(i32, 0x003504F3))  # sqrt(2)'s
+        e = builder.and_(builder.lshr(hx, ir.Constant(i32, 23)), ir.Constant(i32, 0xFF))
+        e = builder.add(e, builder.zext(big, i32))
+        m = builder.or_(mant, builder.select(big, ir.Constant(i32, 0x3F000000),
+                                             ir.Constant(i32, 0x3F800000)))
+        f = builder.fsub(builder.bitcast(m, ir.FloatType()), ir.Constant(ir.FloatType(), 1.0))
+        k = builder.sitofp(builder.sub(e, ir.Constant(i32, 127)), ir.FloatType())
+        return context.make_tuple(builder, signature.return_type, [f, k])
+
+    return sig, codegen
+
+
+#: Largest error of :func:`fast_logf` in float32 ulps of the exact logarithm, measured over every
+#: positive finite float32 (0.829); tests/test_fastmath.py asserts it on a dense subset.
+FAST_LOGF_MAX_ULP = 0.83
+
+_F32 = np.float32
+_LOGF_P = tuple(_F32(v) for v in (7.0376836292e-2, -1.1514610310e-1, 1.1676998740e-1,
+                                  -1.2420140846e-1, 1.4249322787e-1, -1.6668057665e-1,
+                                  2.0000714765e-1, -2.4999993993e-1, 3.3333331174e-1))
+_LOGF_C0, _LOGF_C1, _LOGF_C2, _LOGF_C3, _LOGF_C4, _LOGF_C5, _LOGF_C6, _LOGF_C7, _LOGF_C8 = _LOGF_P
+_LOGF_LN2_LO = _F32(-2.12194440e-4)
+_LOGF_LN2_HI = _F32(0.693359375)
+_F32_HALF = _F32(0.5)
+_F32_MIN_NORMAL = _F32(1.17549435e-38)
+_F32_TWO25 = _F32(33554432.0)
+_F32_25 = _F32(25.0)
+_F32_ZERO = _F32(0.0)
+_F32_INF = _F32(np.inf)
+_F32_NAN = _F32(np.nan)
+
+
+@njit(cache=True, inline="always")
+def fast_logf(x: np.float32) -> np.float32:
+    """Natural logarithm of a float32 in float32 arithmetic, vectorisable over 8 AVX2 lanes
+    (Cephes ``logf.c``, S. L. Moshier, without branches; Cephes is freely usable).
+
+    x = 2^k (1 + f), sqrt(2)/2 <= 1 + f < sqrt(2); log(1 + f) = f - f^2 / 2 + f^3 P(f) with
+    Cephes' degree-8 minimax P, and k ln 2 added in two parts. No division. Error bound
+    (measured over every positive finite float32): :data:`FAST_LOGF_MAX_ULP` = 0.83 float32
+    ulp of the exact logarithm. log(0) = -inf, negative or nan -> nan, inf -> inf.
+    """
+    sub = x < _F32_MIN_NORMAL
+    xs = x * _F32_TWO25 if sub else x
+    f, k = _logf_split(xs)
+    k = k - _F32_25 if sub else k
+    z = f * f
+    y = _LOGF_C0 * f + _LOGF_C1
+    y = y * f + _LOGF_C2
+    y = y * f + _LOGF_C3
+    y = y * f + _LOGF_C4
+    y = y * f + _LOGF_C5
+    y = y * f + _LOGF_C6
+    y = y * f + _LOGF_C7
+    y = y * f + _LOGF_C8
+    y = y * f * z
+    y = y + k * _LOGF_LN2_LO
+    y = y - _F32_HALF * z
+    r = f + y
+    r = r + k * _LOGF_LN2_HI
+    r = -_F32_INF if x == _F32_ZERO else r
+    r = _F32_NAN if not x >= _F32_ZERO else r
+    return _F32_INF if x == _F32_INF else r
+
+
+# ---------------------------------------------------------------- sin and cos of 2 pi u
+_S1 = -1.66666666666666324348e-01  # fdlibm k_sin.c
+_S2 = 8.33333333332248946124e-03
+_S3 = -1.98412698298579493134e-04
+_S4 = 2.75573137070700676789e-06
+_S5 = -2.50507602534068634195e-08
+_S6 = 1.58969099521155010221e-10
+_C1 = 4.16666666666666019037e-02  # fdlibm k_cos.c
+_C2 = -1.38888888888741095749e-03
+_C3 = 2.48015872894767294178e-05
+_C4 = -2.75573143513906633035e-07
+_C5 = 2.08757232129817482790e-09
+_C6 = -1.13596475577881948265e-11
+_PIO2 = 1.57079632679489655800e00  # pi / 2 rounded to float64
+#: Largest absolute error of :func:`sincos_2pi` against extended-precision sin / cos of 2 pi u
+#: (measured 1.47e-16 = 1.33 * 2^-53 on 5 million u in [0, 1); asserted by tests/test_fastmath.py).
+SINCOS_2PI_MAX_ERR = 1.5e-16
+_HI_WORD = np.int64(-4294967296)  # 0xFFFFFFFF00000000: keeps a float64's high 32 bits
+_QUARTER_EXP = np.int64(0x0020000000000000)  # 2 in the exponent field: x / 4 as a bit move
+
+
+@njit(cache=True, inline="always")
+def sincos_2pi(u: float) -> tuple[float, float]:
+    """(sin(2 pi u), cos(2 pi u)) for u in [0, 1), vectorisable (no branches, no libm).
+
+    The turn is reduced exactly: j = round(4 u), f = 4 u - j in [-1/2, 1/2] (both exact in
+    float64), theta = f pi / 2 in [-pi/4, pi/4]; sin and cos of theta are fdlibm's ``k_sin.c`` /
+    ``k_cos.c`` kernels (their branches as selects), and the quadrant j mod 4 swaps and negates
+    them. Error: below :data:`SINCOS_2PI_MAX_ERR` = 1.5e-16 absolute (against extended-precision
+    references; exact zeros at u = 0, 1/4, 1/2, 3/4). Used by the Box-Muller noise
+    (:func:`onboard.rng.normal_pair_from_words`).
+    """
+    t = 4.0 * u
+    tr = t + _ROUND  # round half even; j in the low mantissa bits
+    jf = tr - _ROUND
+    j = f64_bits(tr) - _ROUND_BITS
+    x = (t - jf) * _PIO2
+    z = x * x
+    # sin: x + x^3 (S1 + z R(z))
+    v = z * x
+    r = _S2 + z * (_S3 + z * (_S4 + z * (_S5 + z * _S6)))
+    s = x + v * (_S1 + z * r)
+    # cos: 1 - z/2 + z^2 C(z), with fdlibm's split 1 - qx for |x| >= 0.3 (here |x| <= pi/4)
+    rc = z * (_C1 + z * (_C2 + z * (_C3 + z * (_C4 + z * (_C5 + z * _C6)))))
+    ax = abs(x)
+    qx = bits_f64((f64_bits(ax) - _QUARTER_EXP) & _HI_WORD)  # |x| / 4, low word cleared
+    qx = 0.28125 if ax > 0.78125 else qx
+    qx = 0.0 if ax < 0.3 else qx
+    c = (1.0 - qx) - ((0.5 * z - qx) - z * rc)
+    q = j & np.int64(3)
+    sin = s if q == 0 else (c if q == 1 else (-s if q == 2 else -c))
+    cos = c if q == 0 else (-s if q == 1 else (-c if q == 2 else s))
+    return sin, cos

@@ -18,15 +18,15 @@ import math
 import numpy as np
 from numba import njit
 
-from onboard.fastmath import fast_log, fdiv
-from onboard.rng import rng_advance, rng_integer, rng_word_at, unit_pair_from_word
+from onboard.fastmath import f32_bits, fast_log, fast_logf, fdivf
+from onboard.rng import integer_from_word, rng_advance, rng_word_at, unit_pair_f32_from_word
 
 
 @njit(cache=True)
 def pdoa_error(x: float, y: float, sx: np.ndarray, sy: np.ndarray, p: np.ndarray,
                alpha: float) -> float:
-    """Q(x, y) over all pairs of the given samples. sx, sy: (m,) metres; p: (m,) dB. (The same
-    log as the search, :func:`onboard.fastmath.fast_log`.)"""
+    """Q(x, y) over all pairs of the given samples, in float64 (the reference the float32
+    search is checked against). sx, sy: (m,) metres; p: (m,) dB."""
     m = sx.shape[0]
     a = np.empty(m, dtype=np.float64)
     c = 5.0 * alpha / math.log(10.0)
@@ -43,22 +43,41 @@ def pdoa_error(x: float, y: float, sx: np.ndarray, sy: np.ndarray, p: np.ndarray
 
 
 @njit(cache=True, inline="always")
-def pdoa_candidate(s: np.uint64, i: int, width: float, height: float) -> tuple[float, float]:
-    """Candidate i [m] of a search that starts with the generator in state ``s``: the two 32-bit
-    halves of word i as uniform x in [0, width) and y in [0, height) (one word per candidate;
-    the search then advances the generator by n_candidates words)."""
-    u, v = unit_pair_from_word(rng_word_at(s, np.uint64(i)))
+def pdoa_candidate32(s: np.uint64, i: int, width: np.float32,
+                     height: np.float32) -> tuple[np.float32, np.float32]:
+    """Candidate i [m] of a search that starts with the generator in state ``s``, as float32:
+    the 24-bit halves of word i (:func:`onboard.rng.unit_pair_f32_from_word`) times the area's
+    width and height (one float32 rounding each). One word per candidate; the search then
+    advances the generator by n_candidates words."""
+    u, v = unit_pair_f32_from_word(rng_word_at(s, np.uint64(i)))
     return u * width, v * height
+
+
+@njit(cache=True)
+def pdoa_candidate(s: np.uint64, i: int, width: float, height: float) -> tuple[float, float]:
+    """:func:`pdoa_candidate32` as float64 (exactly the float32 point the search evaluates and
+    returns)."""
+    x, y = pdoa_candidate32(s, i, np.float32(width), np.float32(height))
+    return float(x), float(y)
 
 
 @njit(cache=True)
 def pdoa_choose(n: int, n_use: int, rng: np.ndarray, idx: np.ndarray) -> None:
     """Choose ``n_use`` of ``n`` samples uniformly without replacement (partial Fisher-Yates);
-    the chosen sample indices are written to idx[:n_use]. idx: (n,) int64 scratch."""
+    the chosen sample indices are written to idx[:n_use]. idx: (n,) int64 scratch. Draws the
+    generator's next n_use words (:func:`pdoa_choose_at`)."""
+    pdoa_choose_at(n, n_use, rng[0], 0, idx)
+    rng_advance(rng, n_use)
+
+
+@njit(cache=True, inline="always")
+def pdoa_choose_at(n: int, n_use: int, s: np.uint64, first: int, idx: np.ndarray) -> None:
+    """:func:`pdoa_choose` with choice j drawn from word first + j of a generator in state s
+    (the kernel lays out all of a prediction step's draws in one block of words)."""
     for j in range(n):
         idx[j] = j
     for j in range(n_use):
-        r = j + rng_integer(rng, n - j)
+        r = j + integer_from_word(rng_word_at(s, np.uint64(first + j)), n - j)
         t = idx[j]
         idx[j] = idx[r]
         idx[r] = t
@@ -74,7 +93,27 @@ def pdoa_search(ux: np.ndarray, uy: np.ndarray, up: np.ndarray, n_candidates: in
     Allocates its scratch; :func:`pdoa_search_into` is the same search with the caller's.
     """
     return pdoa_search_into(ux, uy, up, n_candidates, width, height, alpha, rng,
-                            np.empty(max(n_candidates, ux.shape[0]), dtype=np.float64))
+                            np.empty(search_scratch_len(n_candidates, ux.shape[0]),
+                                     dtype=np.float32))
+
+
+@njit(cache=True, inline="always")
+def search_scratch_len(n_candidates: int, m: int) -> int:
+    """Length of the float32 scratch :func:`pdoa_search_into` needs: the candidates rounded up
+    to a whole number of 8-lane vectors (:func:`_search3` evaluates the padding lanes and
+    ignores them), or m."""
+    return max(_padded(n_candidates), m)
+
+
+@njit(cache=True, inline="always")
+def _padded(n: int) -> int:
+    """n rounded up to a multiple of 8 (AVX2's float32 lanes): a loop of that many iterations has
+    no scalar remainder, which for 60 candidates would cost as much as the vector part."""
+    return (n + 7) & ~7
+
+
+_F32_INF = np.float32(np.inf)
+_KEY_MAX = np.int64(0x7FFFFFFFFFFFFFFF)
 
 
 @njit(cache=True)
@@ -82,50 +121,53 @@ def pdoa_search_into(ux: np.ndarray, uy: np.ndarray, up: np.ndarray, n_candidate
                      width: float, height: float, alpha: float, rng: np.ndarray,
                      scratch: np.ndarray) -> tuple[float, float]:
     """:func:`pdoa_search` with a caller-owned scratch array (the kernel's hot path: no
-    allocation). scratch: (>= max(n_candidates, m),) float64, overwritten.
+    allocation). scratch: (>= :func:`search_scratch_len`,) float32, overwritten.
 
-    Candidate i is :func:`pdoa_candidate` of the generator's next word i; the generator moves
-    on by n_candidates words. Q is evaluated through differences to sample 0,
+    Candidate i is :func:`pdoa_candidate32` of the generator's next word i; the generator moves
+    on by n_candidates words. **Q is evaluated in float32** (8 AVX2 lanes, the logarithm
+    :func:`onboard.fastmath.fast_logf`): the search only ranks 60 random points, and the float32
+    ranking picks the float64 one's candidate except at near-ties of Q (measured on the model's
+    inputs in docs/kernel.md; the fidelity check bench/kernel_fidelity.py finds the model
+    unchanged). Q is formed through differences to sample 0,
     A_j - A_0 = (P_j - P_0) + 5 alpha log10(d_j^2 / d_0^2), which needs m - 1 logarithms per
-    candidate instead of m (and one division: d_j^2 times 1 / d_0^2). A
-    candidate that coincides exactly with a sample (Q undefined) is skipped; if every one does,
-    the first candidate is returned.
+    candidate instead of m. A candidate that
+    coincides exactly with a sample (Q undefined) is skipped; if every one does, the first
+    candidate is returned.
     """
     m = ux.shape[0]
-    c = 5.0 * alpha / math.log(10.0)  # log10(v) = log(v) / log(10)
+    c = np.float32(5.0 * alpha / math.log(10.0))  # log10(v) = log(v) / log(10)
+    w32 = np.float32(width)
+    h32 = np.float32(height)
     if m == 3:
-        return _search3(ux, uy, up, n_candidates, width, height, c, rng, scratch)
+        return _search3(ux, uy, up, n_candidates, w32, h32, c, rng, scratch)
     diff = scratch[:m]
-    best_q = np.inf
-    bx = 0.0
-    by = 0.0
+    best_q = _F32_INF
     s = rng[0]
     rng_advance(rng, n_candidates)
+    bx, by = pdoa_candidate32(s, 0, w32, h32)
+    x0 = np.float32(ux[0])
+    y0 = np.float32(uy[0])
     for cand in range(n_candidates):
-        x, y = pdoa_candidate(s, cand, width, height)
-        dx = x - ux[0]
-        dy = y - uy[0]
+        x, y = pdoa_candidate32(s, cand, w32, h32)
+        dx = x - x0
+        dy = y - y0
         d0 = dx * dx + dy * dy
-        if cand == 0:
-            bx = x
-            by = y
         if d0 == 0.0:
             continue
-        inv0 = fdiv(1.0, d0)
         # Q = sum_{k<l} (diff_k - diff_l)^2 grows as samples are added; a candidate whose
         # partial sum already reaches the best Q cannot win, so its remaining logs are skipped.
         # This is exact: the returned point is the one the full evaluation returns.
         ok = True
-        q = 0.0
+        q = np.float32(0.0)
         diff[0] = 0.0
         for j in range(1, m):
-            dx = x - ux[j]
-            dy = y - uy[j]
+            dx = x - np.float32(ux[j])
+            dy = y - np.float32(uy[j])
             d2 = dx * dx + dy * dy
             if d2 == 0.0:
                 ok = False
                 break
-            dj = (up[j] - up[0]) + c * fast_log(d2 * inv0)
+            dj = np.float32(up[j] - up[0]) + c * fast_logf(fdivf(d2, d0))
             diff[j] = dj
             for k in range(j):
                 d = diff[k] - dj
@@ -138,40 +180,50 @@ def pdoa_search_into(ux: np.ndarray, uy: np.ndarray, up: np.ndarray, n_candidate
         best_q = q
         bx = x
         by = y
-    return bx, by
+    return float(bx), float(by)
 
 
 @njit(cache=True)
-def _search3(ux: np.ndarray, uy: np.ndarray, up: np.ndarray, n_candidates: int, width: float,
-             height: float, c: float, rng: np.ndarray, qs: np.ndarray) -> tuple[float, float]:
+def _search3(ux: np.ndarray, uy: np.ndarray, up: np.ndarray, n_candidates: int,
+             width: np.float32, height: np.float32, c: np.float32, rng: np.ndarray,
+             qs: np.ndarray) -> tuple[float, float]:
     """:func:`pdoa_search_into` for the model's three samples (the hot path), in two passes:
-    Q of every candidate in a loop without data-dependent branches, which LLVM vectorises (the
-    candidates come from the counter-based generator, the logs from
-    :func:`onboard.fastmath.fast_log`), then the first minimum. Same candidates, same Q
-    arithmetic as the general path: Q = a1^2 + (a2^2 + (a1 - a2)^2). qs: (>= n_candidates,)."""
-    x0, y0, x1, y1, x2, y2 = ux[0], uy[0], ux[1], uy[1], ux[2], uy[2]
-    p1 = up[1] - up[0]
-    p2 = up[2] - up[0]
+    Q of every candidate in a float32 loop without data-dependent branches, which LLVM
+    vectorises 8 lanes wide (the candidates come from the counter-based generator, the logs
+    from :func:`onboard.fastmath.fast_logf`), then the first minimum. Q = a1^2 + (a2^2 +
+    (a1 - a2)^2) with a_j = (P_j - P_0) + c log(d_j^2 / d_0^2). qs: (>= n_candidates,)
+    float32, padded (:func:`search_scratch_len`)."""
+    x0, y0 = np.float32(ux[0]), np.float32(uy[0])
+    x1, y1 = np.float32(ux[1]), np.float32(uy[1])
+    x2, y2 = np.float32(ux[2]), np.float32(uy[2])
+    p1 = np.float32(up[1] - up[0])
+    p2 = np.float32(up[2] - up[0])
     s = rng[0]
-    for i in range(n_candidates):
-        x, y = pdoa_candidate(s, i, width, height)
+    n_pad = _padded(n_candidates)
+    # lanes n_candidates.. of the last vector are evaluated (from words the generator has not
+    # yet given out: they draw nothing) and never read
+    for i in range(n_pad):
+        x, y = pdoa_candidate32(s, i, width, height)
         d0 = (x - x0) * (x - x0) + (y - y0) * (y - y0)
         d1 = (x - x1) * (x - x1) + (y - y1) * (y - y1)
         d2 = (x - x2) * (x - x2) + (y - y2) * (y - y2)
-        inv0 = fdiv(1.0, d0)  # one division for both ratios
-        a1 = p1 + c * fast_log(d1 * inv0)
-        a2 = p2 + c * fast_log(d2 * inv0)
+        # two true divisions: a sample that coincides with sample 0 gives a ratio of exactly 1
+        # (d * (1 / d) need not be 1 in float32), so Q's exact ties stay exact
+        a1 = p1 + c * fast_logf(fdivf(d1, d0))
+        a2 = p2 + c * fast_logf(fdivf(d2, d0))
         q = a1 * a1 + (a2 * a2 + (a1 - a2) * (a1 - a2))
         skip = (d0 == 0.0) | (d1 == 0.0) | (d2 == 0.0)
-        qs[i] = np.inf if skip else q
+        qs[i] = _F32_INF if skip else q
     rng_advance(rng, n_candidates)
-    best = 0
-    best_q = qs[0]
-    for i in range(1, n_candidates):
-        if qs[i] < best_q:
-            best_q = qs[i]
-            best = i
-    return pdoa_candidate(s, best, width, height)
+    # the first minimum, as the minimum of the keys bits(Q) 2^32 + i: the bit patterns of
+    # non-negative float32 (+inf included) order as their values, so the smallest key is the
+    # smallest Q and, among equal Q, the smallest i; integer minima vectorise, a float argmin
+    # with its first-index rule does not
+    best = _KEY_MAX
+    for i in range(n_candidates):
+        best = min(best, (np.int64(f32_bits(qs[i])) << 32) | i)
+    x, y = pdoa_candidate32(s, best & 0xFFFFFFFF, width, height)
+    return float(x), float(y)
 
 
 @njit(cache=True)

@@ -18,9 +18,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from llvmlite import ir
+from numba import njit, types
+from numba.extending import intrinsic
 
-from onboard.fastmath import bits_f64
+from onboard.fastmath import bits_f64, fast_log, sincos_2pi
 
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _M1 = np.uint64(0xBF58476D1CE4E5B9)
@@ -35,8 +37,6 @@ _S32 = np.uint64(32)
 _HI_BITS = np.uint64(0x4530000000000000)  # 2^84: hi word in the low mantissa bits
 _LO_BITS = np.uint64(0x4330000000000000)  # 2^52
 _TWO84_PLUS_TWO52 = 19342813118337666422669312.0  # 2^84 + 2^52
-_TWO52 = 4503599627370496.0
-_TWO32_INV = 1.0 / 4294967296.0
 
 
 @njit(cache=True, inline="always")
@@ -92,14 +92,27 @@ def unit_from_word(z: np.uint64) -> float:
     return ((h - _TWO84_PLUS_TWO52) + lo) * _TWO53_INV
 
 
-@njit(cache=True, inline="always")
-def unit_pair_from_word(z: np.uint64) -> tuple[float, float]:
-    """Two uniform float64 in [0, 1) with 32 random bits each from one word: (z >> 32) 2^-32
-    and (z mod 2^32) 2^-32, exactly (formed from 2^52-offset bit patterns, so vectorisable).
-    For draws where 2^-32 resolution is plenty (PDOA candidates: 0.23 um on a 1 km map)."""
-    hi = bits_f64(np.int64(_LO_BITS | (z >> _S32))) - _TWO52
-    lo = bits_f64(np.int64(_LO_BITS | (z & _M32))) - _TWO52
-    return hi * _TWO32_INV, lo * _TWO32_INV
+@intrinsic
+def unit_pair_f32_from_word(typingctx, z):
+    """Two uniform float32 in [0, 1) with 24 random bits each from one word: (z >> 40) 2^-24
+    and ((z >> 8) mod 2^24) 2^-24, exactly (every 24-bit integer is a float32), on 32-bit lanes
+    so that loops of float32 work stay 8 lanes wide. For the float32 PDOA search's candidates
+    (a 2^-24 grid: 60 um on a 1 km map)."""
+    if not isinstance(z, types.Integer) or z.bitwidth != 64:
+        return None
+    sig = types.UniTuple(types.float32, 2)(z)
+
+    def codegen(context, builder, signature, args):
+        i64, i32, f32 = ir.IntType(64), ir.IntType(32), ir.FloatType()
+        hi = builder.trunc(builder.lshr(args[0], ir.Constant(i64, 40)), i32)
+        lo = builder.and_(builder.trunc(builder.lshr(args[0], ir.Constant(i64, 8)), i32),
+                          ir.Constant(i32, 0xFFFFFF))
+        scale = ir.Constant(f32, 2.0**-24)
+        u = builder.fmul(builder.sitofp(hi, f32), scale)  # < 2^24: signed conversion is exact
+        v = builder.fmul(builder.sitofp(lo, f32), scale)
+        return context.make_tuple(builder, signature.return_type, [u, v])
+
+    return sig, codegen
 
 
 @njit(cache=True, inline="always")
@@ -109,17 +122,27 @@ def rng_uniform(state: np.ndarray) -> float:
 
 
 @njit(cache=True, inline="always")
-def rng_integer(state: np.ndarray, n: int) -> int:
-    """Uniform integer in 0..n-1 (n >= 1)."""
-    return min(int(rng_uniform(state) * n), n - 1)
+def integer_from_word(z: np.uint64, n: int) -> int:
+    """Uniform integer in 0..n-1 (n >= 1) from a word: floor(53-bit uniform * n)."""
+    return min(int(unit_from_word(z) * n), n - 1)
 
 
 @njit(cache=True, inline="always")
-def rng_normal(state: np.ndarray) -> float:
-    """Standard normal deviate (Box-Muller, one value per call)."""
-    u1 = 1.0 - rng_uniform(state)  # (0, 1]
-    u2 = rng_uniform(state)
-    return math.sqrt(-2.0 * math.log(u1)) * math.cos(2.0 * math.pi * u2)
+def rng_integer(state: np.ndarray, n: int) -> int:
+    """Uniform integer in 0..n-1 (n >= 1)."""
+    return integer_from_word(rng_u64(state), n)
+
+
+@njit(cache=True, inline="always")
+def normal_pair_from_words(w1: np.uint64, w2: np.uint64) -> tuple[float, float]:
+    """Two independent standard normal deviates from two words (Box-Muller with both of its
+    outputs): R = sqrt(-2 ln u1), u1 = 1 - (53-bit uniform of w1) in (0, 1], and the angle
+    2 pi u2 of w2; returns (R cos, R sin). Vectorisable: the log is
+    :func:`onboard.fastmath.fast_log`, sine and cosine :func:`onboard.fastmath.sincos_2pi`."""
+    u1 = 1.0 - unit_from_word(w1)
+    r = math.sqrt(-2.0 * fast_log(u1))
+    s, c = sincos_2pi(unit_from_word(w2))
+    return r * c, r * s
 
 
 def rng_from_seed(seed: int, stream_a: int = 0, stream_b: int = 0) -> np.ndarray:

@@ -19,14 +19,15 @@ import numpy as np
 from numba import njit, prange
 
 from onboard.controller import (
-    LANE_ROWS,
     decode_genome,
     swarm_lane_params,
+    swarm_lanes,
     swarm_setpoints,
 )
 from onboard.coverage import coverage_cell, least_visited_direction
-from onboard.pdoa import pdoa_choose, pdoa_search_into
-from onboard.rng import rng_new, rng_normal, rng_uniform
+from onboard.fastmath import fast_log, fdiv
+from onboard.pdoa import pdoa_choose_at, pdoa_search_into, search_scratch_len
+from onboard.rng import normal_pair_from_words, rng_advance, rng_new, rng_uniform, rng_word_at
 from sim.descriptors import exploration_value, localization_value, network_percent
 from sim.dynamics import step_agent
 
@@ -75,39 +76,73 @@ def kernel_params(scn) -> tuple[np.ndarray, np.ndarray]:
     return p, scn.controller_constants()
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def rss_db(x: float, y: float, ex: float, ey: float, tx_db: float, alpha: float) -> float:
     """Noise-free RSS [dB] at (x, y) of an emitter at (ex, ey): tx - 10 alpha log10(d);
-    tx at d = 0."""
+    tx at d = 0. Branch-free, the log :func:`onboard.fastmath.fast_log` (loops over agents
+    vectorise)."""
     dx = x - ex
     dy = y - ey
     d2 = dx * dx + dy * dy
-    if d2 == 0.0:
-        return tx_db
-    return tx_db - 5.0 * alpha * math.log10(d2)
+    v = tx_db - (5.0 * alpha / math.log(10.0)) * fast_log(d2)
+    return tx_db if d2 == 0.0 else v
 
 
 @njit(cache=True)
-def _predict(pos: np.ndarray, ex: float, ey: float, P: np.ndarray, rng: np.ndarray,
-             idx: np.ndarray, ux: np.ndarray, uy: np.ndarray, up: np.ndarray,
-             scratch: np.ndarray) -> tuple[float, float]:
-    """One agent's prediction (MODEL 4.3): every agent offers a noisy RSS sample at its current
-    position; ``samples_per_prediction`` of them are chosen and fed to the PDOA search.
+def predict_all(pos: np.ndarray, ex: float, ey: float, P: np.ndarray, rng: np.ndarray,
+                rss: np.ndarray, z: np.ndarray, idx: np.ndarray, ux: np.ndarray,
+                ux_y: np.ndarray, up: np.ndarray, scratch: np.ndarray, cs: np.ndarray,
+                out: np.ndarray) -> None:
+    """Every agent's prediction at one prediction step (MODEL 4.3): each agent offers a noisy
+    RSS sample at its current position, and each predicting agent chooses
+    ``samples_per_prediction`` of them and runs the PDOA search. Nothing moves between the
+    agents' predictions, so the noise-free RSS of each position is computed once for all.
 
-    Only the chosen samples' noise is drawn: the others' noise is independent of them and unused,
-    so the prediction's distribution is the model's. idx: (n,) int64, ux/uy/up: (n_use,) and
-    scratch: (max(candidates, n_use),) float64 scratch.
+    Only the chosen samples' noise is drawn: the others' noise is independent of them and
+    unused, so each prediction's distribution is the model's. The step's draws are one block
+    of the generator's words, addressed by position (the generator is counter-based): n n_use
+    choices (agent a's at a n_use + j), then the Box-Muller pairs of the n n_use noise values
+    (both outputs of a pair used, drawn in one vectorised loop), then n_candidates words per
+    agent; the generator moves on past the block.
+
+    Args:
+        pos: (n, 2) positions [m]; ex, ey: emitter [m]; P: scenario vector; rng: (1,) state.
+        rss: (n,), z: (n n_use rounded up to even,) float64, idx: (n,) int64, ux, ux_y, up:
+            (n_use,) float64, scratch: float32 (pdoa's ``search_scratch_len``), cs: (1,) uint64
+            scratch.
+        out: (n, 2) predictions [m], written.
     """
+    n = pos.shape[0]
     n_use = ux.shape[0]
-    pdoa_choose(pos.shape[0], n_use, rng, idx)
-    for j in range(n_use):
-        b = idx[j]
-        ux[j] = pos[b, 0]
-        uy[j] = pos[b, 1]
-        up[j] = rss_db(pos[b, 0], pos[b, 1], ex, ey, P[P_TX_DB], P[P_ALPHA]) \
-            + P[P_NOISE_DB] * rng_normal(rng)
-    return pdoa_search_into(ux, uy, up, int(P[P_PRED_CAND]), P[P_WIDTH], P[P_HEIGHT],
-                            P[P_ALPHA], rng, scratch)
+    n_cand = int(P[P_PRED_CAND])
+    tx = P[P_TX_DB]
+    alpha = P[P_ALPHA]
+    noise = P[P_NOISE_DB]
+    for b in range(n):
+        rss[b] = rss_db(pos[b, 0], pos[b, 1], ex, ey, tx, alpha)
+    s = rng[0]
+    w_noise = n * n_use
+    n_pairs = z.shape[0] // 2
+    for k in range(n_pairs):
+        z0, z1 = normal_pair_from_words(rng_word_at(s, np.uint64(w_noise + 2 * k)),
+                                        rng_word_at(s, np.uint64(w_noise + 2 * k + 1)))
+        z[2 * k] = z0
+        z[2 * k + 1] = z1
+    w_cand = w_noise + 2 * n_pairs
+    for a in range(n):
+        pdoa_choose_at(n, n_use, s, a * n_use, idx)
+        for j in range(n_use):
+            b = idx[j]
+            ux[j] = pos[b, 0]
+            ux_y[j] = pos[b, 1]
+            up[j] = rss[b] + noise * z[a * n_use + j]
+        cs[0] = s
+        rng_advance(cs, w_cand + a * n_cand)
+        px, py = pdoa_search_into(ux, ux_y, up, n_cand, P[P_WIDTH], P[P_HEIGHT], alpha, cs,
+                                  scratch)
+        out[a, 0] = px
+        out[a, 1] = py
+    rng_advance(rng, w_cand + n * n_cand)
 
 
 @njit(cache=True)
@@ -164,13 +199,13 @@ def simulate_one(genome: np.ndarray, genome_after: np.ndarray, switch_step: int,
     h_count = np.zeros(n, dtype=np.int64)
     h_next = np.zeros(n, dtype=np.int64)
     emit_sum = np.zeros((n, 2))
-    emit_n = np.zeros(n, dtype=np.int64)
+    emit_n = np.zeros(n)  # a count, as float64 (exact) so that its divisions vectorise
     stall_ref = np.empty((n, 2))
     snap_pos = np.zeros((n_snaps, n, 2))
     snap_expl = np.zeros(n_snaps)
     snap_loc = np.zeros(n_snaps)
     em = np.empty((n, 2))
-    lanes = np.zeros((LANE_ROWS, 7 * n))
+    lanes = swarm_lanes(n)
     swarm_lane_params(params, n, ctrl, lanes)
     nb_d2 = np.empty(6)
     nb_i = np.empty((n, 6), dtype=np.int64)
@@ -179,7 +214,10 @@ def simulate_one(genome: np.ndarray, genome_after: np.ndarray, switch_step: int,
     ux_ = np.empty(n_use)
     uy_ = np.empty(n_use)
     up_ = np.empty(n_use)
-    search_ = np.empty(max(int(P[P_PRED_CAND]), n_use))
+    search_ = np.empty(search_scratch_len(int(P[P_PRED_CAND]), n_use), dtype=np.float32)
+    rss_ = np.empty(n)
+    z_ = np.empty(2 * ((n * n_use + 1) // 2))
+    cs_ = np.empty(1, dtype=np.uint64)
 
     # start positions (MODEL 2.2): each coordinate uniform
     for a in range(n):
@@ -190,15 +228,17 @@ def simulate_one(genome: np.ndarray, genome_after: np.ndarray, switch_step: int,
             pos[a, 0] = rng_uniform(rng) * width
             pos[a, 1] = rng_uniform(rng) * height
 
-    # ---- start-up at t = 0, strictly sequential (MODEL 1.2)
+    # ---- start-up at t = 0, strictly sequential (MODEL 1.2). Nothing moves during it and the
+    # predictions do not depend on the coverage counts, so all agents' predictions are made
+    # first, in one block (their draws come before the least-visited tie-breaks').
+    predict_all(pos, ex, ey, P, rng, rss_, z_, idx, ux_, uy_, up_, search_, cs_, pred)
     for a in range(n):
         i, j = coverage_cell(pos[a, 0], pos[a, 1], cell, nx, ny)
         counts[i, j] += 1
         prev_i[a] = i
         prev_j[a] = j
-        px, py = _predict(pos, ex, ey, P, rng, idx, ux_, uy_, up_, search_)
-        pred[a, 0] = px
-        pred[a, 1] = py
+        px = pred[a, 0]
+        py = pred[a, 1]
         hist[a, 0, 0] = px
         hist[a, 0, 1] = py
         h_count[a] = 1
@@ -210,8 +250,8 @@ def simulate_one(genome: np.ndarray, genome_after: np.ndarray, switch_step: int,
         lv[a, 0] = ux
         lv[a, 1] = uy
         lv_ok[a] = ok
-        em[a, 0] = emit_sum[a, 0] / emit_n[a]
-        em[a, 1] = emit_sum[a, 1] / emit_n[a]
+        em[a, 0] = fdiv(emit_sum[a, 0], emit_n[a])
+        em[a, 1] = fdiv(emit_sum[a, 1], emit_n[a])
     # nothing has moved: every agent's setpoint from the complete start-up state
     swarm_setpoints(pos, lv, lv_ok, em, params, enabled, ctrl, lanes, nb_d2, nb_i, vsp)
     n_taken = 0
@@ -241,11 +281,12 @@ def simulate_one(genome: np.ndarray, genome_after: np.ndarray, switch_step: int,
                 lv[a, 1] = uy
                 lv_ok[a] = ok
                 newcell[a] = False
+        for a in range(n):  # branch-free and without numba's zero-divisor test: vectorises
             emit_sum[a, 0] += ticks * pred[a, 0]
             emit_sum[a, 1] += ticks * pred[a, 1]
             emit_n[a] += ticks
-            em[a, 0] = emit_sum[a, 0] / emit_n[a]
-            em[a, 1] = emit_sum[a, 1] / emit_n[a]
+            em[a, 0] = fdiv(emit_sum[a, 0], emit_n[a])
+            em[a, 1] = fdiv(emit_sum[a, 1], emit_n[a])
         swarm_setpoints(pos, lv, lv_ok, em, params, enabled, ctrl, lanes, nb_d2, nb_i, vsp)
 
         # ---- stall check (MODEL 1.5), then snapshot, both "after step-1"
@@ -287,10 +328,10 @@ def simulate_one(genome: np.ndarray, genome_after: np.ndarray, switch_step: int,
                 prev_j[a] = j
                 newcell[a] = True
         if step % pred_every == 0:
+            predict_all(pos, ex, ey, P, rng, rss_, z_, idx, ux_, uy_, up_, search_, cs_, pred)
             for a in range(n):
-                px, py = _predict(pos, ex, ey, P, rng, idx, ux_, uy_, up_, search_)
-                pred[a, 0] = px
-                pred[a, 1] = py
+                px = pred[a, 0]
+                py = pred[a, 1]
                 k = h_next[a]
                 hist[a, k, 0] = px
                 hist[a, k, 1] = py

@@ -115,23 +115,61 @@ def test_estimator_recovers_known_emitter_from_noise_free_rss():
     assert np.median(errs) < 120.0
 
 
-def test_search_returns_the_full_evaluations_argmin():
-    """The fast search (early exit for four samples, the vectorised two-pass path for three)
-    returns exactly the candidate a plain full evaluation of Q over the same candidates picks,
-    and leaves the generator one word per candidate further on."""
+def test_search_returns_the_full_float64_evaluations_argmin():
+    """The fast search (float32 Q, early exit for four samples, the vectorised two-pass path for
+    three) returns exactly the candidate a plain full float64 evaluation of Q over the same
+    candidates picks (docs/kernel.md: 0 differences in 96,000 searches on the model's inputs),
+    also when two samples coincide; when all do, Q is constant and the first candidate is
+    returned; and the search leaves the generator
+    one word per candidate further on."""
     from onboard.pdoa import pdoa_candidate
 
     rs = np.random.default_rng(9)
-    for trial in range(60):
+    for trial in range(1500):
         m = 3 if trial % 3 else 4
         sx, sy = rs.uniform(0, 1000, m), rs.uniform(0, 1000, m)
         p = rs.normal(-40, 8, m)
+        if trial % 10 == 0:  # a swarm piled on a wall: coincident samples
+            sx[1:] = sx[0]
+            sy[1:] = sy[0]
+        elif trial % 10 == 1:
+            sx[1], sy[1] = sx[0], sy[0]
         seed = int(rs.integers(1 << 30))
         got = pdoa_search(sx, sy, p, 60, 1000.0, 1000.0, 2.0, rng_from_seed(seed))
         s0 = rng_from_seed(seed)[0]
         cands = [pdoa_candidate(s0, i, 1000.0, 1000.0) for i in range(60)]
-        qs = [pdoa_error(x, y, sx, sy, p, 2.0) for x, y in cands]
-        assert got == cands[int(np.argmin(qs))]
+        if trial % 10 == 0:
+            # all samples at one point: Q is the same everywhere (exact ties in the ratio form
+            # d_j^2 / d_0^2 = 1; the float64 reference's separate logs differ at 1e-16), so
+            # the search returns the first candidate
+            assert got == cands[0]
+        else:
+            qs = [pdoa_error(x, y, sx, sy, p, 2.0) for x, y in cands]
+            assert got == cands[int(np.argmin(qs))]
         r = rng_from_seed(seed)
         pdoa_search(sx, sy, p, 60, 1000.0, 1000.0, 2.0, r)
         assert int(r[0]) == (int(s0) + 60 * 0x9E3779B97F4A7C15) % 2**64  # 60 Weyl steps
+
+
+def test_candidates_are_float32_points_of_the_area():
+    from onboard.pdoa import pdoa_candidate
+
+    s0 = rng_from_seed(4)[0]
+    pts = np.array([pdoa_candidate(s0, i, 1000.0, 600.0) for i in range(20000)])
+    assert np.all(pts.astype(np.float32).astype(np.float64) == pts)
+    assert np.all((pts >= 0) & (pts <= [1000.0, 600.0]))
+    assert abs(pts[:, 0].mean() - 500) < 5 and abs(pts[:, 1].mean() - 300) < 3
+
+
+def test_choice_by_word_position_is_the_sequential_choice():
+    from onboard.pdoa import pdoa_choose_at
+
+    for seed in range(50):
+        r = rng_from_seed(seed)
+        s0 = r[0]
+        a = np.empty(10, dtype=np.int64)
+        b = np.empty(10, dtype=np.int64)
+        pdoa_choose(10, 3, r, a)
+        pdoa_choose_at(10, 3, s0, 0, b)
+        assert a[:3].tolist() == b[:3].tolist()
+        assert int(r[0]) == (int(s0) + 3 * 0x9E3779B97F4A7C15) % 2**64

@@ -1,5 +1,6 @@
 """onboard.fastmath's log and exp against the C library over the whole float64 range, their
-edge cases, and the counter-based view of the generator (onboard.rng)."""
+edge cases, the float32 log, sin/cos of a turn, the Box-Muller normals and the counter-based view
+of the generator (onboard.rng)."""
 
 import math
 
@@ -8,15 +9,23 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from numba import njit
 
-from onboard.fastmath import fast_exp, fast_log
+from onboard.fastmath import (
+    FAST_LOGF_MAX_ULP,
+    SINCOS_2PI_MAX_ERR,
+    fast_exp,
+    fast_log,
+    fast_logf,
+    sincos_2pi,
+)
 from onboard.rng import (
+    normal_pair_from_words,
     rng_advance,
     rng_from_seed,
     rng_u64,
     rng_uniform,
     rng_word_at,
     unit_from_word,
-    unit_pair_from_word,
+    unit_pair_f32_from_word,
 )
 
 TINY = 2.2250738585072014e-308  # smallest normal
@@ -188,11 +197,6 @@ def _unit(z):
     return unit_from_word(z)
 
 
-@njit(cache=True)
-def _pair(z):
-    return unit_pair_from_word(z)
-
-
 def test_counter_view_of_the_generator_is_the_same_stream():
     a, b = rng_from_seed(99, 3, 4), rng_from_seed(99, 3, 4)
     np.testing.assert_array_equal(_words(a, 1000), _words_at(b, 1000))
@@ -209,9 +213,106 @@ def test_unit_from_word_is_the_exact_53_bit_fraction():
     assert _unit(np.uint64(2**64 - 1)) < 1.0
 
 
-def test_unit_pair_from_word_is_the_two_exact_32_bit_fractions():
-    rs = np.random.default_rng(6)
-    for w in [0, 2**32 - 1, 2**32, 2**64 - 1, *rs.integers(0, 2**63, 2000)]:
-        u, v = _pair(np.uint64(w))
-        assert u == (int(w) >> 32) * 2.0**-32 and v == (int(w) & 0xFFFFFFFF) * 2.0**-32
+# ---------------------------------------------------------------- float32 log, sin/cos, normals
+@njit(cache=True)
+def _vlogf(x, out):
+    for i in range(x.shape[0]):
+        out[i] = fast_logf(x[i])
+
+
+@njit(cache=True)
+def _slogf(x):
+    return fast_logf(x)
+
+
+def test_logf_within_its_bound_on_every_binade():
+    """Every 61st positive finite float32 (35 million, all binades and subnormals); the bound
+    itself was measured over all 2^31 - 2^23 of them."""
+    bits = np.arange(1, 0x7F800000, 61, dtype=np.uint32)
+    x = bits.view(np.float32)
+    got = np.empty_like(x)
+    _vlogf(x, got)
+    ref = np.log(x.astype(np.float64))
+    nz = ref != 0.0
+    assert np.all(got[~nz] == 0.0)
+    ulp = np.spacing(np.abs(ref[nz]).astype(np.float32)).astype(np.float64)
+    err = np.abs(got[nz].astype(np.float64) - ref[nz]) / ulp
+    assert err.max() <= FAST_LOGF_MAX_ULP
+    assert err.max() > 0.5  # not correctly rounded: the bound is tight, not vacuous
+
+
+def test_logf_edge_cases_and_scalar_equals_vector():
+    f = np.float32
+    assert _slogf(f(0.0)) == -np.inf and _slogf(f(-0.0)) == -np.inf
+    assert _slogf(f(np.inf)) == np.inf and _slogf(f(1.0)) == 0.0
+    for x in (f(-1.0), f(-np.inf), f(np.nan)):
+        assert math.isnan(_slogf(x))
+    x = np.random.default_rng(7).uniform(1e-9, 1e9, 20_000).astype(np.float32)
+    v = np.empty_like(x)
+    _vlogf(x, v)
+    assert all(v[i] == _slogf(x[i]) for i in range(0, len(x), 7))
+
+
+@njit(cache=True)
+def _vsincos(u, s, c):
+    for i in range(u.shape[0]):
+        s[i], c[i] = sincos_2pi(u[i])
+
+
+def test_sincos_2pi_against_extended_precision():
+    rs = np.random.default_rng(8)
+    u = np.concatenate([rs.random(2_000_000), np.linspace(0, 1, 1_000_001)[:-1],
+                        np.arange(4096) * 2.0**-12, 1 - 2.0**-53 * np.arange(1, 1000),
+                        np.arange(1, 1000) * 2.0**-53])
+    s = np.empty_like(u)
+    c = np.empty_like(u)
+    _vsincos(u, s, c)
+    ld = np.longdouble
+    ang = u.astype(ld) * (ld(8) * np.arctan(ld(1)))
+    assert float(np.abs(s.astype(ld) - np.sin(ang)).max()) <= SINCOS_2PI_MAX_ERR
+    assert float(np.abs(c.astype(ld) - np.cos(ang)).max()) <= SINCOS_2PI_MAX_ERR
+    q = np.array([0.0, 0.25, 0.5, 0.75])
+    s, c = np.empty(4), np.empty(4)
+    _vsincos(q, s, c)
+    assert s.tolist() == [0.0, 1.0, 0.0, -1.0] and c.tolist() == [1.0, 0.0, -1.0, 0.0]
+
+
+@njit(cache=True)
+def _normals(seed_state, n):
+    out = np.empty(2 * n)
+    s = seed_state[0]
+    for k in range(n):
+        z0, z1 = normal_pair_from_words(rng_word_at(s, np.uint64(2 * k)),
+                                        rng_word_at(s, np.uint64(2 * k + 1)))
+        out[2 * k] = z0
+        out[2 * k + 1] = z1
+    return out
+
+
+def test_box_muller_pairs_are_independent_standard_normals():
+    from scipy import stats
+
+    z = _normals(rng_from_seed(11), 500_000)
+    n = z.size
+    assert abs(z.mean()) < 5 / math.sqrt(n)
+    assert abs(z.var() - 1.0) < 5 * math.sqrt(2 / n)
+    assert stats.kstest(z, "norm").pvalue > 1e-3
+    pair = z.reshape(-1, 2)
+    assert abs(np.corrcoef(pair[:, 0], pair[:, 1])[0, 1]) < 5 / math.sqrt(n / 2)
+    assert abs(np.corrcoef(pair[:, 0] ** 2, pair[:, 1] ** 2)[0, 1]) < 5 / math.sqrt(n / 2)
+    # the tails: P(|z| > 3) = 0.0027
+    assert abs((np.abs(z) > 3).mean() - 0.0026998) < 5 * math.sqrt(0.0027 / n)
+
+
+@njit(cache=True)
+def _pair32(z):
+    return unit_pair_f32_from_word(z)
+
+
+def test_unit_pair_f32_from_word_is_the_two_exact_24_bit_fractions():
+    rs = np.random.default_rng(12)
+    for w in [0, 2**64 - 1, 2**40 - 1, 2**40, 0xFF, 0x100, *rs.integers(0, 2**63, 2000)]:
+        u, v = _pair32(np.uint64(w))
+        assert u == (int(w) >> 40) * 2.0**-24
+        assert v == ((int(w) >> 8) & 0xFFFFFF) * 2.0**-24
         assert 0.0 <= u < 1.0 and 0.0 <= v < 1.0
