@@ -138,35 +138,65 @@ def unit(dx: float, dy: float) -> tuple[float, float, float]:
 
 
 @njit(cache=True, inline="always")
+def sort_neighbours(pos: np.ndarray, me: int, order: np.ndarray, d2: np.ndarray) -> None:
+    """Sort the other agents nearest to ``me`` first, equal distances by row (which is list
+    order: the original's stable sort), in place. pos: (n, 2) [m]; order: (n - 1,) int64, the
+    other agents' rows in any order (overwritten, sorted); d2: (n - 1,) float64 scratch
+    (written: the sorted squared distances [m^2]).
+
+    An insertion sort on the exact key (squared distance, row): the sorted order is unique, so
+    the result does not depend on the order given. Given the previous physics step's order (the
+    batch kernel keeps one per agent: agents move little in a step) it is almost sorted
+    already, and the comparisons' branches are predictable."""
+    x0 = pos[me, 0]
+    y0 = pos[me, 1]
+    k_n = order.shape[0]
+    for k in range(k_n):
+        b = order[k]
+        dx = pos[b, 0] - x0
+        dy = pos[b, 1] - y0
+        d2[k] = dx * dx + dy * dy
+    for k in range(1, k_n):
+        dk = d2[k]
+        bk = order[k]
+        j = k
+        while j > 0 and (d2[j - 1] > dk or (d2[j - 1] == dk and order[j - 1] > bk)):
+            d2[j] = d2[j - 1]
+            order[j] = order[j - 1]
+            j -= 1
+        d2[j] = dk
+        order[j] = bk
+
+
+@njit(cache=True)
+def neighbour_orders(n: int) -> np.ndarray:
+    """(n, max(n - 1, 0)) int64: row a lists the agents other than a in list order, the start
+    state of the per-agent neighbour orders that :func:`swarm_setpoints` keeps sorted."""
+    out = np.empty((n, max(n - 1, 0)), dtype=np.int64)
+    for a in range(n):
+        k = 0
+        for b in range(n):
+            if b != a:
+                out[a, k] = b
+                k += 1
+    return out
+
+
+@njit(cache=True, inline="always")
 def nearest_neighbours(pos: np.ndarray, me: int, n_nb: int, best_d2: np.ndarray,
                        best_i: np.ndarray) -> int:
     """The up to ``n_nb`` (<= 6) agents nearest to ``me``, nearest first, equal distances in
-    list order (a stable sort). pos: (n, 2) [m]. Writes their squared distances [m^2] and rows
-    to best_d2 / best_i ((>= n_nb,) float64 / int64 scratch) and returns their number,
-    min(n_nb, n - 1)."""
-    m = 0
-    x0 = pos[me, 0]
-    y0 = pos[me, 1]
-    for b in range(pos.shape[0]):
-        if b == me:
-            continue
-        dx = pos[b, 0] - x0
-        dy = pos[b, 1] - y0
-        d2 = dx * dx + dy * dy
-        if m < n_nb:
-            j = m
-            m += 1
-        elif n_nb > 0 and d2 < best_d2[n_nb - 1]:
-            j = n_nb - 1
-        else:
-            continue
-        while j > 0 and best_d2[j - 1] > d2:
-            best_d2[j] = best_d2[j - 1]
-            best_i[j] = best_i[j - 1]
-            j -= 1
-        best_d2[j] = d2
-        best_i[j] = b
-    return m
+    list order (a stable sort; :func:`sort_neighbours`). pos: (n, 2) [m]. Writes the squared
+    distances [m^2] and rows of all n - 1 others, sorted, to best_d2 / best_i ((>= n - 1,)
+    float64 / int64 scratch) and returns the number to use, min(n_nb, n - 1)."""
+    n = pos.shape[0]
+    k = 0
+    for b in range(n):
+        if b != me:
+            best_i[k] = b
+            k += 1
+    sort_neighbours(pos, me, best_i[: n - 1], best_d2[: n - 1])
+    return min(n_nb, n - 1)
 
 
 @njit(cache=True)
@@ -181,7 +211,7 @@ def neighbour_force(pos: np.ndarray, me: int, params: np.ndarray, enabled: np.nd
         params: (4, 8) from :func:`decode_genome`.
         enabled: (8,) bool.
         ctrl: (CTRL_LEN,) from :func:`controller_constants`.
-        best_d2, best_i: (6,) float64 / int64 scratch (no allocation in the hot loop).
+        best_d2, best_i: (>= n - 1,) float64 / int64 scratch.
     Returns:
         (fx, fy), the summed force (dimensionless, before the gain and divisor).
     Nearest by Euclidean distance; equal distances keep list order (a stable sort).
@@ -248,8 +278,9 @@ def velocity_setpoint(pos: np.ndarray, me: int, lv_dir: np.ndarray, lv_valid: bo
     Returns:
         (2,) float64 setpoint [m/s], east and north.
     """
-    fx, fy = neighbour_force(pos, me, params, enabled, ctrl, np.empty(6),
-                             np.empty(6, dtype=np.int64))
+    n = pos.shape[0]
+    fx, fy = neighbour_force(pos, me, params, enabled, ctrl, np.empty(n),
+                             np.empty(n, dtype=np.int64))
     gx, gy = least_visited_force(lv_dir[0], lv_dir[1], lv_valid, params, enabled, ctrl)
     hx, hy = emitter_force(pos[me, 0], pos[me, 1], emitter[0], emitter[1], emitter_valid, params,
                            enabled, ctrl)
@@ -313,17 +344,18 @@ def swarm_setpoints(pos: np.ndarray, lv: np.ndarray, lv_ok: np.ndarray, emitter:
             bool; emitter: (n, 2) each agent's emitter estimate [m].
         params: (4, 8) decoded genome, already written to ``lanes`` by
             :func:`swarm_lane_params`; enabled: (8,) bool; ctrl: (CTRL_LEN,).
-        lanes: (LANE_ROWS, lanes_width(n)) scratch (:func:`swarm_lanes`); nb_d2: (6,) float64 and
-            nb_i: (n, 6) int64 scratch.
+        lanes: (LANE_ROWS, lanes_width(n)) scratch (:func:`swarm_lanes`); nb_d2: (>= n - 1,)
+            float64 scratch; nb_i: (n, n - 1) int64, each agent's neighbour order, kept
+            between calls (start with :func:`neighbour_orders`; any permutation of the others
+            gives the same result, the previous step's is the fastest to sort).
         out: (n, 2) setpoints [m/s], written.
     """
     n = pos.shape[0]
-    n_nb = min(int(ctrl[CTRL_NEIGHBOURS]), 6)
+    m = min(int(ctrl[CTRL_NEIGHBOURS]), 6, n - 1)
     dxs = lanes[LANE_DX]
     dys = lanes[LANE_DY]
-    m = 0
     for a in range(n):
-        m = nearest_neighbours(pos, a, n_nb, nb_d2, nb_i[a])
+        sort_neighbours(pos, a, nb_i[a], nb_d2[: n - 1])
         x0 = pos[a, 0]
         y0 = pos[a, 1]
         for rank in range(6):

@@ -20,6 +20,7 @@ from numba import njit, prange
 
 from onboard.controller import (
     decode_genome,
+    neighbour_orders,
     swarm_lane_params,
     swarm_lanes,
     swarm_setpoints,
@@ -207,8 +208,8 @@ def simulate_one(genome: np.ndarray, genome_after: np.ndarray, switch_step: int,
     em = np.empty((n, 2))
     lanes = swarm_lanes(n)
     swarm_lane_params(params, n, ctrl, lanes)
-    nb_d2 = np.empty(6)
-    nb_i = np.empty((n, 6), dtype=np.int64)
+    nb_d2 = np.empty(n)
+    nb_i = neighbour_orders(n)  # kept sorted from step to step
     n_use = int(P[P_PRED_USE])
     idx = np.empty(n, dtype=np.int64)
     ux_ = np.empty(n_use)

@@ -7,6 +7,7 @@ import pytest
 from onboard.controller import (
     decode_genome,
     enabled_mask,
+    neighbour_orders,
     swarm_lane_params,
     swarm_lanes,
     swarm_setpoints,
@@ -104,7 +105,7 @@ def test_kernel_and_onboard_setpoints_identical_on_random_states():
     saturated and far-field inputs, disabled inputs and swarms smaller than 7 agents."""
     _, ctrl = kernel_params(DEFAULT)
     rng = np.random.default_rng(0)
-    nb_d2 = np.empty(6)
+    nb_d2 = np.empty(13)
     for trial in range(300):
         n = (10, 10, 10, 4, 7, 2, 13)[trial % 7]
         pos = rng.uniform(0, 1000, (n, 2))
@@ -126,8 +127,11 @@ def test_kernel_and_onboard_setpoints_identical_on_random_states():
         lanes = swarm_lanes(n)
         swarm_lane_params(params, n, ctrl, lanes)
         out = np.empty((n, 2))
-        swarm_setpoints(pos, lv, lv_ok, em, params, mask, ctrl, lanes, nb_d2,
-                        np.empty((n, 6), dtype=np.int64), out)
+        order = neighbour_orders(n)
+        if trial % 2:  # any permutation of the others (the kernel passes the last step's)
+            for row in order:
+                rng.shuffle(row)
+        swarm_setpoints(pos, lv, lv_ok, em, params, mask, ctrl, lanes, nb_d2, order, out)
         for a in range(n):
             o = velocity_setpoint(pos, a, lv[a], bool(lv_ok[a]), em[a], True, params, mask,
                                   ctrl)
