@@ -598,7 +598,7 @@ class GcsApp(App[int]):
                 pred = bands_of(el)
                 n_on = active.get(cell, 0)
                 c = ",".join(map(str, el.cell))
-                vs = "one flight's q10-q90" if el.prediction is not None else "filed mean"
+                vs = "1-flight band" if el.prediction is not None else "filed mean"
                 title = (f"{el.label + ' ' if el.label else ''}#{cell} ({c}) {n_on} flying, "
                          f"live vs {vs}")
             else:

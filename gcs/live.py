@@ -62,10 +62,11 @@ class Band:
         return "lo" if x < self.lo else "hi" if x > self.hi else "in"
 
     def text(self) -> str:
-        """``flight .25-.47 mean .36 !`` (``!``: a wide band), or ``filed 0.53±0.01`` (no
-        prediction: the stored mean and the std of its few simulations)."""
+        """``.25-.47 mean .36 !`` (the single-flight band q10-q90 and mean; ``!``: a wide
+        band), or ``filed 0.53±0.01`` (no prediction: the stored mean and the std of its few
+        simulations)."""
         if self.predicted and self.lo is not None and self.hi is not None:
-            return (f"flight {compact(self.lo)}-{compact(self.hi)} mean {compact(self.mean)}"
+            return (f"{compact(self.lo)}-{compact(self.hi)} mean {compact(self.mean)}"
                     + (" !" if self.wide else ""))
         sd = f"±{self.std:.2f}" if math.isfinite(self.std) else ""
         return f"filed {self.mean:.2f}{sd}"

@@ -131,14 +131,14 @@ async def test_live_panel_shows_the_band(predicted: Repertoire) -> None:
         await pilot.pause()
         panel = app.query_one(DescriptorPanel)
         title = str(panel.query_one("#dtitle", Label).render())
-        assert "live vs one flight's q10-q90" in title and el.label in title
+        assert "live vs 1-flight band" in title and el.label in title
         row = str(panel.query_one("#d-network", DescriptorRow).query_one(".dvalue",
                                                                          Label).render())
         b = bands_of(el)["network"]
-        assert row.startswith(" now 0.99 hi | flight ") and b.text() in row
+        assert row == f" 0.99 hi | {b.text()}"
         loc = str(panel.query_one("#d-localization", DescriptorRow).query_one(
             ".dvalue", Label).render())
-        assert loc.startswith(" now  --     | flight")  # no live value: no lo/in/hi
+        assert loc.startswith("  --     | .")  # no live value: no lo/in/hi
 
 
 async def test_without_predictions_it_says_so(plain: Repertoire) -> None:
@@ -153,7 +153,7 @@ async def test_without_predictions_it_says_so(plain: Repertoire) -> None:
         assert str(panel.query_one("#dtitle", Label).render()).endswith("live vs filed mean")
         row = str(panel.query_one("#d-network", DescriptorRow).query_one(".dvalue",
                                                                          Label).render())
-        assert row == f" now 0.30    | filed {el.descriptor[1]:.2f}"
+        assert row == f" 0.30    | filed {el.descriptor[1]:.2f}"
         await pilot.press("3")
         view = app.query_one(RepertoireView)
         view.jump(el.index)

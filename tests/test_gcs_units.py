@@ -216,7 +216,7 @@ def test_band_against_live_values() -> None:
     b = Band(0.36, 0.25, 0.47, predicted=True)
     assert [b.where(x) for x in (0.1, 0.25, 0.4, 0.47, 0.9, None)] == \
         ["lo", "in", "in", "in", "hi", ""]
-    assert b.text() == "flight .25-.47 mean .36"
+    assert b.text() == ".25-.47 mean .36"
     assert Band(0.5, 0.1, 0.8, wide=True, predicted=True).text().endswith(" !")
     filed = Band(0.53, std=0.012)
     assert filed.where(0.2) == "" and filed.text() == "filed 0.53±0.01"

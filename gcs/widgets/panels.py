@@ -54,18 +54,18 @@ class DescriptorRow(Horizontal):
         yield Label("", classes="dvalue")
 
     def show(self, values: Sequence[float], predicted: Band | None) -> None:
-        """The live series and, if a primitive is active, its band: ``now 0.55 in | flight
-        .25-.47 mean .36`` (``lo`` / ``in`` / ``hi``: the latest live value against the
-        single-flight band; ``!``: a band wider than a third of the axis)."""
+        """The live series and, if a primitive is active, its band: ``0.55 in | .25-.47 mean
+        .36`` (the latest live value; ``lo`` / ``in`` / ``hi``: it against the single-flight
+        band q10-q90; ``!``: a band wider than a third of the axis)."""
         spark = self.query_one(Sparkline)
         spark.data = list(values)
         last = values[-1] if len(values) else None
         live = f"{last:.2f}" if last is not None else " -- "
         if predicted is None:
-            text = Text(f" now {live}    | rep  --")
+            text = Text(f" {live}    | rep  --")
         else:
             where = predicted.where(last)
-            text = Text(f" now {live} ")
+            text = Text(f" {live} ")
             text.append(f"{where or '  '}", style="bold yellow" if where in ("lo", "hi") else "")
             text.append(" | ")
             text.append(predicted.text(), style="bold yellow" if predicted.wide else
