@@ -13,9 +13,14 @@ The converted copy ships as ``repertoires/frontiers2020-published.npz``; regener
 
     python -m repertoires.published --out repertoires/frontiers2020-published.npz
 
-It carries the automatic boundary labels of :mod:`repertoires.labels` with localization digits 4
-and 7 (24 labels such as ``LLL``, ``HM7``), chosen by rule: they are not the paper's 16 named
-controllers, whose cells are not published.
+It carries single-flight predictions (:mod:`repertoires.predictions`: 100 fresh simulations per
+elite, prediction seed 0, under ``frontiers2020``) and the automatic boundary labels of
+:mod:`repertoires.labels` with localization digits 4 and 7 (labels such as ``LLL``, ``HM7``),
+chosen by rule from the prediction means: they are not the paper's 16 named controllers (whose
+cells ``docs/reference/paper-numbers.md`` lists; name them with ``mfswarm repertoire label``).
+The conversion is a function of the CSV and the prediction block: regenerating keeps the block of
+the existing file (same genomes, same id) unless ``--predictions compute`` asks for it again
+(2742 x 100 simulations).
 """
 
 from __future__ import annotations
@@ -24,13 +29,17 @@ import argparse
 import csv
 import os
 import sys
+from collections.abc import Mapping
+from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from repertoires.repertoire import (
     DESCRIPTOR_NAMES,
     GENOME_COLUMNS,
+    Predictions,
     Provenance,
     Repertoire,
     RepertoireError,
@@ -69,8 +78,9 @@ PROVENANCE = Provenance(
         "the original (i_expl, i_loc, i_net) order to (exploration, network, localization)."
     ),
     extra={"converted_by": "mfswarm repertoires.published", "csv": "ffi2020_repertoire.csv",
-           "labels": "automatic boundary labels (repertoires.labels, digits 4 and 7), not the "
-                     "paper's own named controllers"},
+           "labels": "automatic boundary labels (repertoires.labels, digits 4 and 7) chosen from "
+                     "the prediction means (from the stored means where a file has no "
+                     "predictions), not the paper's own named controllers"},
 )
 
 
@@ -125,13 +135,17 @@ LABEL_DIGITS = (4, 7)
 
 
 def load_published(csv_path: str | os.PathLike[str] | None = None, *,
-                   labels: bool = True) -> Repertoire:
+                   labels: bool = True, predictions: Predictions | None = None,
+                   prediction_info: Mapping[str, Any] | None = None) -> Repertoire:
     """Convert the published CSV into a :class:`Repertoire` under ``frontiers2020``.
 
     Args:
         csv_path: the CSV (default: :func:`published_csv_path`).
         labels: add the automatic boundary labels (:func:`repertoires.labels.auto_labels`): the
-            12 letter corners and the localization digits :data:`LABEL_DIGITS`.
+            12 letter corners and the localization digits :data:`LABEL_DIGITS`, from the
+            prediction means if ``predictions`` is given.
+        predictions: a prediction block for these elites (rows in flat-index order, e.g. the
+            shipped file's), and ``prediction_info`` its ``provenance.extra["predictions"]``.
     Raises:
         RepertoireError: missing file, bad content, or a cell/fitness that the frontiers2020
             scenario does not reproduce.
@@ -156,6 +170,10 @@ def load_published(csv_path: str | os.PathLike[str] | None = None, *,
                      genome=genomes, descriptor_mean=desc, fitness=fit,
                      n_evals=np.full(len(fit), 5, dtype=np.int64), descriptor_std=None,
                      provenance=PROVENANCE)
+    if predictions is not None:
+        extra = dict(PROVENANCE.extra)
+        extra["predictions"] = dict(prediction_info or {})
+        rep = rep.with_predictions(predictions, replace(PROVENANCE, extra=extra))
     if labels:
         from repertoires.labels import apply_auto_labels
 
@@ -199,15 +217,35 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--csv", default=None, help=f"input CSV (default ${ENV_CSV} or {DEFAULT_CSV})")
     ap.add_argument("--out", default=str(SHIPPED_NPZ), help="output .npz (default: the shipped "
                     "repertoires/frontiers2020-published.npz)")
+    ap.add_argument("--predictions", choices=("keep", "compute", "none"), default="keep",
+                    help="keep: the prediction block of the existing --out file, if it has the "
+                    "same elites (default); compute: 100 fresh simulations per elite, seed 0 "
+                    "(2742 x 100 simulations); none: no predictions")
     args = ap.parse_args(argv)
     try:
         rep = load_published(args.csv)
+        if args.predictions == "keep" and Path(args.out).exists():
+            old = Repertoire.load(args.out)
+            if old.predictions is not None and old.repertoire_id == rep.repertoire_id:
+                rep = load_published(args.csv, predictions=old.predictions,
+                                     prediction_info=old.provenance.extra.get("predictions"))
+        if args.predictions == "compute":
+            from repertoires.labels import refresh_auto_labels
+            from repertoires.predictions import add_predictions, checkpoint_path
+
+            # resumable: run the same command again after an interruption
+            rep, _ = refresh_auto_labels(add_predictions(
+                rep, evals=100, seed=0, progress=sys.stderr.isatty(),
+                checkpoint=checkpoint_path(args.out)), LABEL_DIGITS)
         rep.save(args.out)
     except RepertoireError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     print(f"wrote {args.out}: {rep!r}; {len(rep.labels)} labels, "
           f"descriptors {', '.join(DESCRIPTOR_NAMES)}")
+    if rep.predictions is None:
+        print("no predictions: add them with --predictions compute (or 'mfswarm repertoire "
+              "predict --relabel')")
     return 0
 
 

@@ -26,9 +26,12 @@ def _decode(msg: M.MAVLink_message, sysid: int, compid: int) -> M.MAVLink_messag
     return M.MAVLink(None, 0, 0).decode(bytearray(msg.pack(M.MAVLink(None, sysid, compid))))
 
 
-def fixed_app() -> GcsApp:
-    """A GcsApp with 10 vehicles in fixed states (no link, frozen clock)."""
+def fixed_app(predictions: bool = True) -> GcsApp:
+    """A GcsApp with 10 vehicles in fixed states (no link, frozen clock); ``predictions=False``
+    strips the published file's single-flight predictions (a file without them)."""
     rep = Repertoire.load(PUBLISHED)
+    if not predictions:
+        rep = rep.with_predictions(None)
     app = GcsApp(repertoire=rep, clock=lambda: NOW, wallclock=lambda: 1.7e9, live_timers=False)
     cell = rep.labels["HMH"]
     flat = int(rep.cell(cell).index)
@@ -82,9 +85,14 @@ async def _prepare(pilot) -> None:  # noqa: ANN001
 @pytest.mark.parametrize("keys,name", [((), "fleet"), (("2",), "map"), (("3",), "repertoire"),
                                        (("question_mark",), "help"),
                                        (("3", "slash", *"network >= 0.7, most exploration",
-                                         "enter"), "query")])
+                                         "enter"), "query"),
+                                       ((), "fleet-no-predictions"),
+                                       (("3",), "repertoire-no-predictions"),
+                                       (("3", "slash", *"network >= 0.7, most exploration",
+                                         "enter"), "query-no-predictions"),
+                                       (("3", "b"), "repertoire-bands")])
 def test_snapshot(snap_compare, keys: tuple[str, ...], name: str) -> None:  # noqa: ANN001
-    app = fixed_app()
+    app = fixed_app(predictions="no-predictions" not in name)
 
     async def run_before(pilot) -> None:  # noqa: ANN001
         await _prepare(pilot)

@@ -33,11 +33,13 @@ def pubfile(tmp_path: Path) -> Path:
 def test_info(pubfile: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert run(["repertoire", "info", str(pubfile)]) == 0
     out = capsys.readouterr().out
-    rid = Repertoire.load(pubfile).repertoire_id
+    rep = Repertoire.load(pubfile)
+    rid = rep.repertoire_id
     assert f"0x{rid:06x} ({rid})" in out
     for text in ("frontiers2020", "elites:       2742", "22.44 %", "QD-score:     1311.3",
                  "exploration:  0 .. 0.8", "localization: 0.16861 .. 0.98774", "\"runs\": 8",
-                 "labels (24; ", "HM7", "LLL"):
+                 f"labels ({len(rep.labels)}; predicted mean [q10-q90] of one flight", "HM7",
+                 "LLL", "predictions:  100 simulations per elite, seed 0", "wide bands:"):
         assert text in out, text
 
 
@@ -51,7 +53,11 @@ def test_export_import_round_trip(pubfile: Path, tmp_path: Path) -> None:
 def test_import_published_csv_and_scenario(tmp_path: Path, pubfile: Path) -> None:
     out = tmp_path / "conv.npz"
     assert run(["repertoire", "import", str(published_csv_path()), "--out", str(out)]) == 0
-    assert Repertoire.load(out) == Repertoire.load(pubfile)
+    from repertoires.published import load_published
+
+    conv = Repertoire.load(out)
+    assert conv == load_published()  # the conversion, without the shipped file's predictions
+    assert conv.repertoire_id == Repertoire.load(pubfile).repertoire_id
     assert run(["repertoire", "import", str(published_csv_path()), "--out", str(out),
                 "--scenario", "default"]) == 2
 
@@ -71,18 +77,23 @@ def test_import_plain_csv_needs_scenario(tmp_path: Path, capsys) -> None:
 
 
 def test_label(pubfile: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from repertoires.labels import auto_labels
+
     rid = Repertoire.load(pubfile).repertoire_id
     assert run(["repertoire", "label", "--clear", str(pubfile), "HM7=6,60,6", "LL4=0,20,3"]) == 0
-    assert Repertoire.load(pubfile).labels == {"LL4": (0, 20, 3), "HM7": (6, 60, 6)}
+    two = Repertoire.load(pubfile)
+    assert two.labels == {"LL4": (0, 20, 3), "HM7": (6, 60, 6)}
     assert run(["repertoire", "label", str(pubfile), "--digits", "4,7"]) == 0
-    assert len(Repertoire.load(pubfile).labels) == 24
+    want = auto_labels(two, (4, 7), keep_existing=True)
+    assert Repertoire.load(pubfile).labels == {**two.labels, **want} and len(want) >= 12
     assert run(["repertoire", "label", "--clear", str(pubfile), "HM7=6,60,6", "LL4=0,20,3"]) == 0
     rep = Repertoire.load(pubfile)
     assert rep.labels == {"LL4": (0, 20, 3), "HM7": (6, 60, 6)}
     assert rep.repertoire_id == rid
     assert run(["repertoire", "label", str(pubfile), "--auto"]) == 0
     rep = Repertoire.load(pubfile)
-    assert rep.labels["HM7"] == (6, 60, 6) and len(rep.labels) == 14
+    want = auto_labels(two, keep_existing=True)
+    assert rep.labels["HM7"] == (6, 60, 6) and len(rep.labels) == 2 + len(want) >= 12
     assert run(["repertoire", "label", str(pubfile), "HM7="]) == 0
     assert "HM7" not in Repertoire.load(pubfile).labels
     capsys.readouterr()

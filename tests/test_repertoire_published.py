@@ -83,12 +83,20 @@ def test_published_figures(pub: Repertoire) -> None:
 
 
 def test_shipped_file_equals_fresh_conversion(pub: Repertoire) -> None:
+    """The shipped file is the conversion of the CSV plus its prediction block (100 fresh
+    simulations per elite, seed 0), labelled from the prediction means."""
     shipped = load_shipped()
-    assert shipped == pub, ("repertoires/frontiers2020-published.npz is stale: regenerate it "
-                            "with python -m repertoires.published")
-    assert shipped.repertoire_id == pub.repertoire_id
-    assert shipped.labels == pub.labels
-    assert SHIPPED_NPZ.stat().st_size < 400_000
+    p = shipped.predictions
+    assert p is not None and set(p.evals.tolist()) == {100} and p.seed == 0
+    fresh = load_published(predictions=p, prediction_info=shipped.provenance.extra["predictions"])
+    assert shipped == fresh, ("repertoires/frontiers2020-published.npz is stale: regenerate it "
+                              "with python -m repertoires.published")
+    assert shipped.repertoire_id == pub.repertoire_id  # predictions are not part of the id
+    assert shipped.with_predictions(None).with_provenance(pub.provenance).with_labels(
+        {}, replace_all=True) == pub.with_labels({}, replace_all=True)
+    assert shipped.labels == auto_labels(shipped.with_labels({}, replace_all=True),
+                                         digits=(4, 7))
+    assert SHIPPED_NPZ.stat().st_size < 700_000
 
 
 def test_published_genomes(csv_rows) -> None:
