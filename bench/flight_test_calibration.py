@@ -46,6 +46,7 @@ def main() -> int:
     from sim.flighttest import (
         BROKEN_MAX,
         FLIES_OFF_MPS,
+        HHH_CELL,
         KEEPS_FLYING_MPS,
         SWITCH_AT_S,
         SWITCH_FROM,
@@ -59,7 +60,7 @@ def main() -> int:
     t_start = time.time()
     rep = read_flight_repertoire(a.repertoire)
     scn = Scenario.from_yaml(rep.scenario_yaml)
-    hhh = rep.genome_of(rep.resolve("HHH"))
+    hhh = rep.genome_of(rep.resolve(HHH_CELL))
     first, second = (rep.genome_of(rep.resolve(x)) for x in (SWITCH_FROM, SWITCH_TO))
 
     # HHH: the band the test draws (60 evaluations, seed 1) against many single runs

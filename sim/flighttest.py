@@ -25,8 +25,12 @@ M = mavlink
 # batch simulator's distribution of single runs of the same behaviour, far enough out that a
 # correct system fails about never; bench/flight_test_calibration.py measures the rates and
 # docs/closed_loop.md quotes them.
+# The primitives are the published repertoire's cells the thresholds were calibrated on (the
+# file's automatic labels HHH, LHL, HLH when they were chosen from the stored means; since the
+# file carries predictions its labels follow the prediction means and name other cells).
+HHH_CELL = "5,82,6"  # exploring, high network, high localization spread
 FLIES_OFF_MPS = 1.5  # HHH: swarm mean speed [m/s] over the first 200 s must exceed this
-SWITCH_FROM, SWITCH_TO, SWITCH_AT_S, SWITCH_END_S = "LHL", "HLH", 400.0, 600.0
+SWITCH_FROM, SWITCH_TO, SWITCH_AT_S, SWITCH_END_S = "0,96,3", "4,22,7", 400.0, 600.0  # LHL, HLH
 WEB_MIN = 0.35  # LHL: best network coverage over 200-400 s must reach this
 BROKEN_MAX = 0.55  # HLH: mean network coverage over 500-600 s (after the switch) at most this
 KEEPS_FLYING_MPS = 0.5  # swarm mean speed [m/s] over 500-600 s must exceed this

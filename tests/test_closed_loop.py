@@ -14,6 +14,7 @@ from sim.flightlog import flight_descriptors
 from sim.flighttest import (
     BROKEN_MAX,
     FLIES_OFF_MPS,
+    HHH_CELL,
     KEEPS_FLYING_MPS,
     SWITCH_AT_S,
     SWITCH_END_S,
@@ -54,7 +55,7 @@ def test_primitive_flies_as_the_batch_simulator_predicts():
     A flight is one random draw, so the thresholds come from the batch simulator's single runs
     (bench/flight_test_calibration.py; figures in docs/closed_loop.md). An earlier check,
     exploration >= 0.1, failed 1 % of correct runs: HHH genuinely stalls that often."""
-    r = fly(10, 12.0, REP_PATH, "HHH", seed=3, emitter=3)
+    r = fly(10, 12.0, REP_PATH, HHH_CELL, seed=3, emitter=3)
     d = flight_descriptors(r["log"], r["scenario"])
     ev = evaluate(REP.genome_of(r["flat"]), r["scenario"], evals=60, seed=1)
     mean, std = ev.descriptors[0], ev.descriptor_std[0]
@@ -105,7 +106,7 @@ def test_lossy_slow_radio_and_a_dead_vehicle():
                sim_args=("--radio-loss", "0.2", "--radio-latency", "0.2", "--seed", "2")
                ) as (gcs, _):
         takeoff_all(gcs, n, timeout=90)
-        sweep(gcs, n, 31010, REP.resolve("HHH"), REP.repertoire_id, timeout=90,
+        sweep(gcs, n, 31010, REP.resolve(HHH_CELL), REP.repertoire_id, timeout=90,
               since=len(gcs.log))
         engage_all(gcs, n, timeout=90)
         gcs.wait(lambda: sum((getattr(gcs.latest.get((s, 1, "HEARTBEAT")), "custom_mode", 0)
