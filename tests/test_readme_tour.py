@@ -109,7 +109,8 @@ def test_the_tour_in_the_demo(tmp_path: Path) -> None:
         # 1: the fleet: table, live descriptors, the map beside the table at 80 columns
         text = wait_screen(session, lambda t: "4 flying, live vs" in t, 15,
                            "the live descriptors against the prediction of HHH")
-        assert "HHH #" in text and "now " in text, text
+        # live value | the single-flight band and mean, or the filed mean without predictions
+        assert "HHH #" in text and (" | filed " in text or " mean " in text), text
         assert braille(text) > 50, "the map beside the table at 80 x 24:\n" + text
         # 2: the map
         key("2")

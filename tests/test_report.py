@@ -109,7 +109,9 @@ def synthetic_flight(path: Path, cell: int, rep_id: int) -> None:
 
 @pytest.fixture(scope="module")
 def rep() -> Repertoire:
-    return Repertoire.load(PUBLISHED)
+    """The published repertoire without its prediction block: the known-flight tests check the
+    fallback band (the filed mean ± std, said so); the block's band is checked on its own."""
+    return Repertoire.load(PUBLISHED).with_predictions(None)
 
 
 @pytest.fixture(scope="module")
@@ -215,6 +217,12 @@ def test_analysis_of_a_known_flight(synthetic: Path, rep: Repertoire) -> None:
     assert len(sw.tau) and sw.final is None and "of the 800 s" in sw.note
     assert sw.band is not None and "no prediction block" in sw.band_kind
     assert "3 vehicles flew it" in sw.note
+    # the shipped file has predictions: the band is the cell's q10 / mean / q90 of one flight
+    full = Repertoire.load(PUBLISHED)
+    (sw2,) = analyse(read_tlog(synthetic), full).swarm_segments
+    p = full.flat(cell).prediction
+    assert "prediction block, 100 simulations" in sw2.band_kind
+    np.testing.assert_array_equal(np.asarray(sw2.band)[:, [0, 2]], np.stack([p.q10, p.q90], 1))
 
 
 def test_vehicle_clock_rate_is_measured(tmp_path: Path) -> None:
