@@ -79,6 +79,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     d.add_argument("--gcs", default="udp:127.0.0.1:14550", metavar="udp:HOST:PORT",
                    help="where the simulator sends telemetry and the GCS listens "
                    "(default: udp:127.0.0.1:14550)")
+    d.add_argument("--also-gcs", action="append", default=[], metavar="udp:HOST:PORT",
+                   help="also send every vehicle's telemetry to another ground station there "
+                   "(QGroundControl, MAVProxy: it commands the vehicles through the same "
+                   "link); repeatable, like MAVProxy's --out")
     d.add_argument("--port-base", type=int, default=14600,
                    help="the simulator's port base (swarm radio port; vehicle i at base+i)")
     d.add_argument("--headless", action="store_true",
@@ -354,6 +358,13 @@ def run_demo(args: argparse.Namespace) -> int:
         raise MfswarmError(f"--gcs {args.gcs!r}: expected udp:HOST:PORT (where the simulator "
                            "sends telemetry and the GCS listens)")
     _check_port_free(gcs_ep.host, gcs_ep.port)
+    also = []
+    for url in args.also_gcs:  # checked here: a bad one must not start the simulator
+        ep = parse_url(url, "--also-gcs")
+        if ep.kind != "udpin" or (ep.host, ep.port) == (gcs_ep.host, gcs_ep.port):
+            raise MfswarmError(f"--also-gcs {url!r}: expected udp:HOST:PORT of another ground "
+                               f"station (not the demo's own --gcs {args.gcs})")
+        also += ["--gcs", f"udp:{ep.host}:{ep.port}"]
     rep, notice = load_repertoire(args.repertoire)
     rep_path = args.repertoire or (DEFAULT_REPERTOIRE if DEFAULT_REPERTOIRE.exists()
                                    else PUBLISHED_REPERTOIRE)
@@ -370,7 +381,7 @@ def run_demo(args: argparse.Namespace) -> int:
     sim_cmd = [py, "-m", "mfswarm_cli", "sim", "--vehicles", str(args.vehicles), "--speed",
                str(args.speed), "--gcs", f"udp:{host}:{gcs_ep.port}", "--port-base",
                str(args.port_base), "--seed", str(args.seed),
-               "--scenario", str(scenario_file)]
+               "--scenario", str(scenario_file), *also]
     have_onboard = onboard_available() and not args.no_onboard
     onboard_cmd = [py, "-m", "mfswarm_cli", "onboard", "--sim", str(args.vehicles),
                    "--port-base", str(args.port_base), "--speed", str(args.speed),

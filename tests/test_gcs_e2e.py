@@ -10,6 +10,7 @@ from __future__ import annotations
 import random
 import re
 import shutil
+import socket
 import subprocess
 import sys
 import time
@@ -117,18 +118,44 @@ def test_demo_in_tmux_take_off_pick_engage(tmp_path: Path) -> None:
         assert not leftover, f"the demo left children behind: {leftover}"
 
 
+def _answers_another_gcs(sock: socket.socket) -> set[int]:
+    """Vehicles that send ``sock`` a HEARTBEAT and answer its PARAM_REQUEST_READ there."""
+    from pymavlink.dialects.v20 import common as M
+
+    mav = M.MAVLink(None, srcSystem=254, srcComponent=190)
+    answered: set[int] = set()
+    deadline = time.monotonic() + 20
+    while len(answered) < 2 and time.monotonic() < deadline:
+        try:
+            data, addr = sock.recvfrom(65535)
+        except TimeoutError:
+            continue
+        for m in mav.parse_buffer(data) or []:
+            if m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1:
+                sock.sendto(M.MAVLink_param_request_read_message(
+                    m.get_srcSystem(), 1, b"MPC_XY_VEL_MAX", -1).pack(mav), addr)
+            elif m.get_type() == "PARAM_VALUE" and m.param_id == "MPC_XY_VEL_MAX":
+                answered.add(m.get_srcSystem())
+    return answered
+
+
 def test_demo_headless_without_onboard_stops_its_children_on_ctrl_c(tmp_path: Path) -> None:
     """``--headless --no-onboard``: says that only the simulator runs, prints status lines,
-    and SIGINT stops the simulator it started."""
+    sends the vehicles' telemetry to a second ground station (``--also-gcs``) that can talk to
+    them too, and SIGINT stops the simulator it started."""
     import signal
 
     base = random.randrange(20000, 60000, 256)
     port = free_udp_port()
+    other = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    other.bind(("127.0.0.1", 0))
+    other.settimeout(0.5)
     proc = subprocess.Popen(
         [sys.executable, "-m", "mfswarm_cli", "demo", "--headless", "--no-onboard",
          "--vehicles", "2", "--speed", "4", "--gcs", f"udp:127.0.0.1:{port}", "--port-base",
-         str(base), "--log-dir", str(tmp_path)], cwd=ROOT, stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE, text=True)
+         str(base), "--log-dir", str(tmp_path),
+         "--also-gcs", f"udp:127.0.0.1:{other.getsockname()[1]}"], cwd=ROOT,
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     lines: list[str] = []
     try:
         deadline = time.monotonic() + 40
@@ -143,7 +170,9 @@ def test_demo_headless_without_onboard_stops_its_children_on_ctrl_c(tmp_path: Pa
         assert any("simulator only (--no-onboard)" in x for x in lines), lines
         assert any("vehicles 2 " in x for x in lines), lines
         assert children_alive(base)
+        assert _answers_another_gcs(other) == {1, 2}
     finally:
+        other.close()
         proc.send_signal(signal.SIGINT)
         proc.wait(20)
     assert proc.returncode in (0, 130), proc.stderr.read()

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from onboard.cliutil import standalone
+from sim.flighttest import free_port
 
 
 def one_line(capsys: pytest.CaptureFixture[str], *words: str, absent: tuple[str, ...] = ()
@@ -41,6 +42,11 @@ def test_demo_and_gcs_errors_name_the_flag_given(capsys: pytest.CaptureFixture[s
     one_line(capsys, "--gcs 'udp:nohost'", "missing HOST:PORT", absent=("--connect",))
     assert standalone(register, ["gcs", "--swarm", "udp:nohost"]) == 2
     one_line(capsys, "--swarm 'udp:nohost'", absent=("--connect",))
+    port = free_port()  # a free --gcs, so that the check reached is --also-gcs's
+    for bad in ("udpout:127.0.0.1:14551", f"udp:127.0.0.1:{port}", "udp:nohost"):
+        assert standalone(register, ["demo", "--headless", "--gcs", f"udp:127.0.0.1:{port}",
+                                     "--also-gcs", bad]) == 2
+        one_line(capsys, f"--also-gcs {bad!r}", absent=("--connect",))
 
 
 @pytest.mark.parametrize("argv,words", [
