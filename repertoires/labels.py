@@ -1,6 +1,6 @@
 """Automatic labels for the boundary primitives of a repertoire, in the paper's L/M/H style.
 
-A label has three characters (MODEL.md 11, item 15): letter 1 = exploration (``L`` low, ``H``
+A label has three characters (MODEL 11 item 15): letter 1 = exploration (``L`` low, ``H``
 high), letter 2 = network (``L``, ``M`` mid, ``H``), character 3 = localization (``L``, ``H``, or a
 digit ``d`` for the descriptor interval [(d - 1) / 10, d / 10), e.g. ``7`` = [0.6, 0.7)). The
 paper's named controllers ``HM7``, ``LL4`` ... follow that scheme.

@@ -2,7 +2,7 @@
 
 Source: ``repertoires/data/ffi2020_repertoire.csv``, shipped in the repository with its
 provenance and licence (``repertoires/data/README.md``): the 2742 elites of the authors'
-``combined.chkpt`` (MODEL.md section 12). Its cell columns ``i_expl, i_loc, i_net`` are the
+``combined.chkpt`` (MODEL 12). Its cell columns ``i_expl, i_loc, i_net`` are the
 original code's grid order (11 x 11 x 101); mfswarm's order is (exploration, network,
 localization), so a CSV cell ``(a, b, c)`` is our cell ``(a, c, b)`` in the ``frontiers2020``
 scenario's 11 x 101 x 11 grid. :func:`load_published` checks that the scenario's binning

@@ -145,7 +145,7 @@ def test_auto_labels_on_published(pub: Repertoire) -> None:
     assert len(set(labels.values())) == 12  # distinct elites
     for name, cell in labels.items():
         ie, inet, il = cell
-        # the paper's scheme (MODEL 11.15): L exploration = bin 0, H = bins 4-6
+        # the paper's scheme (MODEL 11 item 15): L exploration = bin 0, H = bins 4-6
         assert (ie == 0) if name[0] == "L" else (4 <= ie <= 7), name
         assert {"L": inet <= 35, "M": 40 <= inet <= 70, "H": inet >= 80}[name[1]], name
         assert (il <= 4) if name[2] == "L" else (il >= 6), name

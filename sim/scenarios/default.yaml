@@ -1,5 +1,5 @@
 # The Frontiers 2020 world and controller with the evaluation bugs fixed: mfswarm's default.
-# Every constant of the model lives here; docs: ../../../shared/docs/MODEL.md (section numbers below).
+# Every constant of the model lives here; docs/model.md (MODEL x.y = its section x.y).
 schema: 1
 name: default
 description: >-

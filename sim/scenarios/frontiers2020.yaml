@@ -1,5 +1,5 @@
 # The published model of Engebraaten et al. (2020), reproduced faithfully, quirks included.
-# Every constant of the model lives here; docs: ../../../shared/docs/MODEL.md (section numbers below).
+# Every constant of the model lives here; docs/model.md (MODEL x.y = its section x.y).
 schema: 1
 name: frontiers2020
 description: >-
