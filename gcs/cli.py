@@ -16,7 +16,7 @@ import time
 from collections import Counter
 from pathlib import Path
 
-from onboard.cliutil import stop_event_on_signals
+from onboard.cliutil import parse_speed, speed_text, stop_event_on_signals
 from onboard.errors import MfswarmError
 
 REPERTOIRE_DIR = Path(__file__).resolve().parents[1] / "repertoires"
@@ -74,8 +74,15 @@ def register(sub: argparse._SubParsersAction) -> None:
         "open the ground station on them. Quitting stops every process it started.")
     _common(d)
     d.add_argument("--vehicles", "-n", type=int, default=10, help="number of vehicles (10)")
-    d.add_argument("--speed", type=float, default=1.0,
-                   help="simulated seconds per wall second (1)")
+    d.add_argument("--speed", type=parse_speed, default=1.0, metavar="X|max",
+                   help="simulated seconds per wall second (1); with --lockstep the most it "
+                   "may run, 'max' (or 0) for as fast as the machine goes")
+    d.add_argument("--lockstep", action="store_true",
+                   help="run the simulator and the onboard nodes in lockstep (sim --lockstep, "
+                   "onboard --lockstep): simulated time advances only when every node has "
+                   "handled the last step, so a busy host slows the flight down instead of "
+                   "tripping timeouts; the ground station is not a participant "
+                   "(docs/mavsim.md, Lockstep)")
     d.add_argument("--gcs", default="udp:127.0.0.1:14550", metavar="udp:HOST:PORT",
                    help="where the simulator sends telemetry and the GCS listens "
                    "(default: udp:127.0.0.1:14550)")
@@ -353,6 +360,8 @@ def run_demo(args: argparse.Namespace) -> int:
         raise MfswarmError(f"--vehicles must be in 1..250, got {args.vehicles}")
     if not args.speed > 0:
         raise MfswarmError(f"--speed must be > 0, got {args.speed}")
+    if args.speed == float("inf") and not args.lockstep:
+        raise MfswarmError("--speed max needs --lockstep (free-running time needs a rate)")
     gcs_ep = parse_url(args.gcs, "--gcs")
     if gcs_ep.kind != "udpin":
         raise MfswarmError(f"--gcs {args.gcs!r}: expected udp:HOST:PORT (where the simulator "
@@ -378,14 +387,19 @@ def run_demo(args: argparse.Namespace) -> int:
                            "another --log-dir") from None
     py = sys.executable
     host = gcs_ep.host if gcs_ep.host not in ("0.0.0.0", "") else "127.0.0.1"
-    sim_cmd = [py, "-m", "mfswarm_cli", "sim", "--vehicles", str(args.vehicles), "--speed",
-               str(args.speed), "--gcs", f"udp:{host}:{gcs_ep.port}", "--port-base",
-               str(args.port_base), "--seed", str(args.seed),
-               "--scenario", str(scenario_file), *also]
+    speed = speed_text(args.speed)
     have_onboard = onboard_available() and not args.no_onboard
+    # in lockstep the nodes are the participants: without them time starts at once
+    lockstep = (["--lockstep", "--lockstep-participants",
+                 str(args.vehicles if have_onboard else 0)] if args.lockstep else [])
+    sim_cmd = [py, "-m", "mfswarm_cli", "sim", "--vehicles", str(args.vehicles), "--speed",
+               speed, "--gcs", f"udp:{host}:{gcs_ep.port}", "--port-base",
+               str(args.port_base), "--seed", str(args.seed),
+               "--scenario", str(scenario_file), *also, *lockstep]
     onboard_cmd = [py, "-m", "mfswarm_cli", "onboard", "--sim", str(args.vehicles),
-                   "--port-base", str(args.port_base), "--speed", str(args.speed),
-                   "--repertoire", str(Path(rep_path).resolve())]
+                   "--port-base", str(args.port_base), "--speed", speed,
+                   "--repertoire", str(Path(rep_path).resolve()),
+                   *(["--lockstep"] if args.lockstep else [])]
     children = Children()
     sim_log = tlog.with_suffix(".sim.log")
     onboard_log = tlog.with_suffix(".onboard.log")
@@ -411,8 +425,8 @@ def run_demo(args: argparse.Namespace) -> int:
         endpoint = parse_url(f"udpin:{gcs_ep.host}:{gcs_ep.port}")
         if args.headless:
             print(f"mfswarm demo: simulator ready ({args.vehicles} vehicles, speed "
-                  f"{args.speed:g}); onboard nodes: {'yes' if have_onboard else 'NO'}; "
-                  f"logs {tlog.parent}", flush=True)
+                  f"{speed}{', lockstep' if args.lockstep else ''}); onboard nodes: "
+                  f"{'yes' if have_onboard else 'NO'}; logs {tlog.parent}", flush=True)
             if demo_notice:
                 print(f"mfswarm demo: {demo_notice}", flush=True)
             return asyncio.run(_headless(endpoint, swarm, rep, tlog, audit, children))

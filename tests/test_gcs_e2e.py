@@ -181,3 +181,49 @@ def test_demo_headless_without_onboard_stops_its_children_on_ctrl_c(tmp_path: Pa
     while children_alive(base) and time.monotonic() < deadline:
         time.sleep(0.2)
     assert not children_alive(base)
+
+
+def test_demo_headless_lockstep_nodes_are_the_participants(tmp_path: Path) -> None:
+    """``--headless --lockstep --speed max``: the simulator runs in lockstep with the onboard
+    nodes as its participants (one per vehicle; the ground station is not one), the status
+    lines see every vehicle and its node, and on Ctrl-C the simulator's exit summary says no
+    participant left before the stop."""
+    import json
+    import signal
+
+    n = 3
+    base = random.randrange(20000, 60000, 256)
+    port = free_udp_port()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "mfswarm_cli", "demo", "--headless", "--lockstep", "--speed",
+         "max", "--vehicles", str(n), "--gcs", f"udp:127.0.0.1:{port}", "--port-base",
+         str(base), "--log-dir", str(tmp_path)], cwd=ROOT, stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE, text=True)
+    lines: list[str] = []
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            line = proc.stdout.readline()
+            if not line:
+                break
+            lines.append(line)
+            if f"vehicles {n} " in line and f"onboard {n} " in line:
+                break
+        assert any("speed max, lockstep); onboard nodes: yes" in x for x in lines), lines
+        assert any(f"vehicles {n} " in x and f"onboard {n} " in x for x in lines), lines
+        assert children_alive(base)
+    finally:
+        proc.send_signal(signal.SIGINT)
+        proc.wait(20)
+    assert proc.returncode in (0, 130), proc.stderr.read()
+    assert "Traceback" not in proc.stderr.read()
+    deadline = time.monotonic() + 10
+    while children_alive(base) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not children_alive(base)
+    sim_log = next(tmp_path.glob("demo-*.sim.log")).read_text()
+    assert f"lockstep: started with {n} participants" in sim_log, sim_log
+    summary = json.loads(sim_log.split("mfswarm sim: stopped: ")[1].splitlines()[0])
+    left = summary["lockstep"]["left"]
+    assert sorted(x["vehicle"] for x in left) == list(range(1, n + 1)), summary
+    assert {x["reason"] for x in left} == {"left"} and summary["sim_time_s"] > 0, summary
