@@ -115,6 +115,25 @@ def predict(rep: Repertoire, *, evals: int = DEFAULT_EVALS, seed: int = 0,
     Raises:
         RepertoireError / MfswarmError: invalid evals or seed, an unreadable checkpoint.
     """
+    per_eval = predict_simulations(rep, evals=evals, seed=seed, backend=backend, dask=dask,
+                                   workers=workers, progress=progress, checkpoint=checkpoint,
+                                   on_resume=on_resume)
+    return summarize_predictions(per_eval, int(seed))
+
+
+def predict_simulations(rep: Repertoire, *, evals: int = DEFAULT_EVALS, seed: int = 0,
+                        backend: Backend | None = None, dask: str | None = None,
+                        workers: int | None = None, progress: bool = False,
+                        checkpoint: str | os.PathLike[str] | None = None,
+                        on_resume: Callable[[int], None] | None = None) -> np.ndarray:
+    """The simulations behind :func:`predict` (same arguments), unsummarised: (E, evals, 3)
+    float64, every prediction simulation's descriptors, rows in flat-index order.
+
+    Their means are a re-evaluation with streams independent of evolution, so one set of
+    simulations can give both an elite's prediction block
+    (:func:`summarize_predictions`) and its re-filing
+    (:func:`repertoires.reevaluate.refile_by_simulations`), e.g. ``bench/bench_noise.py``.
+    """
     if not isinstance(evals, int | np.integer) or isinstance(evals, bool) or evals < 1:
         raise RepertoireError(f"--evals must be a positive integer, got {evals!r}")
     sim_seed = simulation_seed(seed)
@@ -141,10 +160,10 @@ def predict(rep: Repertoire, *, evals: int = DEFAULT_EVALS, seed: int = 0,
     finally:
         if own:
             backend.close()
-    pred = summarize_predictions(np.concatenate([done, rest]), int(seed))
+    per_eval = np.concatenate([done, rest])
     if ckpt is not None:
         ckpt.unlink(missing_ok=True)
-    return pred
+    return per_eval
 
 
 def prediction_provenance(rep: Repertoire, evals: int, seed: int) -> Provenance:

@@ -127,12 +127,21 @@ def reevaluate_many(rep: Repertoire, evals: Sequence[int], *, seed: int = 1,
     finally:
         if own:
             backend.close()
-    return [_refile(rep, per_eval[:, :int(R)], int(R), int(seed)) for R in counts]
+    return [refile_by_simulations(rep, per_eval[:, :int(R)], int(seed)) for R in counts]
 
 
-def _refile(rep: Repertoire, per_eval: np.ndarray, evals: int,
-            seed: int) -> tuple[Repertoire, ReevaluationReport]:
-    """Re-file ``rep``'s elites by the mean of ``per_eval`` ((n, evals, 3), flat-index order)."""
+def refile_by_simulations(rep: Repertoire, per_eval: np.ndarray,
+                          seed: int) -> tuple[Repertoire, ReevaluationReport]:
+    """Re-file ``rep``'s elites by the mean of simulations already run: ``per_eval``
+    ((n, evals, 3), rows in flat-index order, e.g.
+    :func:`repertoires.predictions.predict_simulations`); ``seed`` is the simulation seed they
+    were run with (recorded in the report and the provenance). :func:`reevaluate_many` is this
+    after simulating."""
+    per_eval = np.asarray(per_eval, dtype=np.float64)
+    if per_eval.ndim != 3 or per_eval.shape[0] != len(rep) or per_eval.shape[2] != 3:
+        raise ValueError(f"per_eval must be ({len(rep)}, evals, 3) for this repertoire, "
+                         f"got {per_eval.shape}")
+    evals = int(per_eval.shape[1])
     scn = rep.scenario
     e = rep.elites
     n = len(rep)
