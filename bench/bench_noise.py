@@ -221,11 +221,11 @@ def ship(spec: str, *, work: Path, refile: int, refile_seed: int, out: Path) -> 
     from repertoires.repertoire import Repertoire
 
     d = work / _label_dir(spec)
-    rep = Repertoire.load(d / "run" / REPERTOIRE)
     path = d / f"refile{refile}_pred{refile_seed}.npz"
-    if not path.exists():
+    if not path.exists() or not (d / "run" / REPERTOIRE).exists():
         raise SystemExit(f"bench_noise: --ship: {path} does not exist; run --strategies {spec} "
                          "first")
+    rep = Repertoire.load(d / "run" / REPERTOIRE)
     with np.load(path, allow_pickle=False) as z:
         if int(z["repertoire_id"]) != rep.repertoire_id:
             raise SystemExit(f"bench_noise: --ship: {path} is of another repertoire; run "

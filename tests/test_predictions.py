@@ -267,6 +267,25 @@ def test_predict_is_the_documented_simulations(small_rep: Repertoire) -> None:
     assert not np.array_equal(pr.predict(small_rep, evals=12, seed=4).mean, pred.mean)
 
 
+def test_prediction_simulations_give_the_block_and_the_refiling(small_rep: Repertoire) -> None:
+    """One set of prediction simulations is both the block (what predict summarises) and a
+    re-evaluation with seed 2**63 + seed (what bench_noise re-files the shipped run by)."""
+    from repertoires.reevaluate import reevaluate, refile_by_simulations
+
+    sims = pr.predict_simulations(small_rep, evals=6, seed=3)
+    assert sims.shape == (24, 6, 3)
+    pred = pr.predict(small_rep, evals=6, seed=3)
+    summ = pr.summarize_predictions(sims, 3)
+    for f in ("mean", "q10", "q90", "evals"):
+        np.testing.assert_array_equal(getattr(summ, f), getattr(pred, f))
+    new, report = refile_by_simulations(small_rep, sims, pr.simulation_seed(3))
+    ref, ref_report = reevaluate(small_rep, 6, seed=pr.simulation_seed(3))
+    assert report == ref_report and new.repertoire_id == ref.repertoire_id
+    np.testing.assert_array_equal(new.elites.descriptor, ref.elites.descriptor)
+    with pytest.raises(ValueError, match=r"\(24, evals, 3\)"):
+        refile_by_simulations(small_rep, sims[:5], 0)
+
+
 def test_predict_same_on_worker_processes(small_rep: Repertoire) -> None:
     backend = ProcessBackend(small_rep.scenario, 2)
     try:
