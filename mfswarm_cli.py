@@ -2,7 +2,7 @@
 
 Each module in ``_COMMAND_MODULES`` exposes ``register(subparsers)``, which adds its subcommands
 and sets ``func`` (called with the parsed namespace, returning an exit code). Bad input raises
-:class:`onboard.errors.MfswarmError`; it is printed as one line and the exit code is 2.
+:class:`mfbase.errors.MfswarmError`; it is printed as one line and the exit code is 2.
 """
 
 from __future__ import annotations

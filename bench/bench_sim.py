@@ -11,7 +11,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from onboard.errors import MfswarmError  # noqa: E402
+from mfbase.errors import MfswarmError  # noqa: E402
 from sim.bench import BASELINE_COMMIT, format_result, run_bench  # noqa: E402
 
 if __name__ == "__main__":

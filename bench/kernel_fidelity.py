@@ -35,7 +35,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from onboard.errors import MfswarmError  # noqa: E402
+from mfbase.errors import MfswarmError  # noqa: E402
 from sim.bench import (  # noqa: E402
     BASELINE_COMMIT,
     REPO_ROOT,

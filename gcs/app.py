@@ -30,7 +30,7 @@ from textual.css.query import NoMatches
 from textual.screen import ModalScreen, Screen
 from textual.widgets import ContentSwitcher, Footer, Header, Input, Label, Static
 
-from onboard.errors import MfswarmError
+from mfbase.errors import MfswarmError
 from repertoires.repertoire import Repertoire
 
 from . import commands as cmd

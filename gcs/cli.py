@@ -1,7 +1,7 @@
 """``mfswarm gcs`` (the ground station) and ``mfswarm demo`` (simulator + onboard nodes + GCS).
 
 Bad input (a missing or corrupt repertoire, a malformed or unusable connection URL) raises
-:class:`onboard.errors.MfswarmError`, which the ``mfswarm`` dispatcher prints as one line (exit 2).
+:class:`mfbase.errors.MfswarmError`, which the ``mfswarm`` dispatcher prints as one line (exit 2).
 """
 
 from __future__ import annotations
@@ -16,8 +16,8 @@ import time
 from collections import Counter
 from pathlib import Path
 
+from mfbase.errors import MfswarmError
 from onboard.cliutil import parse_speed, speed_text, stop_event_on_signals
-from onboard.errors import MfswarmError
 
 REPERTOIRE_DIR = Path(__file__).resolve().parents[1] / "repertoires"
 DEFAULT_REPERTOIRE = REPERTOIRE_DIR / "default.npz"

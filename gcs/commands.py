@@ -21,7 +21,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from onboard.errors import MfswarmError
+from mfbase.errors import MfswarmError
 
 from .fleet import ONBOARD_COMPID, AckState
 

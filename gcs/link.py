@@ -31,7 +31,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from onboard.errors import MfswarmError
+from mfbase.errors import MfswarmError
 from onboard.links import Endpoint
 from onboard.links import parse_url as _parse_url
 

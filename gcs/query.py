@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from onboard.errors import MfswarmError
+from mfbase.errors import MfswarmError
 
 FIELDS = ("exploration", "network", "localization", "fitness")
 _ALIASES = {"localisation": "localization"}

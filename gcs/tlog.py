@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from onboard.errors import MfswarmError
+from mfbase.errors import MfswarmError
 
 #: Timestamps outside these Unix times [s] (2000-01-01 .. 2100-01-01) are not a tlog's.
 _T_MIN, _T_MAX = 946684800.0, 4102444800.0

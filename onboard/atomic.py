@@ -17,7 +17,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import IO, Any
 
-from onboard.errors import MfswarmError
+from mfbase.errors import MfswarmError
 
 
 def _umask() -> int:

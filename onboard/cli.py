@@ -6,8 +6,8 @@ import argparse
 import asyncio
 from pathlib import Path
 
+from mfbase.errors import MfswarmError
 from onboard.cliutil import parse_speed, stop_event_on_signals
-from onboard.errors import MfswarmError
 
 
 def register(sub: argparse._SubParsersAction) -> None:

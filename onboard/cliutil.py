@@ -25,11 +25,11 @@ def register_modules(sub: argparse._SubParsersAction, names: tuple[str, ...]) ->
 
 def run_command(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
     """Run a parsed subcommand the way every mfswarm entry point does: bad input
-    (:class:`onboard.errors.MfswarmError`) is one line on stderr and exit code 2, Ctrl-C is
+    (:class:`mfbase.errors.MfswarmError`) is one line on stderr and exit code 2, Ctrl-C is
     exit code 130, no subcommand prints the help (exit 2)."""
     import sys
 
-    from onboard.errors import MfswarmError
+    from mfbase.errors import MfswarmError
 
     if not getattr(args, "func", None):
         parser.print_help()
@@ -64,7 +64,7 @@ def check_output_path(path: str | os.PathLike[str], flag: str) -> Path:
     Raises:
         MfswarmError: naming ``flag``, the path and what to do.
     """
-    from onboard.errors import MfswarmError
+    from mfbase.errors import MfswarmError
 
     p = Path(path)
     d = p.parent if str(p.parent) else Path(".")

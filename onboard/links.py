@@ -29,7 +29,7 @@ from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from onboard.errors import MfswarmError
+from mfbase.errors import MfswarmError
 from onboard.mavcodec import FrameDecoder, RxStats, valid
 
 Handler = Callable[[object, bytes], None]

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from onboard.errors import MfswarmError
+from mfbase.errors import MfswarmError
 
 V1 = 0xFE
 V2 = 0xFD

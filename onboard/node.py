@@ -47,9 +47,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from mfbase.errors import MfswarmError
 from onboard.controller import decode_genome, enabled_mask, velocity_setpoint
 from onboard.coverage import coverage_cell, least_visited_direction
-from onboard.errors import MfswarmError
 from onboard.geo import latlon_to_area
 from onboard.links import Link, make_link
 from onboard.mavcodec import Encoder

@@ -17,7 +17,7 @@ No two of these collide for 1..250 vehicles as long as ``base`` > the GCS ports 
 
 from __future__ import annotations
 
-from onboard.errors import MfswarmError
+from mfbase.errors import MfswarmError
 
 DEFAULT_PORT_BASE = 14600
 DEFAULT_GCS_PORT = 14550

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from onboard.errors import MfswarmError
+from mfbase.errors import MfswarmError
 from onboard.scenario import Scenario, ScenarioError, load_yaml
 
 FORMAT_TAG = "mfswarm-repertoire"

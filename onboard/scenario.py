@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from onboard.errors import MfswarmError
+from mfbase.errors import MfswarmError
 
 SCHEMA_VERSION = 1
 PRESET_DIR = Path(__file__).resolve().parents[1] / "sim" / "scenarios"

@@ -27,7 +27,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from onboard.errors import MfswarmError
+from mfbase.errors import MfswarmError
 from sim import Scenario, evaluate
 
 

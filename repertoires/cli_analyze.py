@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from onboard.errors import MfswarmError
+from mfbase.errors import MfswarmError
 from repertoires.analysis.budgets import BUDGETS, Budget, get_budget
 from repertoires.analysis.io import write_json
 from repertoires.repertoire import Repertoire

@@ -12,8 +12,8 @@ import json
 import sys
 from pathlib import Path
 
+from mfbase.errors import MfswarmError
 from onboard.cliutil import check_output_path
-from onboard.errors import MfswarmError
 from onboard.scenario import LIMITS_HELP
 from repertoires.noise import NOISE_DEFAULTS, NOISE_STRATEGIES
 

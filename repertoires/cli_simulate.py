@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from mfbase.errors import MfswarmError
 from onboard.cliutil import check_output_path
-from onboard.errors import MfswarmError
 from onboard.repfile import load_error_text
 from onboard.scenario import LIMITS_HELP
 

@@ -59,7 +59,7 @@ from typing import Any, TextIO
 import numpy as np
 from ribs.schedulers import Scheduler
 
-from onboard.errors import MfswarmError
+from mfbase.errors import MfswarmError
 from onboard.repfile import load_error_text
 from repertoires.archive import ScenarioArchive
 from repertoires.backends import Backend, BatchResult, make_backend

@@ -67,7 +67,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from onboard.errors import MfswarmError
+from mfbase.errors import MfswarmError
 
 if TYPE_CHECKING:  # the CLI imports this module for its choices: keep ribs and numba out
     from onboard.scenario import Scenario

@@ -103,7 +103,7 @@ def reevaluate_many(rep: Repertoire, evals: Sequence[int], *, seed: int = 1,
     Returns:
         One (re-filed repertoire, report) per entry of ``evals``, in that order.
     """
-    from onboard.errors import MfswarmError
+    from mfbase.errors import MfswarmError
 
     counts = list(evals)
     if not counts:

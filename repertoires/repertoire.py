@@ -86,8 +86,8 @@ from typing import Any
 
 import numpy as np
 
+from mfbase.errors import MfswarmError
 from onboard.atomic import atomic_write as _atomic_write
-from onboard.errors import MfswarmError
 
 # The file format's constants and the id live in onboard.repfile (the drone reads the same file
 # with numpy alone); this module is the full reader/writer built on them. SCHEMA_VERSION: the

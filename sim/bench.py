@@ -35,8 +35,8 @@ from pathlib import Path
 import numba
 import numpy as np
 
+from mfbase.errors import MfswarmError
 from onboard.atomic import write_json_atomic  # noqa: F401  (re-exported: bench scripts use it)
-from onboard.errors import MfswarmError
 from sim.descriptors import network_percent
 from sim.kernel import P_PRED_CAND, P_PRED_EVERY, kernel_params, simulate_batch
 from sim.scenario import Scenario

@@ -8,7 +8,7 @@ import runpy
 import sys
 from pathlib import Path
 
-from onboard.errors import MfswarmError
+from mfbase.errors import MfswarmError
 
 BENCH_DIR = Path(__file__).resolve().parents[1] / "bench"
 

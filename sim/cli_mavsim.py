@@ -8,8 +8,8 @@ import json
 import sys
 from pathlib import Path
 
+from mfbase.errors import MfswarmError
 from onboard.cliutil import check_output_path, parse_speed
-from onboard.errors import MfswarmError
 from onboard.ports import DEFAULT_PORT_BASE
 from onboard.scenario import LIMITS_HELP
 

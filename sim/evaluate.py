@@ -6,8 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mfbase.errors import MfswarmError
 from onboard.controller import enabled_mask, validate_genomes
-from onboard.errors import MfswarmError
 from sim.descriptors import fitness as _fitness
 from sim.kernel import kernel_params, simulate_batch
 from sim.scenario import Scenario

@@ -8,9 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
+from mfbase.errors import MfswarmError
 from onboard.atomic import atomic_write
 from onboard.controller import enabled_mask, validate_genomes
-from onboard.errors import MfswarmError
 from onboard.repfile import load_error_text
 from onboard.rng import rng_from_seed
 from sim.kernel import kernel_params, simulate_one

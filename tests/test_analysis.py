@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from onboard.errors import MfswarmError
+from mfbase.errors import MfswarmError
 from repertoires.analysis import (
     ablation,
     evolution,

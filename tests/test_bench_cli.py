@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from mfbase.errors import MfswarmError
 from onboard.cliutil import standalone
-from onboard.errors import MfswarmError
 from sim import cli_bench
 
 

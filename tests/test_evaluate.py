@@ -4,6 +4,7 @@ import numba
 import numpy as np
 import pytest
 
+from mfbase.errors import MfswarmError
 from onboard.controller import (
     decode_genome,
     enabled_mask,
@@ -13,7 +14,6 @@ from onboard.controller import (
     swarm_setpoints,
     velocity_setpoint,
 )
-from onboard.errors import MfswarmError
 from sim import Scenario, evaluate
 from sim.kernel import kernel_params
 from sim.trace import simulate_trace

@@ -97,7 +97,7 @@ def test_a_failed_write_leaves_the_old_file_and_no_temporary(tmp_path: Path) -> 
 
 
 def test_an_unwritable_directory_is_a_clear_error(tmp_path: Path) -> None:
-    from onboard.errors import MfswarmError
+    from mfbase.errors import MfswarmError
     from repertoires.repertoire import RepertoireError
 
     missing = tmp_path / "no" / "such" / "dir" / "f.bin"

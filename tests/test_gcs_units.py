@@ -18,7 +18,7 @@ from gcs import query as q
 from gcs.fleet import Fleet, px4_mode_name
 from gcs.link import MavLink, TlogWriter, parse_url
 from gcs.live import LiveDescriptors, components, localization_spread, network_coverage
-from onboard.errors import MfswarmError
+from mfbase.errors import MfswarmError
 from onboard.geo import area_to_latlon
 
 

@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from mfbase.errors import MfswarmError
 from onboard.cliutil import standalone
-from onboard.errors import MfswarmError
 from repertoires import cli_evolve, cli_simulate
 from sim import cli_mavsim, evaluate
 from sim.scenario import Scenario, ScenarioError

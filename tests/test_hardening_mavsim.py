@@ -15,8 +15,8 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import common as M
 
+from mfbase.errors import MfswarmError
 from onboard.cliutil import standalone
-from onboard.errors import MfswarmError
 from onboard.mavcodec import FLOAT32_MAX, Encoder, clamp_fields, read_signing_key
 from sim import cli_mavsim
 from sim.mavsim import SimConfig, World, px4

@@ -229,7 +229,7 @@ def is_mode(m: M.MAVLink_message, sysid: int, mode: tuple[int, int]) -> bool:
 def test_gcs_destination_parsing() -> None:
     """--gcs goes through the one connection-string parser; only UDP destinations pass, and
     each refusal names the text and the form to use."""
-    from onboard.errors import MfswarmError
+    from mfbase.errors import MfswarmError
     from sim.mavsim.config import parse_endpoint
 
     assert parse_endpoint("udp:127.0.0.1:14550") == ("127.0.0.1", 14550)

@@ -6,7 +6,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from onboard.errors import MfswarmError
+from mfbase.errors import MfswarmError
 from onboard.links import parse_url
 from onboard.safety import fence_velocity, safe_velocity
 

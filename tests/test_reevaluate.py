@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from test_evolve import BUDGET, small  # tests/ is on sys.path (rootdir)
 
-from onboard.errors import MfswarmError
+from mfbase.errors import MfswarmError
 from repertoires.backends import LocalBackend
 from repertoires.cli_evolve import main
 from repertoires.evolve import evolve

@@ -12,7 +12,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-from onboard.errors import MfswarmError
+from mfbase.errors import MfswarmError
 
 from ..tlog import read_tlog
 from .analysis import Flight, analyse

@@ -24,8 +24,8 @@ from typing import Any
 
 import numpy as np
 
+from mfbase.errors import MfswarmError
 from onboard.controller import CTRL_K7_MIN, INPUT_NAMES, decode_genome, sigmoid_well
-from onboard.errors import MfswarmError
 from repertoires.analysis.budgets import Budget
 from repertoires.analysis.evolution import run_evolution, supports_disabled_inputs
 from repertoires.analysis.io import new_figure, save_figure, write_csv, write_json

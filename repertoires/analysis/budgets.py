@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 from typing import Any
 
-from onboard.errors import MfswarmError
+from mfbase.errors import MfswarmError
 
 
 @dataclass(frozen=True)

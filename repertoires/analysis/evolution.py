@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from onboard.errors import MfswarmError
+from mfbase.errors import MfswarmError
 from repertoires.analysis.budgets import EvolutionBudget
 from repertoires.analysis.io import write_json
 from repertoires.evolve import evolve

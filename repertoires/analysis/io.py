@@ -84,7 +84,7 @@ def long_scenario(scn: Scenario, duration_s: float) -> Scenario:
         elif s.startswith("stop_after_last_snapshot:"):
             line = f"{ind}stop_after_last_snapshot: false"
         lines.append(line)
-    from onboard.errors import MfswarmError
+    from mfbase.errors import MfswarmError
 
     if not done:
         raise MfswarmError(f"scenario {scn.name!r}: no 'duration_s:' line in its YAML; cannot "

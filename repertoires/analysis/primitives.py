@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from onboard.errors import MfswarmError
+from mfbase.errors import MfswarmError
 from repertoires.labels import apply_auto_labels
 from repertoires.repertoire import Elite, Repertoire
 

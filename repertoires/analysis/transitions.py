@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from onboard.errors import MfswarmError
+from mfbase.errors import MfswarmError
 from repertoires.analysis.budgets import Budget
 from repertoires.analysis.io import long_scenario, new_figure, save_figure, write_csv, write_json
 from repertoires.repertoire import Repertoire

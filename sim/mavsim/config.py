@@ -7,7 +7,7 @@ import socket
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from onboard.errors import MfswarmError
+from mfbase.errors import MfswarmError
 from onboard.ports import DEFAULT_PORT_BASE, check_plan
 from sim.scenario import Scenario
 

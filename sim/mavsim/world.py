@@ -462,7 +462,7 @@ async def serve(cfg: SimConfig, ready_line: bool = True) -> dict:
     try:
         await world.start()
     except OSError as exc:
-        from onboard.errors import MfswarmError
+        from mfbase.errors import MfswarmError
 
         world.close()
         raise MfswarmError(
