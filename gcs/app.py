@@ -21,7 +21,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 from rich.text import Text
 from textual.app import App, ComposeResult, SystemCommand
 from textual.binding import Binding
@@ -253,15 +252,10 @@ class GcsApp(App[int]):
         scn = repertoire.scenario if repertoire is not None else None
         origin = (scn.area.origin_lat_deg, scn.area.origin_lon_deg) if scn else (59.89, 10.62)
         self._origin = origin
-        self._live_args = dict(
-            width_m=scn.area.width_m if scn else 1000.0,
-            height_m=scn.area.height_m if scn else 1000.0,
-            cell_size_m=scn.cell_size_m if scn else 100.0,
-            comm_radius_m=scn.comm_radius_m if scn else 200.0,
-            v_max_mps=scn.vehicle.max_speed_mps if scn else 10.0,
-            loc_norm_m=scn.descriptors.localization_normaliser_m if scn else 500.0)
+        self._live_scenario = scn  # live descriptors follow the repertoire's scenario
         self.fleet = Fleet(origin, clock)
-        self.live = LiveDescriptors(**self._live_args)
+        self.fleet.on_emit = self._emit
+        self.live = LiveDescriptors(scn)
         self.tlog = TlogWriter(tlog_path, wallclock) if tlog_path else None
         self.audit = cmd.AuditLog(audit_path, wallclock)
         self.link: MavLink | None = None
@@ -381,8 +375,14 @@ class GcsApp(App[int]):
         self.fleet.handle(msg, now)
         if msg.get_type() == "GLOBAL_POSITION_INT" and msg.get_srcComponent() == 1:
             v = self.fleet.get(msg.get_srcSystem())
-            if v is not None and v.x_m is not None:
-                self.live.observe(v.sysid, v.x_m, v.y_m)
+            if v is not None and v.x_m is not None and v.time_boot_s is not None:
+                self.live.observe(v.sysid, v.time_boot_s, v.x_m, v.y_m)
+
+    def _emit(self, sysid: int, x: float, y: float) -> None:
+        """A node's emitter prediction (area frame [m]), timed by its vehicle's clock."""
+        v = self.fleet.get(sysid)
+        if v is not None and v.time_boot_s is not None:
+            self.live.predict(sysid, v.time_boot_s, x, y)
 
     def _statustext(self, sysid: int, compid: int, severity: int, text: str) -> None:
         self.audit.write("statustext", sysid=sysid, compid=compid, severity=severity, text=text)
@@ -412,9 +412,7 @@ class GcsApp(App[int]):
         if not alive:
             return
         t = max((v.time_boot_s or 0.0) for v in alive)
-        pos = np.array([(v.x_m, v.y_m) for v in alive])
-        preds = [p for h in self.fleet.emit_history.values() for p in h]
-        self.live.sample(t, pos, np.array(preds).reshape(-1, 2))
+        self.live.sample(t)
 
     # ------------------------------------------------------------------ selection
     def targets(self) -> list[int]:
@@ -627,7 +625,8 @@ class GcsApp(App[int]):
         self.fleet = Fleet(self._origin, self.clock)
         self.fleet.on_ack = self.dispatcher.on_ack
         self.fleet.on_statustext = self._statustext
-        self.live = LiveDescriptors(**self._live_args)
+        self.fleet.on_emit = self._emit
+        self.live = LiveDescriptors(self._live_scenario)
         self._alerts.clear()
         self._replay_cmds: dict[int, tuple[int, str, float]] = {}
         self._next_sample = 0.0

@@ -168,10 +168,11 @@ class Fleet:
         self.vehicles: dict[int, VehicleState] = {}
         self.dirty: set[int] = set()
         self.new: list[int] = []
-        self.emit_history: dict[int, deque] = {}
         self.rss_count = 0
         self.on_ack: Callable[[int, int, Any], None] | None = None
         self.on_statustext: Callable[[int, int, int, str], None] | None = None
+        #: called with (sysid, x east [m], y north [m]) for every EMIT prediction heard
+        self.on_emit: Callable[[int, float, float], None] | None = None
         self._win_start = clock()
 
     # ------------------------------------------------------------------ access
@@ -295,7 +296,8 @@ class Fleet:
             if name == "EMIT" and math.isfinite(msg.x) and math.isfinite(msg.y):
                 # x = north, y = east (area frame) -> (east, north)
                 v.emit_xy = (float(msg.y), float(msg.x))
-                self.emit_history.setdefault(v.sysid, deque(maxlen=20)).append(v.emit_xy)
+                if self.on_emit is not None:
+                    self.on_emit(v.sysid, *v.emit_xy)
             elif name == "RSS":
                 self.rss_count += 1
         elif t == "STATUSTEXT":

@@ -1,18 +1,23 @@
-"""Live behaviour descriptors of the flying swarm, comparable with the repertoire's (MODEL 6).
+"""Live behaviour descriptors of the flying swarm: the repertoire's own definitions (MODEL 6).
 
 Computed on the ground from what the GCS hears (positions from ``GLOBAL_POSITION_INT``, emitter
-predictions from the onboard nodes' ``DEBUG_VECT`` ``EMIT``), each in [0, 1] like the archive:
+predictions from the onboard nodes' ``DEBUG_VECT`` ``EMIT``) by
+:class:`sim.flightlog.FlightDescriptors`, the code that gives a recorded flight its
+descriptors, under the repertoire's scenario (its cell size, step, snapshots, grouping, disc,
+pi and normalisers; ``default`` without a repertoire). So "live" and "predicted" are one
+definition in every preset, and the live values of a flight equal what ``mfswarm report``
+computes from its log:
 
-* **exploration** (MODEL 4.1, 6.2): a shared count grid of ``cell_size`` cells, incremented when a
-  vehicle enters a cell (its first position counts). The descriptor is the upper median of the
-  counts divided by the scenario's normaliser scaled to the time elapsed since the count started
-  (``N v_max t / cell_size / n_cells``), i.e. the rate that reaches the repertoire's value if it
-  holds until the end of an evaluation.
-* **network** (MODEL 6.3, with true connected components): the area of the union of discs of
-  radius ``comm_radius`` around the members of the largest group of vehicles linked at distance
-  < ``comm_radius``, over ``N pi r^2 / 2``, capped at 1 (a raster estimate, 5 m resolution).
-* **localization** (MODEL 6.4): the mean distance of the latest (up to 20 per vehicle) emitter
-  predictions from their mean, over the scenario's normaliser (500 m), capped at 1.
+* **exploration** (MODEL 4.1, 6.2): cell entries counted on one sample per physics step, the
+  upper median over the scenario's normaliser. The normaliser is set for a whole evaluation, so
+  the value grows during a flight and reaches the flight's descriptor at the end snapshot.
+* **network** (MODEL 6.3): the network coverage of the swarm as it stands (one snapshot),
+  capped at 1.
+* **localization** (MODEL 6.4): the spread of each node's last ``history`` predictions.
+
+Times are the vehicles' own clock (``time_boot_ms``: simulated seconds under the simulator),
+from the first report after :meth:`LiveDescriptors.reset`; a vehicle stays in the swarm, at its
+last position, once heard.
 
 The live panel sets them beside what the repertoire says one flight of the active primitive
 gives (:class:`Band`, :func:`bands_of`): the single-flight band q10-q90 and mean where the file
@@ -23,10 +28,13 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
+
+from sim.flightlog import FlightDescriptors
+from sim.scenario import Scenario
 
 if TYPE_CHECKING:
     from repertoires.repertoire import Elite
@@ -91,142 +99,65 @@ def bands_of(el: Elite) -> dict[str, Band]:
             for k, n in enumerate(AXES)}
 
 
-@dataclass
 class LiveDescriptors:
-    """Rolling live descriptors.
+    """Rolling live descriptors under a scenario's rules (:class:`FlightDescriptors`) and their
+    recent history for the sparklines.
 
     Args:
-        width_m, height_m: the area [m].
-        cell_size_m: coverage cell [m].
-        comm_radius_m: link radius [m].
-        v_max_mps: the scenario's maximum speed [m/s].
-        loc_norm_m: the localization normaliser [m].
+        scenario: the rules; the ``default`` preset if None.
     """
 
-    width_m: float = 1000.0
-    height_m: float = 1000.0
-    cell_size_m: float = 100.0
-    comm_radius_m: float = 200.0
-    v_max_mps: float = 10.0
-    loc_norm_m: float = 500.0
-    exploration: deque = field(default_factory=lambda: deque(maxlen=HISTORY))
-    network: deque = field(default_factory=lambda: deque(maxlen=HISTORY))
-    localization: deque = field(default_factory=lambda: deque(maxlen=HISTORY))
-
-    def __post_init__(self) -> None:
-        self.nx = max(1, int(math.ceil(self.width_m / self.cell_size_m)))
-        self.ny = max(1, int(math.ceil(self.height_m / self.cell_size_m)))
+    def __init__(self, scenario: Scenario | None = None) -> None:
+        self.scenario = scenario if scenario is not None else Scenario.load("default")
+        self.exploration: deque[float] = deque(maxlen=HISTORY)
+        self.network: deque[float] = deque(maxlen=HISTORY)
+        self.localization: deque[float] = deque(maxlen=HISTORY)
         self.reset()
 
     def reset(self, t0: float | None = None) -> None:
-        """Restart the coverage count (e.g. when a primitive is engaged); ``t0`` [s]."""
-        self.counts = np.zeros((self.nx, self.ny), dtype=np.int64)
-        self.prev_cell: dict[int, tuple[int, int]] = {}
+        """Start a new flight (e.g. when a primitive is engaged): counts, snapshots and
+        histories restart; ``t0`` [s, vehicle clock] is its t = 0 (the next report's time if
+        None)."""
+        self.flight = FlightDescriptors(self.scenario)
         self.t0 = t0
         self.exploration.clear()
         self.network.clear()
         self.localization.clear()
 
-    def cell_of(self, x: float, y: float) -> tuple[int, int]:
-        i = min(max(int(x // self.cell_size_m), 0), self.nx - 1)
-        j = min(max(int(y // self.cell_size_m), 0), self.ny - 1)
-        return i, j
+    @property
+    def counts(self) -> np.ndarray:
+        """(nx, ny) int64 cell-entry counts of the flight so far (the map shades them)."""
+        return self.flight.counts
 
-    def observe(self, sysid: int, x: float, y: float) -> None:
-        """A position report of vehicle ``sysid`` (area frame, m)."""
-        c = self.cell_of(x, y)
-        if self.prev_cell.get(sysid) != c:
-            self.prev_cell[sysid] = c
-            self.counts[c] += 1
-
-    def sample(self, t: float, positions: np.ndarray, predictions: np.ndarray) -> tuple[
-            float, float, float | None]:
-        """Compute the three descriptors now and append them to the histories.
-
-        Args:
-            t: time [s] (the count's clock).
-            positions: (N, 2) area-frame positions [m] of the live vehicles.
-            predictions: (P, 2) emitter predictions [m] (P may be 0).
-        Returns:
-            (exploration, network, localization or None without predictions).
-        """
+    def _t(self, t: float) -> float:
         if self.t0 is None:
             self.t0 = t
-        e = self.exploration_now(t, len(positions))
-        n = network_coverage(positions, self.comm_radius_m)
-        loc = localization_spread(predictions, self.loc_norm_m)
+        return t - self.t0
+
+    def observe(self, sysid: int, t: float, x: float, y: float) -> None:
+        """A position report of vehicle ``sysid`` at ``t`` [s, vehicle clock], (x, y) [m] in
+        the area frame."""
+        self.flight.position(sysid, self._t(t), x, y)
+
+    def predict(self, sysid: int, t: float, x: float, y: float) -> None:
+        """An emitter prediction (x, y) [m, area frame] shared by node ``sysid`` at ``t``."""
+        self.flight.prediction(sysid, self._t(t), x, y)
+
+    def sample(self, t: float) -> tuple[float, float, float | None]:
+        """The three descriptors at ``t`` [s, vehicle clock], appended to the histories.
+
+        Returns:
+            (exploration, network, localization or None before any prediction).
+        """
+        e, n, loc = self.flight.now(self._t(t))
         self.exploration.append(e)
         self.network.append(n)
         if loc is not None:
             self.localization.append(loc)
         return e, n, loc
 
-    def exploration_now(self, t: float, n_agents: int) -> float:
-        elapsed = t - (self.t0 if self.t0 is not None else t)
-        if n_agents <= 0 or elapsed <= 0:
-            return 0.0
-        flat = np.sort(self.counts.ravel())
-        median = float(flat[len(flat) // 2])
-        norm = n_agents * self.v_max_mps * elapsed / self.cell_size_m / flat.size
-        return median / norm if norm > 0 else 0.0
-
-
-def components(positions: np.ndarray, radius: float) -> list[list[int]]:
-    """Connected components of the graph 'distance < radius', largest first (ties: lowest
-    index first)."""
-    n = len(positions)
-    if n == 0:
-        return []
-    d = np.hypot(positions[:, None, 0] - positions[None, :, 0],
-                 positions[:, None, 1] - positions[None, :, 1])
-    adj = d < radius
-    seen = np.zeros(n, dtype=bool)
-    comps: list[list[int]] = []
-    for s in range(n):
-        if seen[s]:
-            continue
-        stack = [s]
-        seen[s] = True
-        comp = []
-        while stack:
-            a = stack.pop()
-            comp.append(a)
-            nb = np.flatnonzero(adj[a] & ~seen)
-            seen[nb] = True
-            stack.extend(nb.tolist())
-        comps.append(sorted(comp))
-    comps.sort(key=lambda c: (-len(c), c[0]))
-    return comps
-
-
-def network_coverage(positions: np.ndarray, radius: float, res_m: float = 5.0) -> float:
-    """Union-of-discs area of the largest linked group over N pi r^2 / 2, capped at 1."""
-    pos = np.asarray(positions, dtype=float).reshape(-1, 2)
-    n = len(pos)
-    if n == 0 or radius <= 0:
-        return 0.0
-    group = pos[components(pos, radius)[0]]
-    lo = group.min(axis=0) - radius
-    hi = group.max(axis=0) + radius
-    xs = np.arange(lo[0] + res_m / 2, hi[0], res_m)
-    ys = np.arange(lo[1] + res_m / 2, hi[1], res_m)
-    covered = np.zeros((len(xs), len(ys)), dtype=bool)
-    r2 = radius * radius
-    for gx, gy in group:
-        ix0, ix1 = np.searchsorted(xs, [gx - radius, gx + radius])
-        iy0, iy1 = np.searchsorted(ys, [gy - radius, gy + radius])
-        dx = (xs[ix0:ix1] - gx)[:, None]
-        dy = (ys[iy0:iy1] - gy)[None, :]
-        covered[ix0:ix1, iy0:iy1] |= dx * dx + dy * dy <= r2
-    area = covered.sum() * res_m * res_m
-    return float(min(1.0, area / (n * math.pi * r2 / 2.0)))
-
-
-def localization_spread(predictions: np.ndarray, norm_m: float) -> float | None:
-    """Mean distance of the predictions from their mean over ``norm_m``, capped at 1; None if
-    there are none."""
-    p = np.asarray(predictions, dtype=float).reshape(-1, 2)
-    if len(p) == 0:
-        return None
-    mu = p.mean(axis=0)
-    return float(min(1.0, np.mean(np.hypot(p[:, 0] - mu[0], p[:, 1] - mu[1])) / norm_m))
+    @property
+    def final(self) -> np.ndarray | None:
+        """(3,) the flight's descriptors once its last snapshot is taken (as the repertoire
+        files them), else None."""
+        return self.flight.final

@@ -22,6 +22,35 @@ def coverage_cell(x: float, y: float, cell: float, nx: int, ny: int) -> tuple[in
     return i, j
 
 
+@njit(cache=True, inline="always")
+def enter_cell(x: float, y: float, cell: float, counts: np.ndarray, prev: np.ndarray,
+               a: int) -> bool:
+    """Vehicle ``a`` is at (x, y) [m]: if its cell differs from ``prev[a]`` it has entered a new
+    cell, which ``counts[cell]`` counts (MODEL 4.1) and ``prev[a]`` remembers.
+
+    The one implementation of "a vehicle enters a cell", for the batch kernel, the onboard node,
+    recorded flights and the ground station. counts: (nx, ny) int64 entry counts, updated;
+    prev: (n, 2) int64 each vehicle's current cell, (-1, -1) before its first position (so the
+    first position always counts). Returns True on an entry."""
+    i, j = coverage_cell(x, y, cell, counts.shape[0], counts.shape[1])
+    if i == prev[a, 0] and j == prev[a, 1]:
+        return False
+    counts[i, j] += 1
+    prev[a, 0] = i
+    prev[a, 1] = j
+    return True
+
+
+@njit(cache=True)
+def enter_cells(pos: np.ndarray, cell: float, counts: np.ndarray, prev: np.ndarray,
+                entered: np.ndarray) -> None:
+    """:func:`enter_cell` for every row of pos: (n, 2) [m], in row order; entered: (n,) bool,
+    set True for the vehicles that entered a cell (left alone otherwise)."""
+    for a in range(pos.shape[0]):
+        if enter_cell(pos[a, 0], pos[a, 1], cell, counts, prev, a):
+            entered[a] = True
+
+
 @njit(cache=True)
 def least_visited_direction(x: float, y: float, counts: np.ndarray, cell: float,
                             rng: np.ndarray) -> tuple[float, float, bool]:

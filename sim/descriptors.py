@@ -260,7 +260,9 @@ def polygon_union_area(c: np.ndarray, radius: float) -> float:
     centres c: (m, 2), as shapely's ``Point.buffer(radius)`` builds them (MODEL 6.3).
 
     Green's theorem over the parts of each polygon edge that lie outside every other polygon
-    (each edge is clipped against the other convex polygons, Cyrus-Beck).
+    (each edge is clipped against the other convex polygons, Cyrus-Beck; an edge inside one
+    other polygon contributes nothing and is left at once, which makes a dense swarm of 250
+    about as cheap as a sparse one).
     """
     m = c.shape[0]
     R = radius
@@ -281,6 +283,7 @@ def polygon_union_area(c: np.ndarray, radius: float) -> float:
             mx = 0.5 * (ax + bx)
             my = 0.5 * (ay + by)
             k = 0
+            covered = False
             for j in range(m):
                 if j == i:
                     continue
@@ -307,9 +310,14 @@ def polygon_union_area(c: np.ndarray, radius: float) -> float:
                     if t0 >= t1:
                         break
                 if t0 < t1:
+                    if t0 <= 0.0 and t1 >= 1.0:  # the whole edge lies inside polygon j
+                        covered = True
+                        break
                     lo[k] = t0
                     hi[k] = t1
                     k += 1
+            if covered:
+                continue
             _sort_intervals(lo, hi, k)
             cur = 0.0
             for p in range(k + 1):

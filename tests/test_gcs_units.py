@@ -1,11 +1,10 @@
-"""Ground station pieces without a UI: URLs, the tlog, the fleet model, sweeps, the query
-grammar and the live descriptors."""
+"""Ground station pieces without a UI: URLs, the tlog, the fleet model, sweeps and the query
+grammar (the live descriptors: tests/test_gcs_live.py)."""
 
 from __future__ import annotations
 
 import asyncio
 import json
-import math
 from pathlib import Path
 
 import numpy as np
@@ -17,7 +16,6 @@ from gcs import commands as cmd
 from gcs import query as q
 from gcs.fleet import Fleet, px4_mode_name
 from gcs.link import MavLink, TlogWriter, parse_url
-from gcs.live import LiveDescriptors, components, localization_spread, network_coverage
 from mfbase.errors import MfswarmError
 from onboard.geo import area_to_latlon
 
@@ -223,30 +221,3 @@ def test_band_against_live_values() -> None:
     assert Band(0.53).text() == "filed 0.53"
     assert [compact(x) for x in (0.0, 0.364, 0.999, 1.0, 1.234)] == \
         [".00", ".36", "1.0", "1.0", "1.2"]
-
-
-def test_live_descriptors_match_hand_computed_values() -> None:
-    # one vehicle: network = one disc / (1 * pi r^2 / 2) = 2 (capped at 1)
-    assert network_coverage(np.array([[500.0, 500.0]]), 200.0) == 1.0
-    # ten vehicles far apart: the largest group is one vehicle: pi r^2 / (10 pi r^2 / 2) = 0.2
-    far = np.array([[i * 450.0, 0.0] for i in range(10)])
-    assert network_coverage(far, 200.0) == pytest.approx(0.2, abs=0.003)
-    assert components(np.array([[0, 0], [150, 0], [300, 0], [900, 0]]), 200.0) == \
-        [[0, 1, 2], [3]]
-    pred = np.array([[0.0, 0.0], [100.0, 0.0]])
-    assert localization_spread(pred, 500.0) == pytest.approx(0.1)
-    assert localization_spread(np.zeros((0, 2)), 500.0) is None
-    live = LiveDescriptors()
-    live.reset(0.0)
-    for s in range(10):
-        live.observe(s, 50.0 + 100 * s, 50.0)  # 10 different cells, each entered once
-    # upper median of 100 counts (90 zeros, 10 ones) is 0
-    assert live.exploration_now(100.0, 10) == 0.0
-    for _ in range(3):
-        for x in range(10):
-            for y in range(10):
-                live.observe(99, 50.0 + 100 * x, 50.0 + 100 * y)
-    # counts now >= 3 everywhere: median 3 (cells of row 0 have 4 or 3)
-    e = live.exploration_now(900.0, 10)
-    assert e == pytest.approx(3 / (10 * 10 * 900 / 100 / 100))
-    assert math.isfinite(e)
