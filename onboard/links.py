@@ -34,12 +34,17 @@ from onboard.mavcodec import FrameDecoder, RxStats, valid
 
 Handler = Callable[[object, bytes], None]
 
-#: Decoded datagrams shared by every unsigned link of the process. A swarm radio delivers the
-#: same datagram to every member; with many nodes in one process (``mfswarm onboard --sim N``)
-#: each is parsed once instead of N times. Bounded; messages in it must not be mutated.
-_SHARED: dict[bytes, list] = {}
+#: Decoded frames shared by every unsigned link of the process (``FrameDecoder.decode``'s
+#: cache). A swarm radio delivers the same frame to every member; with many nodes in one process
+#: (``mfswarm onboard --sim N``) each is decoded once instead of N times, whichever datagrams it
+#: came in. Bounded; messages in it must not be mutated.
+_SHARED: dict[bytes, object] = {}
 _SHARED_MAX = 4096
 
+
+#: Largest datagram :meth:`DatagramSocket.flush` makes of coalesced packets [bytes]: under the
+#: 1472-byte UDP payload of a 1500-byte Ethernet MTU, so a coalesced datagram is never fragmented.
+MAX_DATAGRAM = 1400
 
 #: Baud rates a serial link accepts (the standard termios speeds telemetry radios use).
 SERIAL_BAUDS = (9600, 19200, 38400, 57600, 115200, 230400, 460800, 500000, 921600, 1000000,
@@ -171,6 +176,7 @@ class DatagramSocket:
         self.on_error = on_error
         self._loop = asyncio.get_running_loop()
         self._closed = False
+        self._held: dict[tuple, list[bytes]] | None = None
         self._loop.add_reader(sock.fileno(), self._readable)
 
     @classmethod
@@ -212,12 +218,53 @@ class DatagramSocket:
 
     def sendto(self, data: bytes, addr: tuple) -> bool:
         """Send one datagram; never blocks. False if it could not be sent (a full send buffer,
-        an unreachable address): UDP gives no delivery promise, so the caller only counts it."""
+        an unreachable address): UDP gives no delivery promise, so the caller only counts it.
+        While :meth:`hold` is on, the packet is queued (True) and goes out with :meth:`flush`."""
+        held = self._held
+        if held is not None:
+            q = held.get(addr)
+            if q is None:
+                held[addr] = [data]
+            else:
+                q.append(data)
+            return True
         try:
             self.sock.sendto(data, addr)
         except OSError:
             return False
         return True
+
+    def hold(self) -> None:
+        """Queue what is sent until :meth:`flush`: then the packets for each address go out
+        coalesced, as few datagrams of at most :data:`MAX_DATAGRAM` bytes as keep their order
+        (MAVLink readers take several frames per datagram). Lockstep uses it: one datagram per
+        destination and step instead of one per message, and so far fewer system calls and
+        wake-ups. Nested holds are one."""
+        if self._held is None:
+            self._held = {}
+
+    def flush(self) -> None:
+        """End :meth:`hold`: send what it queued, destinations in the order first used."""
+        held, self._held = self._held, None
+        if not held:
+            return
+        send = self.sock.sendto
+        for addr, packets in held.items():
+            chunk: list[bytes] = []
+            size = 0
+            for data in packets:
+                if chunk and size + len(data) > MAX_DATAGRAM:
+                    try:
+                        send(b"".join(chunk), addr)
+                    except OSError:
+                        pass
+                    chunk, size = [], 0
+                chunk.append(data)
+                size += len(data)
+            try:
+                send(b"".join(chunk) if len(chunk) > 1 else chunk[0], addr)
+            except OSError:
+                pass
 
     def getsockname(self) -> tuple:
         return self.sock.getsockname()
@@ -247,30 +294,39 @@ class Link(ABC):
         self.send_errors = 0
         self.sent = 0
         self._handler_errors_seen: set[str] = set()
+        #: links whose output is held (:meth:`hold`) while one datagram received here is
+        #: handled, flushed in this order afterwards: what the handlers send goes out in as
+        #: few datagrams as possible (the lockstep node: swarm, then autopilot with the echo)
+        self.batch: tuple[Link, ...] = ()
+        #: message ids the handler reads (None: all); others are not decoded
+        #: (:meth:`FrameDecoder.decode`)
+        self.only: frozenset[int] | None = None
 
     def _decode(self, data: bytes) -> list:
-        st = self.stats
-        hit = _SHARED.get(data)
-        if hit is not None:
-            out, garbage = hit
-            st.datagrams += 1
-            st.bytes += len(data)
-            st.packets += len(out)
-            st.garbage_bytes += garbage
-            return out
-        before = st.garbage_bytes
-        out = valid(self.decoder.decode(data))
         if len(_SHARED) >= _SHARED_MAX:
             _SHARED.clear()
-        _SHARED[data] = (out, st.garbage_bytes - before)
-        return out
+        return valid(self.decoder.decode(data, _SHARED, self.only))
 
     def _feed(self, data: bytes) -> None:
-        for msg, raw in self._decode(data):
-            try:
-                self.handler(msg, raw)
-            except Exception as exc:  # noqa: BLE001 - one bad message must not kill the node
-                self._handler_failed(msg, exc)
+        batch = self.batch
+        for link in batch:
+            link.hold()
+        try:
+            for msg, raw in self._decode(data):
+                try:
+                    self.handler(msg, raw)
+                except Exception as exc:  # noqa: BLE001 - one bad message must not kill it
+                    self._handler_failed(msg, exc)
+        finally:
+            for link in batch:
+                link.flush()
+
+    def hold(self) -> None:  # noqa: B027 - optional hook, as close()
+        """Queue what :meth:`send` sends until :meth:`flush`, then send it coalesced
+        (:meth:`DatagramSocket.hold`; a no-op on links without datagrams)."""
+
+    def flush(self) -> None:  # noqa: B027 - optional hook, as close()
+        """Send what :meth:`hold` queued."""
 
     def _handler_failed(self, msg: object, exc: Exception) -> None:
         """A valid message whose handler raised: a bug or absurd content, not a bad frame.
@@ -335,6 +391,14 @@ class UdpLink(Link):
 
     def drain(self) -> int:
         return self.transport.drain() if self.transport is not None else 0
+
+    def hold(self) -> None:
+        if self.transport is not None:
+            self.transport.hold()
+
+    def flush(self) -> None:
+        if self.transport is not None:
+            self.transport.flush()
 
     def send(self, data: bytes) -> None:
         if self.transport is None or self.peer is None:
@@ -433,6 +497,14 @@ class McastLink(Link):
     def drain(self) -> int:
         hub = self.hub
         return hub.transport.drain() if hub is not None and hub.transport is not None else 0
+
+    def hold(self) -> None:
+        if self.hub is not None and self.hub.transport is not None:
+            self.hub.transport.hold()
+
+    def flush(self) -> None:
+        if self.hub is not None and self.hub.transport is not None:
+            self.hub.transport.flush()
 
     def close(self) -> None:
         if self.hub is not None:

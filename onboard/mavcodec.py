@@ -37,6 +37,8 @@ class RxStats:
     bad_signature_rejected: int = 0
     #: valid messages whose handler raised (a bug or absurd content, not a bad frame)
     handler_errors: int = 0
+    #: frames of message ids the reader does not read, passed over undecoded
+    skipped: int = 0
     by_type: dict[str, int] = field(default_factory=dict)
 
     def as_dict(self) -> dict:
@@ -63,8 +65,18 @@ class FrameDecoder:
         self.streams: dict[tuple[int, int, int], int] = {}  # (link, sysid, compid) -> timestamp
         self.newest = 0
 
-    def decode(self, data: bytes) -> list[tuple[mavlink.MAVLink_message, bytes]]:
-        """All valid messages in ``data`` with their raw frame bytes, in order."""
+    def decode(self, data: bytes, cache: dict | None = None,
+               only: frozenset[int] | None = None
+               ) -> list[tuple[mavlink.MAVLink_message, bytes]]:
+        """All valid messages in ``data`` with their raw frame bytes, in order.
+
+        ``cache`` (frame bytes -> decoded message, shared by decoders that see the same frames;
+        ignored under signing, whose replay check is per decoder): a frame seen before is not
+        decoded again, only counted. Its messages are shared: do not mutate them.
+        ``only``: message ids the caller reads; a frame of another id is passed over by the
+        length in its header, undecoded (counted in ``stats.skipped``)."""
+        if self.signing_key is not None:
+            cache = None
         st = self.stats
         st.datagrams += 1
         st.bytes += len(data)
@@ -83,8 +95,21 @@ class FrameDecoder:
             else:
                 flen = 0
             if flen and i + flen <= n:
+                if only is not None:
+                    mid = (data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16) if b == V2 \
+                        else data[i + 5]
+                    if mid not in only:
+                        st.skipped += 1
+                        i += flen
+                        continue
                 frame = data[i:i + flen]
-                msg = self._decode_frame(frame)
+                msg = cache.get(frame) if cache is not None else None
+                if msg is not None:
+                    self._count(msg)
+                else:
+                    msg = self._decode_frame(frame)
+                    if msg is not None and cache is not None:
+                        cache[frame] = msg
                 if msg is not None:
                     out.append((msg, frame))
                     i += flen
@@ -113,10 +138,18 @@ class FrameDecoder:
                 else:
                     st.bad_signature_rejected += 1
                 return _REJECTED
+        self._count(msg)
+        return msg
+
+    def _count(self, msg: mavlink.MAVLink_message) -> None:
+        """Count a decoded (or cached) message in the stats."""
+        st = self.stats
+        if msg is _REJECTED:
+            st.unknown_msgid += 1  # only unknown ids are cached as rejected (no signing)
+            return
         st.packets += 1
         t = msg.get_type()
         st.by_type[t] = st.by_type.get(t, 0) + 1
-        return msg
 
 
     def _check_signature(self, frame: bytes, msg_id: int) -> str | None:

@@ -82,6 +82,12 @@ FORWARD_HZ: dict[str, float] = {
 }
 
 
+#: Autopilot-link messages the node acts on (besides those it forwards): its own state, the
+#: lockstep ticks, and commands a ground station sends through the autopilot's forwarding.
+AUTOPILOT_READS = ("HEARTBEAT", "GLOBAL_POSITION_INT", "GPS_RAW_INT", "EXTENDED_SYS_STATE",
+                   "DEBUG_VECT", "SYSTEM_TIME", "COMMAND_LONG", "COMMAND_INT")
+
+
 def px4_mode(custom_mode: int) -> tuple[int, int]:
     """(main, sub) of a PX4 custom mode (main << 16 | sub << 24)."""
     return (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
@@ -165,6 +171,15 @@ class OnboardNode:
         self.mask = enabled_mask(())
         self.autopilot: Link = make_link(autopilot_url, self._on_autopilot, "autopilot")
         self.swarm: Link = make_link(swarm_url, self._on_swarm, "swarm")
+        # the autopilot's messages the node reads or forwards; the rest of its telemetry
+        # (ATTITUDE, LOCAL_POSITION_NED, ...) is not even decoded
+        ids = (getattr(M, f"MAVLINK_MSG_ID_{name}", None) for name in
+               {*AUTOPILOT_READS, *(k for k, hz in self.cfg.forward_hz.items() if hz > 0)})
+        self.autopilot.only = frozenset(i for i in ids if i is not None)
+        if self.cfg.lockstep:
+            # what one autopilot datagram (a step's telemetry and tick) makes the node send
+            # goes out coalesced: the swarm's first, then the autopilot's ending with the echo
+            self.autopilot.batch = (self.swarm, self.autopilot)
         self.sysid: int | None = self.cfg.sysid
         self.enc: Encoder | None = Encoder(self.sysid, ONBOARD_COMPID) if self.sysid else None
         self.status = NodeStatus()
@@ -204,6 +219,8 @@ class OnboardNode:
         self._last_tick_wall = 0.0
         self._jobs: list[tuple[int, Callable[[], None]]] = []
         self._due_ms: list[int] = []
+        self._answer_ms = 0  # the time the last tick was answered with [ms]
+        self._forward_held: list[bytes] = []  # autopilot -> swarm, sent on the next tick
         if primitive is not None:
             self._select(primitive, None)
 
@@ -288,11 +305,16 @@ class OnboardNode:
             await asyncio.sleep(1.0)
 
     def _on_tick(self, msg) -> None:  # noqa: ANN001
-        """A SYSTEM_TIME from our autopilot in lockstep: run what is due, then answer."""
+        """A SYSTEM_TIME from our autopilot in lockstep: run what is due, then answer with the
+        time of the next job due ("done; nothing to do before then": the simulator ticks this
+        node again at that step, not at every step in between)."""
         ms = msg.time_boot_ms
         if self._ticks == 0 or ms > self._tick_ms:
             # the radio's deliveries for this step were sent before the tick: read them first
             self.swarm.drain()
+            fwd, self._forward_held = self._forward_held, []
+            for raw in fwd:  # the autopilot traffic routed to the swarm since the last tick
+                self.swarm.send(raw)
             first = self._ticks == 0
             self._tick_ms = ms
             self._ticks += 1
@@ -305,11 +327,13 @@ class OnboardNode:
                     if due[i] <= ms:  # a jump in time (joined late): no burst
                         due[i] = ms + period
                     self._run_job(job)
+            self._answer_ms = max(ms, min(self._due_ms))
         elif ms < self._tick_ms:
             return  # an old tick sent again: already answered
         self._last_tick_wall = time.monotonic()
-        self._send(self.autopilot, M.MAVLink_system_time_message(msg.time_unix_usec,
-                                                                 msg.time_boot_ms))
+        ahead = self._answer_ms - ms  # the tick's own time, or that of the next job due
+        self._send(self.autopilot, M.MAVLink_system_time_message(
+            msg.time_unix_usec + 1000 * ahead, (msg.time_boot_ms + ahead) & 0xFFFFFFFF))
 
     async def _periodic(self, period_s: float, job) -> None:  # noqa: ANN001
         loop = asyncio.get_running_loop()
@@ -414,7 +438,10 @@ class OnboardNode:
             cap = 0.0  # the answer to this node's own command: nothing for the swarm
         if cap > 0 and t - self._forwarded.get(kind, -1e9) >= 1.0 / cap - 1e-9:
             self._forwarded[kind] = t
-            self.swarm.send(raw)  # router: the autopilot's traffic goes to the swarm
+            if self.cfg.lockstep:  # on the next tick: the radio then has it before that step
+                self._forward_held.append(raw)
+            else:
+                self.swarm.send(raw)  # router: the autopilot's traffic goes to the swarm
         if kind == "HEARTBEAT":
             self.status.armed = bool(msg.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
             self.status.offboard = px4_mode(msg.custom_mode)[0] == PX4_MAIN_OFFBOARD

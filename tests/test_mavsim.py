@@ -1002,3 +1002,27 @@ def test_lockstep_flags_are_checked() -> None:
                            capture_output=True, text=True, timeout=60)
         assert r.returncode == 2, (bad, r.stderr)
         assert word in r.stderr and "error" in r.stderr, r.stderr
+
+
+@pytest.mark.timeout(60)
+def test_lockstep_answer_ahead_skips_the_ticks_until_then() -> None:
+    """A done may carry a later time than its tick ("nothing to do before then"): the
+    simulator steps on without waiting for that participant and ticks it again at the first
+    step at or after that time; a plain echo gets the very next step."""
+    with SimProcess("--lockstep", "--lockstep-participants", "1", "--speed", "20",
+                    "--rate", "ATTITUDE=0", vehicles=1) as sim:
+        p = Participant(1, sim.port(1))
+        tick = p.join()
+        for _ in range(3):
+            tick = p.tick()
+            ahead = tick.time_boot_ms + 730  # not on a step: the next step at or after it
+            p.send(M.MAVLink_system_time_message(tick.time_unix_usec + 730_000, ahead),
+                   p.vehicle)
+            nxt = p.tick()
+            assert nxt.time_boot_ms == (ahead + 49) // 50 * 50, (tick.time_boot_ms, ahead, nxt)
+            p.done(nxt)
+            assert p.tick().time_boot_ms == nxt.time_boot_ms + 50
+            steps = [m.time_boot_ms for m in p.log if m.get_type() == "LOCAL_POSITION_NED"]
+            assert max(steps) > tick.time_boot_ms  # telemetry went on meanwhile
+        sim.stop()
+    p.close()

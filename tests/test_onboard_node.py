@@ -309,7 +309,9 @@ async def test_commands_forwarded_by_the_autopilot_are_answered_there(rig):
 async def test_lockstep_node_runs_on_the_ticks_and_answers_each():
     """In lockstep the node's clock is its autopilot's SYSTEM_TIME ticks: it asks for one to
     join, answers each once handled (the step's setpoints before the answer, stamped with the
-    tick's time), runs nothing while the ticks are held, and leaves (SYSTEM_TIME 0) on stop."""
+    tick's time) with the time of its next job due (the 10 Hz setpoint stream's next slot: it
+    needs no tick before), runs nothing while the ticks are held, and leaves (SYSTEM_TIME 0)
+    on stop."""
     ap, sw = Autopilot(), Peer(255, 190)
     flat = int(REP.index[100])
     node = OnboardNode(SCN, REP, f"udpout:127.0.0.1:{ap.port}", f"udpout:127.0.0.1:{sw.port}",
@@ -330,8 +332,9 @@ async def test_lockstep_node_runs_on_the_ticks_and_answers_each():
             await wait(lambda: any(m.get_type() == "SYSTEM_TIME" for m in ap.drain()))
             out = list(ap.got)
             answer = [m for m in out if m.get_type() == "SYSTEM_TIME"]
+            ahead = (ms // 100 + 1) * 100  # the next 100 ms slot (jobs phased at t = 0)
             assert [(m.time_unix_usec, m.time_boot_ms) for m in answer] == [
-                (epoch_us + 1000 * ms, ms)] and answer[0].get_srcComponent() == 191
+                (epoch_us + 1000 * ahead, ahead)] and answer[0].get_srcComponent() == 191
             return out[:out.index(answer[0])]
 
         setpoints = []
@@ -355,6 +358,7 @@ async def test_lockstep_node_runs_on_the_ticks_and_answers_each():
         ap.send(M.MAVLink_system_time_message(epoch_us + 2950_000, 2950))
         await wait(lambda: ap.of("SYSTEM_TIME"))
         assert not ap.of("SET_POSITION_TARGET_LOCAL_NED")
+        assert [m.time_boot_ms for m in ap.of("SYSTEM_TIME")] == [3000]
     finally:
         await node.stop()
     await asyncio.sleep(0.1)

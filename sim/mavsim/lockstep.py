@@ -10,6 +10,9 @@ autopilot link with one standard message, ``SYSTEM_TIME``:
   (its setpoints for step k are sent), it echoes the two fields back in its own
   ``SYSTEM_TIME``: "my clock has reached t_k". Step k+1 is integrated when every participant
   has answered.
+* **ahead**: a done may carry a later time t_j > t_k ("done; nothing to do before t_j"): the
+  participant gets no tick, and is not waited for, until the first step at or after t_j; what
+  it sends meanwhile is handled at the next step boundary.
 * **join**: any component that echoes a tick joins (ask for one with ``MAV_CMD_REQUEST_MESSAGE``
   param1 = 2). **leave**: ``SYSTEM_TIME`` with both fields 0.
 
@@ -35,6 +38,7 @@ if TYPE_CHECKING:
 
 M = mavlink
 Addr = tuple[str, int]
+MAX_AHEAD_US = 60_000_000  # an answer may be ahead of the tick by up to 60 simulated s
 RESEND_S = 0.25  # wall seconds before a tick is sent again to a participant that has not answered
 INVITE_S = 1.0  # wall seconds between the ticks a dropped participant still gets
 
@@ -55,6 +59,8 @@ class Participant:
     first_wall: float = 0.0  # when the current tick was first sent to it
     queue: list[tuple[Any, bytes]] = field(default_factory=list)  # (msg, frame) of this step
     cut: int = 0  # queue[:cut] was sent before its done of the current step
+    wake_us: int = 0  # its next tick comes at the first step at or after this [sim us]
+    asleep: bool = False  # not ticked at the current step (it answered with a later time)
 
     @property
     def name(self) -> str:
@@ -81,7 +87,7 @@ class Lockstep:
         self.left: list[dict] = []
         self.joined: list[dict] = []
         self.counters = {"ticks_sent": 0, "resends": 0, "answers": 0, "stale_answers": 0,
-                         "ignored_system_time": 0, "invitations": 0}
+                         "ahead_answers": 0, "ignored_system_time": 0, "invitations": 0}
         self.wait_wall_s = 0.0
         self.start_wall: float | None = None
 
@@ -100,19 +106,23 @@ class Lockstep:
                 self._drop(p, "left")
             return
         us = self.w.clock.sim_us(msg.time_unix_usec)
-        if not (0 <= us <= self.tick_us and msg.time_boot_ms == (us // 1000) & 0xFFFFFFFF):
+        if not (0 <= us <= self.tick_us + MAX_AHEAD_US
+                and msg.time_boot_ms == (us // 1000) & 0xFFFFFFFF):
             # not an echo of this vehicle's clock (e.g. a companion's own UTC time)
             self.counters["ignored_system_time"] += 1
             return
         self.counters["answers"] += 1
         if p is None or not p.active:
             p = self._join(v, addr, msg, p)
-            if us != self.tick_us:
+            if us < self.tick_us:
                 self._send_tick(p, time.monotonic())
                 return
-        if us != self.tick_us:
+        if us < self.tick_us:
             self.counters["stale_answers"] += 1
             return
+        if us > self.tick_us:  # done, and nothing to do before us: no tick until then
+            self.counters["ahead_answers"] += 1
+            p.wake_us = us
         if not p.done:
             p.done = True
             p.cut = len(p.queue)
@@ -135,6 +145,8 @@ class Lockstep:
         p.done = True
         p.queue.clear()
         p.cut = 0
+        p.wake_us = 0
+        p.asleep = False
         self.active.append(p)
         self.active.sort(key=lambda q: (q.vehicle, q.order))
         self.joined.append({"vehicle": v.sysid, "participant": f"{sysid}/{compid}",
@@ -182,14 +194,21 @@ class Lockstep:
         self.counters["ticks_sent"] += 1
 
     def send_ticks(self, t_us: int) -> None:
-        """Physics reached ``t_us`` [simulated us]: tick every participant (after telemetry)."""
+        """Physics reached ``t_us`` [simulated us]: tick every participant that is due (after
+        telemetry); one that answered with a later time sleeps until then."""
         self.tick_us = t_us
         now = time.monotonic()
+        pending = 0
         for p in self.active:
+            if p.wake_us > t_us:
+                p.asleep = True
+                continue
+            p.asleep = False
             p.done = False
             p.first_wall = now
             self._send_tick(p, now)
-        self.pending = len(self.active)
+            pending += 1
+        self.pending = pending
         for p in self.participants.values():  # the dropped: a tick a second, to come back
             if not p.active and p.sent_wall + INVITE_S <= now:
                 self._send_tick(p, now)
@@ -228,6 +247,9 @@ class Lockstep:
     def process_queues(self, t: float) -> None:
         """Handle what each participant sent before its done, in the fixed order."""
         w = self.w
+        for p in self.active:
+            if p.asleep:  # promised nothing for this step: whatever it sent is before it
+                p.cut = len(p.queue)
         for p in sorted((q for q in self.participants.values() if q.cut),
                         key=lambda q: (q.vehicle, q.order)):
             batch, p.queue, p.cut = p.queue[:p.cut], p.queue[p.cut:], 0
@@ -277,6 +299,9 @@ class Lockstep:
                   f"{'s' * (len(self.active) != 1)} after {time.monotonic() - t0:.1f} s")
 
     def stats(self) -> dict:
+        run = time.monotonic() - self.start_wall if self.start_wall is not None else 0.0
         return {"participants": len(self.active), "expected": self.expected,
                 "joined": self.joined, "left": self.left,
-                "waiting_wall_s": round(self.wait_wall_s, 3), **self.counters}
+                "running_wall_s": round(run, 3), "waiting_wall_s": round(self.wait_wall_s, 3),
+                "sim_s_per_wall_s": round(self.w.sim_t / run, 2) if run > 0 else 0.0,
+                **self.counters}

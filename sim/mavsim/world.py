@@ -374,7 +374,9 @@ class World:
         One step: wait for the answers; read what the radio holds (on one host everything a
         participant sent before its answer is queued by now); handle the participants' messages
         and the radio's in a fixed order; integrate; send the telemetry, the radio deliveries
-        and then the ticks."""
+        and then the ticks, coalesced per destination (``DatagramSocket.hold``): the radio's
+        datagrams first, then each vehicle's (its replies, telemetry and tick, in that
+        order)."""
         cfg = self.cfg
         ls = self.lockstep
         assert ls is not None
@@ -386,16 +388,23 @@ class World:
         wall = time.monotonic()
         next_stats = wall + 1.0
         k = 0
+        radio = self.radio.transport
+        vehicles = [v.transport for v in self.vehicles]
         while await ls.wait(stop):
             t_k = self.sim_t
-            self.radio.transport.drain()
-            ls.process_queues(t_k)
-            self.radio.flush_inbox(t_k)
             if pace > 0:
                 wall = max(wall + pace, time.monotonic() - 0.1)
                 delay = wall - time.monotonic()
                 if delay > 0:
                     await asyncio.sleep(delay)
+            # everything sent from here to the ticks goes out coalesced, one datagram per
+            # destination and socket: the radio's first (a node reads its radio on a tick)
+            radio.hold()
+            for tr in vehicles:
+                tr.hold()
+            radio.drain()
+            ls.process_queues(t_k)
+            self.radio.flush_inbox(t_k)
             k += 1
             t_us = round(k * 1e6 / hz)
             t = t_us / 1e6
@@ -404,6 +413,9 @@ class World:
             self.radio.send_due(t)
             self.send_due(t)
             ls.send_ticks(t_us)
+            radio.flush()
+            for tr in vehicles:
+                tr.flush()
             now = time.monotonic()
             if now >= next_stats:
                 next_stats = now + 1.0
