@@ -31,7 +31,7 @@ def main() -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from onboard.coverage import coverage_cell
+    from onboard.coverage import enter_cells
     from sim.flighttest import fly, network_series
 
     rep = str(ROOT / "repertoires/frontiers2020-published.npz")
@@ -45,15 +45,12 @@ def main() -> int:
     net = network_series(pos[::10], scn)  # the scenario's descriptor rules
     nx, ny = scn.grid_shape
     counts = np.zeros((nx, ny), dtype=np.int64)
-    prev = [(-1, -1)] * pos.shape[1]
+    prev = np.full((pos.shape[1], 2), -1, dtype=np.int64)
     visits = np.zeros(len(t))
     for k in range(len(t)):
-        for i in range(pos.shape[1]):
-            c = coverage_cell(pos[k, i, 0], pos[k, i, 1], scn.cell_size_m, nx, ny)
-            if c != prev[i]:
-                counts[c] += 1
-                prev[i] = c
-                visits[k] += 1
+        entered = np.zeros(pos.shape[1], dtype=bool)
+        enter_cells(np.ascontiguousarray(pos[k]), scn.cell_size_m, counts, prev, entered)
+        visits[k] = entered.sum()
     rate = np.convolve(visits, np.ones(60) / 60, mode="same") * 60
     fig, axes = plt.subplots(3, 1, figsize=(7.5, 6.5), sharex=True)
     axes[0].plot(t[1:], speed, lw=0.8)

@@ -49,7 +49,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from mfbase.errors import MfswarmError
 from onboard.controller import decode_genome, enabled_mask, velocity_setpoint
-from onboard.coverage import coverage_cell, least_visited_direction
+from onboard.coverage import enter_cell, least_visited_direction
 from onboard.geo import latlon_to_area
 from onboard.links import Link, make_link
 from onboard.mavcodec import Encoder
@@ -126,7 +126,8 @@ class Track:
     y: float
     alt: float
     heard: float
-    cell: tuple[int, int] = (-1, -1)
+    #: (1, 2) int64 its current coverage cell, (-1, -1) before it is heard
+    cell: np.ndarray = field(default_factory=lambda: np.full((1, 2), -1, dtype=np.int64))
 
 
 @dataclass
@@ -400,13 +401,10 @@ class OnboardNode:
         if tr is None:
             tr = self.tracks[sysid] = Track(x, y, alt, t)
         tr.x, tr.y, tr.alt, tr.heard = x, y, alt, t
-        nx, ny = self.counts.shape
-        cell = coverage_cell(x, y, self.scn.cell_size_m, nx, ny)
-        if cell != tr.cell:  # an entry into a cell (MODEL 4.1), for every vehicle seen
-            self.counts[cell] += 1
-            tr.cell = cell
-            if sysid == self.sysid:
-                self.new_cell = True
+        # an entry into a cell (MODEL 4.1), for every vehicle seen
+        if enter_cell(x, y, self.scn.cell_size_m, self.counts, tr.cell, 0) and \
+                sysid == self.sysid:
+            self.new_cell = True
         return tr
 
     def _on_autopilot(self, msg, raw: bytes) -> None:  # noqa: ANN001
@@ -692,7 +690,8 @@ def warm_up(scenario: Scenario) -> None:
     rng = rng_from_seed(0)
     least_visited_direction(1.0, 1.0, np.zeros(scenario.grid_shape, dtype=np.int64),
                             scenario.cell_size_m, rng)
-    coverage_cell(1.0, 1.0, scenario.cell_size_m, *scenario.grid_shape)
+    enter_cell(1.0, 1.0, scenario.cell_size_m, np.zeros(scenario.grid_shape, dtype=np.int64),
+               np.full((1, 2), -1, dtype=np.int64), 0)
     z = np.zeros(3)
     pdoa_predict(np.array([1.0, 2.0, 3.0]), np.array([3.0, 1.0, 2.0]), z, 3, 2,
                  scenario.area.width_m, scenario.area.height_m, 2.0, rng)

@@ -25,12 +25,13 @@ from onboard.controller import (
     swarm_lanes,
     swarm_setpoints,
 )
-from onboard.coverage import coverage_cell, least_visited_direction
-from onboard.fastmath import fast_log, fdiv
+from onboard.coverage import enter_cell, least_visited_direction
+from onboard.fastmath import fdiv
 from onboard.pdoa import pdoa_choose_at, pdoa_search_into, search_scratch_len
 from onboard.rng import normal_pair_from_words, rng_advance, rng_new, rng_uniform, rng_word_at
 from sim.descriptors import exploration_value, localization_value, network_percent
 from sim.dynamics import step_agent
+from sim.rf import rss_db
 
 # Slots of the scenario parameter vector.
 (P_AGENTS, P_WIDTH, P_HEIGHT, P_START_INTEGER, P_STEPS, P_DT, P_TICKS, P_SNAP_EVERY, P_N_SNAPS,
@@ -75,18 +76,6 @@ def kernel_params(scn) -> tuple[np.ndarray, np.ndarray]:
     p[P_NET_PI] = d.network_pi
     p[P_LOC_NORM] = d.localization_normaliser_m
     return p, scn.controller_constants()
-
-
-@njit(cache=True, inline="always")
-def rss_db(x: float, y: float, ex: float, ey: float, tx_db: float, alpha: float) -> float:
-    """Noise-free RSS [dB] at (x, y) of an emitter at (ex, ey): tx - 10 alpha log10(d);
-    tx at d = 0. Branch-free, the log :func:`onboard.fastmath.fast_log` (loops over agents
-    vectorise)."""
-    dx = x - ex
-    dy = y - ey
-    d2 = dx * dx + dy * dy
-    v = tx_db - (5.0 * alpha / math.log(10.0)) * fast_log(d2)
-    return tx_db if d2 == 0.0 else v
 
 
 @njit(cache=True)
@@ -190,8 +179,7 @@ def simulate_one(genome: np.ndarray, genome_after: np.ndarray, switch_step: int,
     vel = np.zeros((n, 2))
     vsp = np.zeros((n, 2))
     counts = np.zeros((nx, ny), dtype=np.int64)
-    prev_i = np.full(n, -1, dtype=np.int64)
-    prev_j = np.full(n, -1, dtype=np.int64)
+    prev = np.full((n, 2), -1, dtype=np.int64)  # each agent's cell
     newcell = np.zeros(n, dtype=np.bool_)
     lv = np.zeros((n, 2))
     lv_ok = np.zeros(n, dtype=np.bool_)
@@ -234,10 +222,7 @@ def simulate_one(genome: np.ndarray, genome_after: np.ndarray, switch_step: int,
     # first, in one block (their draws come before the least-visited tie-breaks').
     predict_all(pos, ex, ey, P, rng, rss_, z_, idx, ux_, uy_, up_, search_, cs_, pred)
     for a in range(n):
-        i, j = coverage_cell(pos[a, 0], pos[a, 1], cell, nx, ny)
-        counts[i, j] += 1
-        prev_i[a] = i
-        prev_j[a] = j
+        enter_cell(pos[a, 0], pos[a, 1], cell, counts, prev, a)  # the start cell counts
         px = pred[a, 0]
         py = pred[a, 1]
         hist[a, 0, 0] = px
@@ -322,11 +307,7 @@ def simulate_one(genome: np.ndarray, genome_after: np.ndarray, switch_step: int,
                 stall_ref[a, 0] = rx
                 stall_ref[a, 1] = ry
         for a in range(n):
-            i, j = coverage_cell(pos[a, 0], pos[a, 1], cell, nx, ny)
-            if i != prev_i[a] or j != prev_j[a]:
-                counts[i, j] += 1
-                prev_i[a] = i
-                prev_j[a] = j
+            if enter_cell(pos[a, 0], pos[a, 1], cell, counts, prev, a):
                 newcell[a] = True
         if step % pred_every == 0:
             predict_all(pos, ex, ey, P, rng, rss_, z_, idx, ux_, uy_, up_, search_, cs_, pred)

@@ -40,6 +40,7 @@ from onboard.links import DatagramSocket
 from onboard.mavcodec import FrameDecoder, RxStats
 from onboard.ports import autopilot_port, swarm_port
 from sim.dynamics import step_point_masses
+from sim.rf import rss_db_d2
 
 from .clock import SimClock
 from .config import SimConfig
@@ -233,13 +234,11 @@ class World:
         rf = self.cfg.scenario.rf
         dx = v.x - self.emitter[0]
         dy = v.y - self.emitter[1]
-        d = math.hypot(dx, dy)
+        d2 = dx * dx + dy * dy
         if self.cfg.rss_distance == "3d":
-            d = math.hypot(d, v.h)
+            d2 += v.h * v.h
         noise = float(self.rng_rss.normal(0.0, rf.noise_std_db)) if rf.noise_std_db > 0 else 0.0
-        if d <= 0.0:
-            return rf.tx_power_db + noise
-        return rf.tx_power_db - 10.0 * rf.path_loss_exponent * math.log10(d) + noise
+        return rss_db_d2(d2, rf.tx_power_db, rf.path_loss_exponent) + noise
 
     def send_due(self, t: float) -> None:
         """Send every message whose deadline is <= ``t``."""
