@@ -18,10 +18,11 @@ from pathlib import Path
 
 from mfbase.errors import MfswarmError
 from onboard.cliutil import parse_speed, speed_text, stop_event_on_signals
+from onboard.repfile import (  # noqa: F401  (PUBLISHED_REPERTOIRE: re-exported)
+    PUBLISHED_REPERTOIRE,
+    default_repertoire,
+)
 
-REPERTOIRE_DIR = Path(__file__).resolve().parents[1] / "repertoires"
-DEFAULT_REPERTOIRE = REPERTOIRE_DIR / "default.npz"
-PUBLISHED_REPERTOIRE = REPERTOIRE_DIR / "frontiers2020-published.npz"
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -128,15 +129,7 @@ def load_repertoire(path: Path | None) -> tuple[object, str]:
 
     notice = ""
     if path is None:
-        if DEFAULT_REPERTOIRE.exists():
-            path = DEFAULT_REPERTOIRE
-        elif PUBLISHED_REPERTOIRE.exists():
-            path = PUBLISHED_REPERTOIRE
-            notice = (f"{DEFAULT_REPERTOIRE.name} is not there yet: showing the published "
-                      f"repertoire {PUBLISHED_REPERTOIRE.name}")
-        else:
-            raise MfswarmError(f"no repertoire: {DEFAULT_REPERTOIRE} does not exist; give "
-                               "--repertoire FILE")
+        path, notice = default_repertoire()
     try:
         rep = Repertoire.load(path)
     except RepertoireError as exc:
@@ -217,8 +210,7 @@ def run_report(args: argparse.Namespace) -> int:
     elif not audit.exists():
         raise MfswarmError(f"--audit {audit}: no such file")
     out = args.out or tlog.with_suffix(".report")
-    path = (args.repertoire or (DEFAULT_REPERTOIRE if DEFAULT_REPERTOIRE.exists()
-                                else PUBLISHED_REPERTOIRE))
+    path = args.repertoire or default_repertoire()[0]
     text = f"{path.name} 0x{rep.repertoire_id:06x} ({len(rep)} elites)" + \
         (f"; {notice}" if notice else "")
     page, flight = make_report(tlog, out, repertoire=rep, repertoire_text=text,
@@ -375,8 +367,7 @@ def run_demo(args: argparse.Namespace) -> int:
                                f"station (not the demo's own --gcs {args.gcs})")
         also += ["--gcs", f"udp:{ep.host}:{ep.port}"]
     rep, notice = load_repertoire(args.repertoire)
-    rep_path = args.repertoire or (DEFAULT_REPERTOIRE if DEFAULT_REPERTOIRE.exists()
-                                   else PUBLISHED_REPERTOIRE)
+    rep_path = args.repertoire or default_repertoire()[0]
     tlog, audit = _log_paths(args, "demo")
     # the simulator flies the world the repertoire was evolved in (its exact scenario)
     scenario_file = tlog.with_suffix(".scenario.yaml").resolve()

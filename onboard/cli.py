@@ -63,22 +63,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def default_repertoire() -> Path:
-    """repertoires/default.npz if shipped, else the published repertoire."""
-    base = Path(__file__).resolve().parents[1] / "repertoires"
-    for name in ("default.npz", "frontiers2020-published.npz"):
-        if (base / name).exists():
-            return base / name
-    raise MfswarmError("no repertoire file: give --repertoire FILE")
-
-
 def build_nodes(args: argparse.Namespace) -> list:
     from onboard.node import NodeConfig, OnboardNode
     from onboard.ports import DEFAULT_PORT_BASE, autopilot_port, swarm_port
-    from onboard.repfile import read_flight_repertoire
+    from onboard.repfile import default_repertoire, read_flight_repertoire
     from onboard.scenario import Scenario
 
-    rep = read_flight_repertoire(args.repertoire or default_repertoire())
+    rep = read_flight_repertoire(args.repertoire or default_repertoire()[0])
     scn = (Scenario.load(args.scenario) if args.scenario
            else Scenario.from_yaml(rep.scenario_yaml, source=f"{rep.path}:scenario"))
     primitive = rep.resolve(args.primitive) if args.primitive else None

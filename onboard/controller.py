@@ -23,7 +23,8 @@ from numba import njit
 from onboard.fastmath import fast_exp, fdiv
 
 N_INPUTS = 8
-GENOME_LENGTH = 32
+#: Genome length (k, t, c, sigma for the 8 inputs): the one definition, for every package.
+GENOME_LENGTH = 4 * N_INPUTS
 #: Indices of the controller-constants vector built by :func:`controller_constants`.
 (CTRL_GAIN, CTRL_DIVISOR, CTRL_CLIP, CTRL_MIN_SPREAD, CTRL_K7_MIN, CTRL_NEIGHBOURS, CTRL_SAT,
  CTRL_TAIL, CTRL_LEN) = range(9)

@@ -61,6 +61,33 @@ def load_error_text(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {text}"
 
 
+#: The repertoires shipped in the source tree (data of the ``repertoires`` package, read as
+#: files: the drone loads them with numpy alone).
+REPERTOIRE_DIR = Path(__file__).resolve().parents[1] / "repertoires"
+#: The repertoire evolved under the ``default`` scenario, when shipped.
+DEFAULT_REPERTOIRE = REPERTOIRE_DIR / "default.npz"
+#: The published repertoire of Engebraaten et al. (2020), converted (always shipped).
+PUBLISHED_REPERTOIRE = REPERTOIRE_DIR / "frontiers2020-published.npz"
+
+
+def default_repertoire() -> tuple[Path, str]:
+    """The repertoire a command flies or shows without ``--repertoire``: (path, notice).
+
+    ``repertoires/default.npz`` if shipped (notice ""), else the published repertoire with a
+    notice saying so. The one lookup, for the onboard node, the ground station, the demo and
+    the report.
+
+    Raises:
+        MfswarmError: neither file exists (give --repertoire FILE).
+    """
+    if DEFAULT_REPERTOIRE.exists():
+        return DEFAULT_REPERTOIRE, ""
+    if PUBLISHED_REPERTOIRE.exists():
+        return PUBLISHED_REPERTOIRE, (f"{DEFAULT_REPERTOIRE.name} is not there yet: showing "
+                                      f"the published repertoire {PUBLISHED_REPERTOIRE.name}")
+    raise MfswarmError(f"no repertoire: {DEFAULT_REPERTOIRE} does not exist; give "
+                       "--repertoire FILE")
+
 def canonical_scenario(yaml_text: str) -> str:
     """The scenario's values as canonical JSON (sorted keys, floats by repr): comments and
     formatting of the YAML do not change a repertoire's id, every value does."""

@@ -31,9 +31,9 @@ from typing import Any
 import numpy as np
 from ribs.archives import GridArchive
 
+from onboard.controller import GENOME_LENGTH
 from sim.scenario import Scenario
 
-GENOME_SIZE = 32
 #: Extra per-elite fields stored next to genome, fitness and descriptors.
 EXTRA_FIELDS = {"descriptor_std": ((3,), np.float64), "n_evals": ((), np.int64)}
 
@@ -50,7 +50,7 @@ class ScenarioArchive(GridArchive):
 
     def __init__(self, scenario: Scenario, *, seed: int | None = None) -> None:
         self._scn_archive = scenario.archive
-        super().__init__(solution_dim=GENOME_SIZE, dims=list(scenario.archive.dims),
+        super().__init__(solution_dim=GENOME_LENGTH, dims=list(scenario.archive.dims),
                          ranges=[tuple(r) for r in scenario.archive.ranges], seed=seed,
                          dtype=np.float64, extra_fields=dict(EXTRA_FIELDS))
         if scenario.archive.binning == "ffi2020":

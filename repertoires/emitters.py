@@ -39,7 +39,6 @@ from ribs.emitters.opt import CMAEvolutionStrategy, EvolutionStrategyBase
 
 from sim.scenario import Scenario
 
-GENOME_SIZE = 32
 EMITTERS = ("paper", "iso_line", "cma_me")
 MUTATIONS = ("ffi2020", "uniform")
 _BLOCKS = ("k", "t", "c", "sigma")  # genome layout: k[0:8], t[8:16], c[16:24], sigma[24:32]

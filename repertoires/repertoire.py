@@ -88,6 +88,7 @@ import numpy as np
 
 from mfbase.errors import MfswarmError
 from onboard.atomic import atomic_write as _atomic_write
+from onboard.controller import GENOME_LENGTH
 
 # The file format's constants and the id live in onboard.repfile (the drone reads the same file
 # with numpy alone); this module is the full reader/writer built on them. SCHEMA_VERSION: the
@@ -104,8 +105,6 @@ from onboard.repfile import (  # noqa: F401  (re-exported)
 )
 from onboard.scenario import Scenario, ScenarioError
 
-#: Genome length: k, t, c, sigma for 8 inputs.
-GENOME_SIZE = 32
 #: Descriptor names in axis order.
 DESCRIPTOR_NAMES = ("exploration", "network", "localization")
 #: Genome column names of the CSV, the published CSV's order k1..k8, t1..t8, c1..c8, s1..s8.
@@ -416,7 +415,7 @@ class Repertoire:
         n_cells = int(np.prod(dims))
         idx = _as_array("index", index, np.int64, 1)
         e = idx.shape[0]
-        gen = _as_array("genome", genome, np.float64, 2, (e, GENOME_SIZE))
+        gen = _as_array("genome", genome, np.float64, 2, (e, GENOME_LENGTH))
         mean = _as_array("descriptor_mean", descriptor_mean, np.float64, 2, (e, 3))
         std = (np.full((e, 3), np.nan) if descriptor_std is None
                else _as_array("descriptor_std", descriptor_std, np.float64, 2, (e, 3)))
