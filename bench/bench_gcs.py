@@ -71,7 +71,7 @@ async def measure(app: GcsApp, pilot, view: str, seconds: float) -> dict:  # noq
     app.refresh_cpu_ms.clear()
     the_map = app.query_one("#map")
     the_map.draw_ms.clear()
-    rx0 = app.link.stats.rx_packets
+    rx0 = app.link.stats.frames
     c0, w0 = time.process_time(), time.monotonic()
     await asyncio.sleep(seconds)
     c1, w1 = time.process_time(), time.monotonic()
@@ -93,7 +93,7 @@ async def measure(app: GcsApp, pilot, view: str, seconds: float) -> dict:  # noq
         "map_draw_ms_p95": round(percentile(draw, 0.95), 2) if draw else None,
         "cpu_ms_per_refresh_period": round(cpu * app.refresh_s * 1000, 1),
         "cpu_cores": round(cpu, 3),
-        "rx_packets_per_s": round((app.link.stats.rx_packets - rx0) / (w1 - w0)),
+        "rx_packets_per_s": round((app.link.stats.frames - rx0) / (w1 - w0)),
         "rss_mb": round(cur, 1),
         "rss_peak_mb": round(peak, 1),
     }

@@ -488,7 +488,7 @@ class GcsApp(App[int]):
         extra = alarm = ""
         if self.link is not None:
             st = self.link.stats
-            extra = f"rx {st.rx_packets} tx {st.tx_packets}"
+            extra = f"rx {st.frames} tx {st.sent}"
         table = self._q(FleetTable)
         if table.filter_text:
             extra = (f"filter {table.filter_text!r}: {len(fleet) - table.hidden}/{len(fleet)} "

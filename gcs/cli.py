@@ -175,9 +175,10 @@ def run_gcs(args: argparse.Namespace) -> int:
 
 def _run_replay(args: argparse.Namespace) -> int:
     """``mfswarm gcs --replay FILE.tlog [--rate X]``: the ground station on a recorded flight."""
+    from mfbase.mavlink import read_tlog
+
     from .app import GcsApp
     from .replay import Replay
-    from .tlog import read_tlog
 
     if not (args.rate > 0 and args.rate <= 1000):
         raise MfswarmError(f"--rate must be in (0, 1000] log seconds per second, got "

@@ -1,6 +1,6 @@
 """Playing a recorded flight back in the ground station (``mfswarm gcs --replay FILE.tlog``).
 
-:class:`Replay` is a clock over a tlog (:func:`gcs.tlog.read_tlog`): a play position [s since
+:class:`Replay` is a clock over a tlog (:func:`mfbase.mavlink.read_tlog`): a play position [s since
 the log's first packet] that advances ``rate`` times the wall clock unless paused, and hands out
 the messages up to it. The app feeds them to its model exactly as live ones, on the log's time
 (its ``clock`` is :meth:`Replay.clock`), so every view, health bucket, trail and live descriptor
@@ -27,7 +27,7 @@ from textual.containers import Vertical
 from textual.screen import ModalScreen
 from textual.widgets import Input, Label, Static
 
-from .tlog import Tlog
+from mfbase.mavlink import Tlog
 
 RATES = (1 / 16, 1 / 8, 1 / 4, 1 / 2, 1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0)
 #: Senders whose COMMAND_LONG are the ground station's (MAVLink's GCS sysid convention).

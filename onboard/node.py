@@ -48,11 +48,10 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from mfbase.errors import MfswarmError
+from mfbase.mavlink import Encoder, Link, make_link
 from onboard.controller import decode_genome, enabled_mask, velocity_setpoint
 from onboard.coverage import enter_cell, least_visited_direction
 from onboard.geo import latlon_to_area
-from onboard.links import Link, make_link
-from onboard.mavcodec import Encoder
 from onboard.pdoa import pdoa_predict
 from onboard.repfile import NO_PRIMITIVE, FlightRepertoire
 from onboard.rng import rng_from_seed
@@ -152,7 +151,7 @@ class OnboardNode:
     Args:
         scenario: the world's constants (controller, coverage grid, localisation, area).
         repertoire: the primitives this node may fly (None: it refuses every selection).
-        autopilot_url, swarm_url: connection strings (see :mod:`onboard.links`).
+        autopilot_url, swarm_url: connection strings (see :mod:`mfbase.mavlink`).
         config: :class:`NodeConfig`. primitive: flat cell index to start with (not engaged).
 
     Raises:
@@ -176,7 +175,7 @@ class OnboardNode:
         # (ATTITUDE, LOCAL_POSITION_NED, ...) is not even decoded
         ids = (getattr(M, f"MAVLINK_MSG_ID_{name}", None) for name in
                {*AUTOPILOT_READS, *(k for k, hz in self.cfg.forward_hz.items() if hz > 0)})
-        self.autopilot.only = frozenset(i for i in ids if i is not None)
+        self.autopilot.decoder.decode_ids = frozenset(i for i in ids if i is not None)
         if self.cfg.lockstep:
             # what one autopilot datagram (a step's telemetry and tick) makes the node send
             # goes out coalesced: the swarm's first, then the autopilot's ending with the echo
@@ -385,7 +384,7 @@ class OnboardNode:
 
     def _position(self, msg) -> tuple[float, float, float]:  # noqa: ANN001
         """Area-frame (x, y, altitude) [m] of a GLOBAL_POSITION_INT. The result is cached on the
-        message: nodes of one process share decoded swarm messages (see onboard.links)."""
+        message: nodes of one process share decoded swarm messages (see mfbase.mavlink)."""
         a = self.scn.area
         key = (a.origin_lat_deg, a.origin_lon_deg)
         cached = getattr(msg, "_mf_area", None)

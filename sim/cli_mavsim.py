@@ -142,7 +142,7 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
         check_output_path(args.stats, "--stats")
     key = None
     if args.signing_key is not None:
-        from onboard.mavcodec import read_signing_key
+        from mfbase.mavlink import read_signing_key
 
         key, form = read_signing_key(args.signing_key)
         if not args.quiet:

@@ -21,7 +21,6 @@ from repertoires.analysis import (
 )
 from repertoires.analysis import uncertainty as unc
 from repertoires.analysis.budgets import BUDGETS, get_budget
-from repertoires.published import load_shipped
 from repertoires.repertoire import Repertoire
 from sim import Scenario, evaluate
 
@@ -31,11 +30,6 @@ QUICK = get_budget("quick")
 def rows(path: Path) -> list[dict[str, str]]:
     with open(path, newline="") as f:
         return list(csv.DictReader(f))
-
-
-@pytest.fixture(scope="module")
-def published() -> Repertoire:
-    return load_shipped()
 
 
 @pytest.fixture(scope="module")

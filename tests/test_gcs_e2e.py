@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 
 import pytest
-from test_gcs_fakes import ROOT  # tests/ is on sys.path (rootdir)
+from support import ROOT  # tests/ is on sys.path (rootdir)
 
 from sim.flighttest import free_port as free_udp_port
 

@@ -1,4 +1,5 @@
-"""Helpers for the ground-station tests: the simulator subprocess and a fake onboard responder.
+"""Helpers for the ground-station tests: a fake onboard responder (the simulator subprocess is
+:class:`support.SimProcess`).
 
 :class:`FakeOnboard` honours exactly the DESIGN.md onboard contract (compid 191, HEARTBEAT
 MAV_TYPE_ONBOARD_CONTROLLER with custom_mode = active flat cell or 0xFFFFFFFF, MAV_CMD_USER_1
@@ -12,66 +13,12 @@ the fake against the contract.
 from __future__ import annotations
 
 import asyncio
-import os
-import random
-import subprocess
-import sys
 import time
-from pathlib import Path
 from typing import Any
 
 from pymavlink.dialects.v20 import common as M
 
-ROOT = Path(__file__).resolve().parents[1]
 NO_PRIMITIVE = 0xFFFFFFFF
-
-
-class SimProcess:
-    """``python -m sim.mavsim`` on a random port base, telemetry to ``gcs_port``."""
-
-    def __init__(self, vehicles: int, gcs_port: int, speed: float = 4.0, *extra: str) -> None:
-        self.vehicles = vehicles
-        self.gcs_port = gcs_port
-        self.speed = speed
-        self.extra = list(extra)
-        self.proc: subprocess.Popen | None = None
-        self.base = 0
-
-    def start(self) -> SimProcess:
-        for _ in range(5):
-            self.base = random.randrange(20000, 60000, 256)
-            cmd = [sys.executable, "-m", "sim.mavsim", "-q", "--vehicles", str(self.vehicles),
-                   "--port-base", str(self.base), "--gcs", f"udp:127.0.0.1:{self.gcs_port}",
-                   "--speed", str(self.speed), *self.extra]
-            self.proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE,
-                                         stderr=subprocess.PIPE, text=True,
-                                         env={**os.environ, "PYTHONUNBUFFERED": "1"})
-            line = self.proc.stdout.readline()
-            if "ready" in line:
-                return self
-            self.proc.wait(10)
-            err = self.proc.stderr.read()
-            if "cannot bind" not in err:
-                raise RuntimeError(f"simulator failed to start: {line}{err}")
-        raise RuntimeError("no free port base found")
-
-    def stop(self) -> None:
-        if self.proc is not None and self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(5)
-        if self.proc is not None:
-            self.proc.stdout.close()
-            self.proc.stderr.close()
-
-    def __enter__(self) -> SimProcess:
-        return self.start()
-
-    def __exit__(self, *exc: object) -> None:
-        self.stop()
 
 
 class _NodeProto(asyncio.DatagramProtocol):

@@ -17,7 +17,8 @@ from pathlib import Path
 
 import pytest
 from pymavlink import mavutil
-from test_gcs_fakes import ROOT, FakeOnboard, SimProcess  # tests/ on sys.path
+from support import PUBLISHED, ROOT, SimProcess  # tests/ on sys.path
+from test_gcs_fakes import FakeOnboard
 
 from gcs.app import ConfirmScreen, GcsApp, HelpScreen
 from gcs.link import parse_url
@@ -27,7 +28,6 @@ from gcs.widgets.swarm_map import SwarmMap
 from repertoires.repertoire import Repertoire
 from sim.flighttest import free_port as free_udp_port
 
-PUBLISHED = ROOT / "repertoires" / "frontiers2020-published.npz"
 pytestmark = pytest.mark.timeout(120)
 
 
@@ -63,7 +63,7 @@ async def test_fly_with_the_real_onboard_nodes(rep: Repertoire, tmp_path: Path) 
     tlog reads back with pymavlink and the audit log has every command and ack."""
     n = 4
     port = free_udp_port()
-    with SimProcess(n, port, 4.0) as sim:
+    with SimProcess(vehicles=n, gcs_port=port, speed=4.0) as sim:
         onboard = subprocess.Popen(
             [sys.executable, "-m", "mfswarm_cli", "onboard", "--sim", str(n), "--port-base",
              str(sim.base), "--speed", "4", "--repertoire", str(PUBLISHED)], cwd=ROOT,
@@ -185,7 +185,7 @@ async def test_ack_sweep_retries_silence_denial_and_selection(rep: Repertoire,
     n = 4
     port = free_udp_port()
     cell = int(rep.elites.index[0])
-    with SimProcess(n, port, 4.0) as sim:
+    with SimProcess(vehicles=n, gcs_port=port, speed=4.0) as sim:
         fake = await FakeOnboard(n, sim.base, rep.repertoire_id, {cell}, drop_first=2,
                                  silent={3}).start()
         app = make_app(rep, port, sim.base, tmp_path, timeout_s=3.0)
@@ -240,7 +240,8 @@ async def test_screens_help_palette_map_labels(rep: Repertoire, tmp_path: Path) 
     n = 3
     port = free_udp_port()
     # vehicle 3 falls silent at 6 s wall: its telemetry link and its swarm radio fail
-    with SimProcess(n, port, 4.0, "--fault", "24@link:3", "--fault", "24@radio:3") as sim:
+    with SimProcess("--fault", "24@link:3", "--fault", "24@radio:3", vehicles=n, gcs_port=port,
+                    speed=4.0) as sim:
         fake = await FakeOnboard(n, sim.base, rep.repertoire_id, set(), emit=(480.0, 520.0)
                                  ).start()
         app = make_app(rep, port, sim.base, tmp_path)

@@ -5,10 +5,10 @@ file without predictions still works and says so."""
 from __future__ import annotations
 
 import re
-from pathlib import Path
 
 import numpy as np
 import pytest
+from support import PUBLISHED  # tests/ on sys.path
 from textual.widgets import Label, OptionList
 
 from gcs.app import GcsApp
@@ -16,9 +16,6 @@ from gcs.live import Band, bands_of, compact
 from gcs.repertoire_view import LabelScreen, QueryScreen, RepertoireView
 from gcs.widgets.panels import DescriptorPanel, DescriptorRow
 from repertoires.repertoire import Predictions, Repertoire
-
-ROOT = Path(__file__).resolve().parents[1]
-PUBLISHED = ROOT / "repertoires" / "frontiers2020-published.npz"
 
 
 def with_block(rep: Repertoire) -> Repertoire:

@@ -14,12 +14,12 @@ import sys
 from pathlib import Path
 
 import pytest
-from test_report import PUBLISHED, ROOT, synthetic_flight  # tests/ on sys.path
+from test_report import ROOT, synthetic_flight  # tests/ on sys.path
 
 from gcs.app import GcsApp
 from gcs.replay import RATES, Replay, ReplayBar, fmt_time, parse_time
-from gcs.tlog import read_tlog
 from gcs.widgets.fleet_table import FleetTable
+from mfbase.mavlink import read_tlog
 from repertoires.repertoire import Repertoire
 
 
@@ -34,8 +34,8 @@ class Wall:
 
 
 @pytest.fixture(scope="module")
-def rep() -> Repertoire:
-    return Repertoire.load(PUBLISHED)
+def rep(published: Repertoire) -> Repertoire:
+    return published
 
 
 @pytest.fixture(scope="module")

@@ -7,18 +7,15 @@ the new SVGs by eye.
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import pytest
 from pymavlink.dialects.v20 import common as M
+from support import PUBLISHED  # tests/ on sys.path
 
 from gcs.app import GcsApp
 from gcs.fleet import AckState
 from onboard.geo import area_to_latlon
 from repertoires.repertoire import Repertoire
 
-ROOT = Path(__file__).resolve().parents[1]
-PUBLISHED = ROOT / "repertoires" / "frontiers2020-published.npz"
 NOW = 1000.0
 
 

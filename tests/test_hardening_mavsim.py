@@ -16,8 +16,8 @@ import pytest
 from pymavlink.dialects.v20 import common as M
 
 from mfbase.errors import MfswarmError
+from mfbase.mavlink import FLOAT32_MAX, Encoder, clamp_fields, read_signing_key
 from onboard.cliutil import standalone
-from onboard.mavcodec import FLOAT32_MAX, Encoder, clamp_fields, read_signing_key
 from sim import cli_mavsim
 from sim.mavsim import SimConfig, World, px4
 from sim.mavsim.config import parse_endpoint
@@ -346,7 +346,7 @@ def test_sim_says_which_signing_key_form_it_read(tmp_path: Path, monkeypatch,
 
 def test_node_link_counts_handler_exceptions_apart_from_bad_frames(
         capsys: pytest.CaptureFixture[str]) -> None:
-    from onboard.links import make_link
+    from mfbase.mavlink import make_link
 
     def handler(msg: object, raw: bytes) -> None:
         raise ZeroDivisionError("boom")

@@ -8,13 +8,11 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import random
 import select
 import socket
 import subprocess
 import sys
-import tempfile
 import threading
 import time
 from collections.abc import Callable
@@ -22,6 +20,7 @@ from pathlib import Path
 
 import pytest
 from pymavlink.dialects.v20 import common as M
+from support import SimProcess  # tests/ on sys.path
 
 from onboard.ports import autopilot_port, check_plan, swarm_port
 from sim.flighttest import free_port as free_udp_port
@@ -29,75 +28,6 @@ from sim.mavsim import px4
 from sim.mavsim.config import parse_fault
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-class SimProcess:
-    """``python -m sim.mavsim`` in a subprocess, on a random free port base."""
-
-    def __init__(self, *args: str, vehicles: int = 2, gcs_port: int | None = None,
-                 stats: Path | None = None) -> None:
-        self.args = list(args)
-        self.vehicles = vehicles
-        self.gcs_port = gcs_port
-        self.stats_path = stats
-        self.proc: subprocess.Popen | None = None
-        self.base = 0
-
-    def __enter__(self) -> SimProcess:
-        for _ in range(5):
-            self.base = random.randrange(20000, 32000, 256)  # below the ephemeral ports
-            cmd = [sys.executable, "-m", "sim.mavsim", "-q", "--vehicles", str(self.vehicles),
-                   "--port-base", str(self.base)]
-            if self.gcs_port is not None:
-                cmd += ["--gcs", f"udp:127.0.0.1:{self.gcs_port}"]
-            else:
-                cmd += ["--gcs", "none"]
-            if self.stats_path is not None:
-                cmd += ["--stats", str(self.stats_path)]
-            cmd += self.args
-            # stderr to a file, so that a chatty simulator can never block on a full pipe
-            self.err = tempfile.TemporaryFile(mode="w+")
-            self.proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE,
-                                         stderr=self.err, text=True,
-                                         env={**os.environ, "PYTHONUNBUFFERED": "1"})
-            line = self.proc.stdout.readline()
-            if "ready" in line:
-                return self
-            self.proc.wait(10)
-            err = self._stderr()
-            if "cannot bind" not in err and "collides" not in err:
-                raise RuntimeError(f"simulator failed to start: {line}{err}")
-        raise RuntimeError("no free port base found")
-
-    def port(self, sysid: int) -> int:
-        return self.base + sysid
-
-    @property
-    def radio_port(self) -> int:
-        return self.base
-
-    def stop(self) -> str:
-        """Stop (SIGTERM) and return stderr."""
-        assert self.proc is not None
-        if self.proc.poll() is None:
-            self.proc.terminate()
-        try:
-            self.proc.communicate(timeout=15)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.communicate()
-        return self._stderr()
-
-    def _stderr(self) -> str:
-        self.err.seek(0)
-        return self.err.read()
-
-    def read_stats(self) -> dict:
-        assert self.stats_path is not None
-        return json.loads(self.stats_path.read_text())
-
-    def __exit__(self, *exc: object) -> None:
-        self.stop()
 
 
 class Link:
@@ -879,7 +809,7 @@ def test_frame_decoder_survives_any_bytes_and_finds_valid_frames() -> None:
     from hypothesis import given, settings
     from hypothesis import strategies as hs
 
-    from onboard.mavcodec import FrameDecoder, RxStats, valid
+    from mfbase.mavlink import FrameDecoder, LinkStats
 
     enc = M.MAVLink(None, 7, 1)
     frame = M.MAVLink_command_long_message(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0).pack(enc)
@@ -887,13 +817,13 @@ def test_frame_decoder_survives_any_bytes_and_finds_valid_frames() -> None:
     @settings(max_examples=300, deadline=None)
     @given(hs.binary(max_size=400), hs.binary(max_size=50))
     def check(junk: bytes, tail: bytes) -> None:
-        stats = RxStats()
+        stats = LinkStats()
         dec = FrameDecoder(None, stats)
         dec.decode(junk)  # never raises
         assert stats.garbage_bytes <= len(junk)
         # a valid frame after junk that cannot swallow it is always found
         if 0xFD not in junk and 0xFE not in junk:
-            got = valid(dec.decode(junk + frame + tail))
+            got = dec.decode(junk + frame + tail)
             assert any(m.get_type() == "COMMAND_LONG" and m.get_srcSystem() == 7
                        for m, _ in got)
 

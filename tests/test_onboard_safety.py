@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from mfbase.errors import MfswarmError
-from onboard.links import parse_url
+from mfbase.mavlink import parse_url
 from onboard.safety import fence_velocity, safe_velocity
 
 W = H = 1000.0

@@ -15,8 +15,8 @@ import time
 from pathlib import Path
 
 import pytest
+from support import ROOT
 from test_gcs_e2e import children_alive, rows, screen, tmux, wait_screen  # tests/ on sys.path
-from test_gcs_fakes import ROOT
 
 from gcs.app import GcsApp
 from sim.flighttest import free_port as free_udp_port

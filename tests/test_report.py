@@ -17,20 +17,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as M
+from support import PUBLISHED, ROOT  # tests/ on sys.path
 
 from gcs.link import TlogWriter
 from gcs.report import analyse, make_report
 from gcs.report.analysis import lost_vehicles
-from gcs.tlog import TlogError, read_tlog
+from mfbase.mavlink import TlogError, read_tlog
 from onboard.geo import area_to_latlon
 from repertoires.repertoire import Repertoire
 from sim import Scenario
 from sim.flightlog import FlightLog, descriptor_series, flight_descriptors
 
-ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "tests" / "data"
 MAVPROXY = DATA / "mavproxy-px4-sim.tlog"
-PUBLISHED = ROOT / "repertoires" / "frontiers2020-published.npz"
 T0 = 1.7e9
 ARMED = M.MAV_MODE_FLAG_SAFETY_ARMED | M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
 OFFBOARD = 6 << 16
@@ -324,6 +323,6 @@ def test_the_ground_station_does_not_import_matplotlib() -> None:
     """The figures are drawn by the report only; the terminal UI (and the replay) never pay for
     importing matplotlib."""
     r = subprocess.run([sys.executable, "-c", "import sys, gcs.app, gcs.cli, gcs.report, "
-                        "gcs.tlog; print('matplotlib' in sys.modules)"], cwd=ROOT,
+                        "mfbase.mavlink; print('matplotlib' in sys.modules)"], cwd=ROOT,
                        capture_output=True, text=True, timeout=120)
     assert r.stdout.strip() == "False", r.stdout + r.stderr

@@ -65,7 +65,7 @@ def test_pyserial_is_installed() -> None:
 
 
 async def test_onboard_serial_link_through_a_pty() -> None:
-    from onboard.links import make_link
+    from mfbase.mavlink import make_link
 
     pty = Pty()
     got: list[M.MAVLink_message] = []
@@ -83,7 +83,7 @@ async def test_onboard_serial_link_through_a_pty() -> None:
         link.send(cmd)
         back = pty.read_messages(2.0)
         assert [m.get_type() for m in back] == ["COMMAND_LONG"] and back[0].param1 == 1
-        assert link.stats.handler_errors == 0 and link.send_errors == 0
+        assert link.stats.handler_errors == 0 and link.stats.send_errors == 0
     finally:
         link.close()
         pty.close()

@@ -1,6 +1,6 @@
 """``mfswarm report``: a post-flight report from a telemetry log.
 
-:func:`make_report` reads a tlog (:func:`gcs.tlog.read_tlog`: the ground station's, MAVProxy's
+:func:`make_report` reads a tlog (:func:`mfbase.mavlink.read_tlog`: the ground station's, MAVProxy's
 or any other), works out what the swarm did (:func:`gcs.report.analysis.analyse`) and writes
 ``report.html`` (one self-contained page, figures inline) plus the figures as PNGs into the
 output directory, each file atomically.
@@ -13,8 +13,8 @@ from pathlib import Path
 from typing import Any
 
 from mfbase.errors import MfswarmError
+from mfbase.mavlink import read_tlog
 
-from ..tlog import read_tlog
 from .analysis import Flight, analyse
 
 __all__ = ["Flight", "analyse", "make_report"]
@@ -26,7 +26,7 @@ def make_report(tlog_path: str | os.PathLike[str], out_dir: str | os.PathLike[st
     """Write the report of ``tlog_path`` into ``out_dir``; returns (the page, the analysis).
 
     Raises:
-        gcs.tlog.TlogError: the file is not a readable tlog.
+        mfbase.mavlink.TlogError: the file is not a readable tlog.
         MfswarmError: the output directory cannot be written.
     """
     from repertoires.repertoire import RepertoireError, atomic_write

@@ -22,12 +22,12 @@ import numpy as np
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as M
 
+from mfbase.mavlink import Tlog
 from onboard.geo import latlon_to_area
 from sim.flightlog import FlightLog, descriptor_series, flight_descriptors
 
 from ..commands import MAV_CMD_ENGAGE, MAV_CMD_SELECT_PRIMITIVE, RESULT_NAMES
 from ..fleet import LOST_S, NO_PRIMITIVE, ONBOARD_COMPID, STALE_S, Fleet
-from ..tlog import Tlog
 
 AXES = ("exploration", "network", "localization")
 #: Link-loss windows [s of log time].
@@ -197,7 +197,7 @@ def analyse(tlog: Tlog, repertoire: Any = None, audit_path: Path | None = None) 
     """Read the story of a flight out of ``tlog`` (see the module docstring).
 
     Args:
-        tlog: from :func:`gcs.tlog.read_tlog`.
+        tlog: from :func:`mfbase.mavlink.read_tlog`.
         repertoire: a :class:`repertoires.repertoire.Repertoire` (its scenario gives the area
             frame, the descriptor rules and the predictions), or None.
         audit_path: the ground station's audit log (JSON lines), or None.

@@ -91,9 +91,9 @@ def parse_sysids(text: str, vehicles: int) -> tuple[int, ...]:
 def parse_endpoint(text: str) -> tuple[str, int]:
     """A ``--gcs`` destination: ``udp:HOST:PORT``, ``udpout:HOST:PORT`` or bare ``HOST:PORT``
     -> (host, port), parsed by the project's one connection-string parser
-    (:func:`onboard.links.parse_url`). The simulator sends to it, as PX4 SITL sends to QGC, so
+    (:func:`mfbase.mavlink.parse_url`). The simulator sends to it, as PX4 SITL sends to QGC, so
     ``udp:`` names the destination here; listening, multicast and serial forms are refused."""
-    from onboard.links import parse_url
+    from mfbase.mavlink import parse_url
 
     s = text.strip()
     scheme = s.partition(":")[0].lower()

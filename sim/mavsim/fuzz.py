@@ -33,7 +33,7 @@ import math
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from onboard.mavcodec import FLOAT32_MAX, INT_RANGES
+from mfbase.mavlink import FLOAT32_MAX, INT_RANGES, Encoder
 
 from . import px4
 
@@ -74,7 +74,7 @@ class HostileTraffic:
     def __init__(self, seed: int, vehicles: int) -> None:
         self.rng = np.random.default_rng(seed)
         self.n = vehicles
-        self.packers = {}
+        self.packers: dict[tuple[int, int], Encoder] = {}
         self._queue: list[tuple[bytes, int]] = []
         self.counts = {k: 0 for k, _ in MIX}
         self._kinds = [k for k, _ in MIX]
@@ -166,12 +166,10 @@ class HostileTraffic:
         sysid = int(self._pick((255, 255, 254, *range(1, self.n + 1))))
         compid = int(self._pick((190, 191, 0, 1)))
         key = (sysid, compid)
-        mav = self.packers.get(key)
-        if mav is None:
-            mav = self.packers[key] = M.MAVLink(None, sysid, compid)
-        buf = msg.pack(mav)
-        mav.seq = (mav.seq + 1) & 0xFF
-        return buf
+        enc = self.packers.get(key)
+        if enc is None:
+            enc = self.packers[key] = Encoder(sysid, compid)
+        return enc.pack(msg)
 
     def sequence(self, sysid: int) -> list[mavlink.MAVLink_message]:
         """The issue-16 probe for vehicle ``sysid`` (see the module docstring)."""

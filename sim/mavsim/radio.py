@@ -31,7 +31,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from onboard.mavcodec import FrameDecoder, RxStats
+from mfbase.mavlink import FrameDecoder, LinkStats
 
 if TYPE_CHECKING:
     from .world import World
@@ -53,7 +53,7 @@ class SwarmRadio:
         self.latency = cfg.radio_latency_s
         self.jitter = cfg.radio_jitter_s
         self.members: dict[Addr, list] = {}  # addr -> [sysid, last_seen_wall]
-        self.rx = RxStats()
+        self.rx = LinkStats()
         self.decoder = FrameDecoder(None, self.rx)
         self.transport: Any = None
         self.counters = {"delivered": 0, "dropped_loss": 0, "dropped_range": 0,
@@ -67,8 +67,6 @@ class SwarmRadio:
     def datagram_received(self, data: bytes, addr: Addr) -> None:
         now = time.monotonic()
         for msg, frame in self.decoder.decode(data):
-            if msg.get_msgId() < 0:
-                continue
             sysid = msg.get_srcSystem()
             m = self.members.get(addr)
             if m is None:

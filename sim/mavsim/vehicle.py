@@ -17,8 +17,8 @@ from typing import TYPE_CHECKING, Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from mfbase.mavlink import Encoder
 from onboard.geo import area_to_latlon, latlon_to_area
-from onboard.mavcodec import Encoder
 
 from . import px4
 
@@ -57,7 +57,7 @@ class Vehicle:
         self.idx = idx
         self.sysid = idx + 1
         self.enc = Encoder(self.sysid, M.MAV_COMP_ID_AUTOPILOT1, world.cfg.signing_key)
-        self.transport: Any = None  # the autopilot port's socket (onboard.links.DatagramSocket)
+        self.transport: Any = None  # the autopilot port's socket (mfbase.mavlink.DatagramSocket)
         self.peers: dict[Addr, float] = {}
         self.dests: list[Addr] = list(world.gcs)
         scn = world.cfg.scenario

@@ -35,9 +35,8 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from mfbase.mavlink import DatagramSocket, FrameDecoder, LinkStats
 from onboard.cliutil import stop_event_on_signals
-from onboard.links import DatagramSocket
-from onboard.mavcodec import FrameDecoder, RxStats
 from onboard.ports import autopilot_port, swarm_port
 from sim.dynamics import step_point_masses
 from sim.rf import rss_db_d2
@@ -91,7 +90,7 @@ class World:
         self.gcs = [(h_, p) for h_, p in cfg.gcs]
         self.tx = [0, 0]  # packets, bytes
         self.counters: dict[str, int] = defaultdict(int)
-        self.rx = RxStats()
+        self.rx = LinkStats()
         self.decoder = FrameDecoder(cfg.signing_key, self.rx)
         self.vehicles = [Vehicle(self, i) for i in range(n)]
         self.radio = SwarmRadio(self, np.random.default_rng(s_radio))
@@ -169,8 +168,6 @@ class World:
             self.counters["rx_dropped_link_down"] += len(msgs)
             return
         for msg, frame in msgs:
-            if msg.get_msgId() < 0:
-                continue
             if p is not None:
                 p.queue.append((msg, frame))  # handled at the step boundary, in a fixed order
             else:

@@ -1,6 +1,7 @@
-"""Reading telemetry logs (``.tlog``) back: for the post-flight report and the replay.
+"""Telemetry logs (``.tlog``): writing them (the ground station records every packet) and
+reading them back (the post-flight report and the replay).
 
-A tlog is what mfswarm's ground station writes (:class:`gcs.link.TlogWriter`) and what MAVProxy,
+A tlog is what mfswarm's ground station writes (:class:`TlogWriter`) and what MAVProxy,
 QGroundControl and Mission Planner write: per packet an 8-byte big-endian timestamp [µs since the
 Unix epoch] then the raw MAVLink 1 or 2 packet. Reading is pymavlink's own
 (:class:`pymavlink.mavutil.mavlogfile`, whatever the file is called).
@@ -17,6 +18,9 @@ flight.
 from __future__ import annotations
 
 import os
+import struct
+import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -67,6 +71,49 @@ class Tlog:
     @property
     def end(self) -> float:
         return max(self.times)
+
+
+class TlogWriter:
+    """Append every MAVLink packet to a ``.tlog``: per packet an 8-byte big-endian timestamp [µs
+    since the Unix epoch] followed by the raw packet bytes (the format pymavlink and MAVProxy
+    read). Writes are buffered in memory; :meth:`flush` writes them out (call it from a timer).
+
+    Raises:
+        MfswarmError: the file cannot be opened for appending (naming ``--tlog``).
+    """
+
+    def __init__(self, path: str | os.PathLike[str], clock: Callable[[], float] = time.time,
+                 ) -> None:
+        self.path = Path(path)
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._f = open(self.path, "ab")  # noqa: SIM115 - closed in close()
+        except OSError as exc:
+            raise MfswarmError(f"--tlog {self.path}: cannot open it for writing "
+                               f"({exc.strerror}); choose a writable path") from None
+        self._clock = clock
+        self._buf: list[bytes] = []
+        self.packets = 0
+
+    def write(self, frame: bytes, t: float | None = None) -> None:
+        """Record one packet; ``t`` = Unix time [s] (default: now)."""
+        us = int((self._clock() if t is None else t) * 1e6)
+        self._buf.append(struct.pack(">Q", us) + bytes(frame))
+        self.packets += 1
+        if len(self._buf) >= 4096:
+            self.flush()
+
+    def flush(self) -> None:
+        """Write the buffered packets to the file."""
+        if self._buf and not self._f.closed:
+            self._f.write(b"".join(self._buf))
+            self._buf.clear()
+            self._f.flush()
+
+    def close(self) -> None:
+        if not self._f.closed:
+            self.flush()
+            self._f.close()
 
 
 def _what_is_it(head: bytes) -> str:
