@@ -18,7 +18,11 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as M
 
+from mfbase.mavlink import Encoder
+
 NO_PRIMITIVE = 0xFFFFFFFF
+SELECT, ENGAGE = M.MAV_CMD_USER_1, M.MAV_CMD_USER_2  # DESIGN "MAVLink contract"
+ONBOARD = M.MAV_COMP_ID_ONBOARD_COMPUTER  # 191
 
 
 class _NodeProto(asyncio.DatagramProtocol):
@@ -33,7 +37,8 @@ class _FakeNode:
     def __init__(self, owner: FakeOnboard, sysid: int) -> None:
         self.owner = owner
         self.sysid = sysid
-        self.mav = M.MAVLink(None, sysid, 191)
+        self.enc = Encoder(sysid, ONBOARD)
+        self.mav = M.MAVLink(None, sysid, ONBOARD)  # the parser
         self.mav.robust_parsing = True
         self.transport: Any = None
         self.active = NO_PRIMITIVE
@@ -41,9 +46,7 @@ class _FakeNode:
         self.seen = 0
 
     def send(self, msg: Any, addr: Any) -> None:
-        buf = msg.pack(self.mav)
-        self.mav.seq = (self.mav.seq + 1) & 0xFF
-        self.transport.sendto(buf, addr)
+        self.transport.sendto(self.enc.pack(msg), addr)
 
     def received(self, data: bytes, addr: Any) -> None:
         try:
@@ -51,16 +54,16 @@ class _FakeNode:
         except Exception:  # noqa: BLE001
             return
         for m in msgs:
-            if m.get_type() != "COMMAND_LONG" or m.command not in (31010, 31011):
+            if m.get_type() != "COMMAND_LONG" or m.command not in (SELECT, ENGAGE):
                 continue
-            if m.target_system not in (0, self.sysid) or m.target_component not in (0, 191):
+            if m.target_system not in (0, self.sysid) or m.target_component not in (0, ONBOARD):
                 continue
             self.seen += 1
             o = self.owner
             o.log.append((self.sysid, m.command, m.param1, m.param2, m.confirmation))
             if self.sysid in o.silent or self.seen <= o.drop_first:
                 continue
-            if m.command == 31010:
+            if m.command == SELECT:
                 ok = int(m.param2) == o.repertoire_id and int(m.param1) in o.cells
                 if ok:
                     self.active = int(m.param1)
@@ -160,21 +163,21 @@ async def test_fake_onboard_honours_the_contract() -> None:
     gcs = M.MAVLink(None, 255, 190)
 
     def cmd(command: int, p1: float, p2: float = 0.0) -> None:
-        node.received(M.MAVLink_command_long_message(1, 191, command, 0, p1, p2, 0, 0, 0, 0, 0)
+        node.received(M.MAVLink_command_long_message(1, ONBOARD, command, 0, p1, p2, 0, 0, 0, 0, 0)
                       .pack(gcs), ("127.0.0.1", base))
 
-    cmd(31011, 1)  # engage before select: denied
-    cmd(31010, 42, 0x654321)  # wrong repertoire
-    cmd(31010, 43, 0x123456)  # unknown cell
-    cmd(31010, 42, 0x123456)  # ok
-    cmd(31011, 1)
+    cmd(ENGAGE, 1)  # engage before select: denied
+    cmd(SELECT, 42, 0x654321)  # wrong repertoire
+    cmd(SELECT, 43, 0x123456)  # unknown cell
+    cmd(SELECT, 42, 0x123456)  # ok
+    cmd(ENGAGE, 1)
     await asyncio.sleep(0.2)
     await fake.stop()
     radio.close()
     acks = [(m.command, m.result) for m in got if m.get_type() == "COMMAND_ACK"]
-    assert acks == [(31011, M.MAV_RESULT_DENIED), (31010, M.MAV_RESULT_DENIED),
-                    (31010, M.MAV_RESULT_DENIED), (31010, M.MAV_RESULT_ACCEPTED),
-                    (31011, M.MAV_RESULT_ACCEPTED)]
+    assert acks == [(ENGAGE, M.MAV_RESULT_DENIED), (SELECT, M.MAV_RESULT_DENIED),
+                    (SELECT, M.MAV_RESULT_DENIED), (SELECT, M.MAV_RESULT_ACCEPTED),
+                    (ENGAGE, M.MAV_RESULT_ACCEPTED)]
     assert node.active == 42 and node.engaged
     hb = [m for m in got if m.get_type() == "HEARTBEAT"]
     assert hb and hb[0].type == M.MAV_TYPE_ONBOARD_CONTROLLER and hb[0].custom_mode == NO_PRIMITIVE

@@ -22,6 +22,7 @@ import pytest
 from pymavlink.dialects.v20 import common as M
 from support import SimProcess  # tests/ on sys.path
 
+from mfbase.mavlink import Encoder
 from onboard.ports import autopilot_port, check_plan, swarm_port
 from sim.flighttest import free_port as free_udp_port
 from sim.mavsim import px4
@@ -38,21 +39,18 @@ class Link:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", port))
         self.port = self.sock.getsockname()[1]
-        self.mav = M.MAVLink(None, sysid, compid)
+        self.enc = Encoder(sysid, compid, key)  # sequence numbers, signing with ``key``
+        self.mav = self.enc.mav
+        # received with pymavlink's own parser: an oracle independent of mfbase.mavlink's
         self.rx = M.MAVLink(None, 0, 0)
         self.rx.robust_parsing = True
-        if key is not None:
-            self.mav.signing.secret_key = key
-            self.mav.signing.sign_outgoing = True
-            self.mav.signing.timestamp = int((time.time() - 1420070400) * 100000)
         self.addr: dict[int, tuple[str, int]] = {}
         self.last: dict[tuple[int, str], M.MAVLink_message] = {}
         self.log: list[M.MAVLink_message] = []
         self.pending: list[M.MAVLink_message] = []  # received but not yet examined by wait()
 
     def send(self, msg: M.MAVLink_message, addr: tuple[str, int]) -> None:
-        self.sock.sendto(msg.pack(self.mav), addr)
-        self.mav.seq = (self.mav.seq + 1) % 256
+        self.sock.sendto(self.enc.pack(msg), addr)
 
     def send_raw(self, data: bytes, addr: tuple[str, int]) -> None:
         self.sock.sendto(data, addr)
