@@ -664,30 +664,16 @@ class _Evaluator:
         t.eval_s += self.eval_s
 
 
-def evolve(out: str | os.PathLike[str], scenario: Scenario | str | None = None, *,
-           init: int | None = None, batch: int | None = None, generations: int | None = None,
-           evals: int | None = None, seed: int | None = None, emitter: str | None = None,
-           mutation: str | None = None, resume: bool = False, dask: str | None = None,
-           workers: int | None = None, backend: Backend | None = None,
-           progress: bool | None = None, figure: bool = True,
-           stop_after: int | None = None,
-           disabled_inputs: tuple[int, ...] | None = None, noise: str | None = None,
-           noise_params: dict[str, Any] | None = None,
-           predict: int | None = None) -> EvolveResult:
-    """Run (or continue) a MAP-Elites evolution into directory ``out``.
+@dataclass(frozen=True, kw_only=True)
+class EvolveOptions:
+    """What :func:`evolve` is asked to do, keyword-only (pyribs style): the run's settings
+    (``None``: the scenario's ``evolution`` section for a new run, the checkpoint's on resume)
+    and how to run it. Validated by :func:`evolve` (:meth:`EvolveConfig.validate`).
 
-    Args:
-        out: run directory (created). Refused if it already holds a run and not ``resume``.
-        scenario: a :class:`Scenario`, preset name or path; required for a new run, optional on
-            resume (taken from the checkpoint; if given it must match).
+    Attributes:
         init, batch, generations, evals, mutation: default to the scenario's ``evolution``
             section (new run) or to the checkpoint (resume; ``generations`` may be raised).
         seed: master seed (default 0). emitter: ``paper`` (default), ``iso_line``, ``cma_me``.
-        resume: continue from ``out/checkpoint``.
-        dask, workers: evaluation backend (:func:`repertoires.backends.make_backend`);
-            ``backend`` overrides both (it is not closed).
-        progress: live progress bar on stderr (default: when stderr is a TTY).
-        figure: write ``repertoire.png`` at the end.
         disabled_inputs: controller inputs switched off in every simulation (the ablation
             study); part of the run's configuration.
         noise: ``plain`` (default, the paper's method), ``adaptive``, ``deep-grid`` or
@@ -695,64 +681,143 @@ def evolve(out: str | os.PathLike[str], scenario: Scenario | str | None = None, 
             (``max_samples``, ``depth``, ``reeval_share``; defaults in
             :data:`repertoires.noise.NOISE_DEFAULTS`). Every strategy spends
             ``(init + batch x generations) x evals`` simulations.
+        resume: continue from ``out/checkpoint``.
+        dask, workers: evaluation backend (:func:`repertoires.backends.make_backend`);
+            ``backend`` overrides both (it is not closed).
+        progress: live progress bar on stderr (default: when stderr is a TTY).
+        figure: write ``repertoire.png`` at the end.
+        stop_after: stop (as if interrupted, raising :class:`EvolutionInterrupted`) once this
+            many generations in total are finished; for tests and staged runs.
         predict: at the end, add single-flight predictions from this many fresh simulations
             per elite (:func:`repertoires.predictions.add_predictions`, prediction seed 0,
             streams no evolution simulation uses; 0 = none) to ``repertoire.npz``. They are not
             part of the evolution budget (``run.json`` reports them apart). Interrupted, they
             continue on ``--resume`` from ``DIR/.predictions.npz``; on resume the checkpoint's
             value is used unless given.
-        stop_after: stop (as if interrupted, raising :class:`EvolutionInterrupted`) once this
-            many generations in total are finished; for tests and staged runs.
+    """
+
+    init: int | None = None
+    batch: int | None = None
+    generations: int | None = None
+    evals: int | None = None
+    seed: int | None = None
+    emitter: str | None = None
+    mutation: str | None = None
+    disabled_inputs: tuple[int, ...] | None = None
+    noise: str | None = None
+    noise_params: dict[str, Any] | None = None
+    resume: bool = False
+    dask: str | None = None
+    workers: int | None = None
+    backend: Backend | None = None
+    progress: bool | None = None
+    figure: bool = True
+    stop_after: int | None = None
+    predict: int | None = None
+
+    def settings(self) -> dict[str, Any]:
+        """The run-configuration settings given (``None``: not given)."""
+        return {"init": self.init, "batch": self.batch, "generations": self.generations,
+                "evals": self.evals, "seed": self.seed, "emitter": self.emitter,
+                "mutation": self.mutation, "disabled_inputs": self.disabled_inputs,
+                "noise": self.noise, "noise_params": self.noise_params}
+
+
+@dataclass
+class _Run:
+    """The state of a run between :func:`evolve`'s steps."""
+
+    out: Path
+    scn: Scenario
+    cfg: EvolveConfig
+    strategy: NoiseStrategy
+    totals: RunTotals
+    log: list[dict[str, Any]]
+    next_gen: int
+    predict: int | None
+    backend: Backend
+    own_backend: bool
+    t_session: float = 0.0
+    session_eval: float = 0.0
+    session_sims: int = 0
+
+    @property
+    def plain(self) -> bool:
+        return self.cfg.noise == "plain"
+
+    def unfinished(self) -> bool:
+        """Another generation fits in the budget."""
+        if self.plain:
+            return self.next_gen <= self.cfg.generations
+        return self.totals.simulations + self.cfg.evals <= self.cfg.simulations
+
+
+def evolve(out: str | os.PathLike[str], scenario: Scenario | str | None = None, *,
+           options: EvolveOptions | None = None, **settings: Any) -> EvolveResult:
+    """Run (or continue) a MAP-Elites evolution into directory ``out``.
+
+    Args:
+        out: run directory (created). Refused if it already holds a run and not resuming.
+        scenario: a :class:`Scenario`, preset name or path; required for a new run, optional on
+            resume (taken from the checkpoint; if given it must match).
+        options: an :class:`EvolveOptions`; or its fields as keyword arguments
+            (``evolve(out, "default", generations=10, seed=3)``), not both.
     Returns:
         An :class:`EvolveResult`.
     Raises:
         EvolveError: bad settings, an existing run without ``resume``, a mismatching resume.
         EvolutionInterrupted: Ctrl-C / SIGTERM (after the last checkpoint is safely written).
+
+    The steps: :func:`_open_run` (configuration, strategy, backend), :func:`_start_dir`,
+    :func:`_run_generations` (each one :func:`_one_generation`, checkpointed), :func:`_finish`
+    (repertoire, predictions, figure, ``run.json``).
     """
-    out = Path(out)
-    _check_out(out, resume)
+    if options is None:
+        try:
+            options = EvolveOptions(**settings)
+        except TypeError as exc:
+            raise TypeError(f"evolve(): {exc}") from None
+    elif settings:
+        raise TypeError(f"evolve(): give options= or keyword settings, not both "
+                        f"({', '.join(sorted(settings))})")
+    run = _open_run(Path(out), scenario, options)
+    try:
+        _start_dir(run, options.resume)
+        bar = _run_generations(run, options)
+        return _finish(run, options, bar)
+    finally:
+        if run.own_backend:
+            run.backend.close()
+
+
+def _open_run(out: Path, scenario: Scenario | str | None, opts: EvolveOptions) -> _Run:
+    """Check ``out``, resolve the configuration (new run, or the checkpoint's on resume), restore
+    or create the strategy and make the backend, before anything is written."""
+    _check_out(out, opts.resume)
     scn = None
     if scenario is not None:
         scn = scenario if isinstance(scenario, Scenario) else Scenario.load(scenario)
-    if resume:
+    if opts.resume:
         state, arrays = read_resume_checkpoint(out)
-        cfg = _resolve_resume(state, scn, {"init": init, "batch": batch,
-                                           "generations": generations, "evals": evals,
-                                           "seed": seed, "emitter": emitter,
-                                           "mutation": mutation,
-                                           "disabled_inputs": disabled_inputs,
-                                           "noise": noise, "noise_params": noise_params})
-        done = int(state["next_generation"]) - 1  # generations after the initial batch
-        spent = int(state["totals"]["simulations"])
-        if cfg.noise == "plain" and cfg.generations < done:
-            raise EvolveError(
-                f"--generations {cfg.generations}: the run in {out} has already done {done} "
-                f"generations (budget {state['config']['generations']}); --resume continues or "
-                f"extends a run and never rewrites its history: give --generations {done} or "
-                "more, or start a new run in another --out (nothing was changed)")
-        if cfg.noise != "plain" and cfg.simulations < spent:
-            raise EvolveError(
-                f"--generations {cfg.generations}: a budget of {cfg.simulations} simulations, "
-                f"but the run in {out} has already spent {spent} (budget "
-                f"{state['config']['generations']} generations); --resume continues or "
-                "extends a run and never rewrites its history: give --generations "
-                f"{state['config']['generations']} or more, or start a new run in another "
-                "--out (nothing was changed)")
+        cfg = _resolve_resume(state, scn, opts.settings())
+        _check_resume_budget(out, cfg, state)
         if scn is None:
             scn = Scenario.from_yaml(cfg.scenario_yaml, source=f"{out / CHECKPOINT}")
     else:
         if scn is None:
             raise EvolveError("--scenario is required for a new run (a preset name such as "
                               "default or frontiers2020, or a YAML path)")
-        cfg = make_config(scn, init=init, batch=batch, generations=generations, evals=evals,
-                          seed=0 if seed is None else seed, emitter=emitter or "paper",
-                          mutation=mutation, disabled_inputs=disabled_inputs,
-                          noise=noise or "plain", noise_params=noise_params)
+        cfg = make_config(scn, init=opts.init, batch=opts.batch, generations=opts.generations,
+                          evals=opts.evals, seed=0 if opts.seed is None else opts.seed,
+                          emitter=opts.emitter or "paper", mutation=opts.mutation,
+                          disabled_inputs=opts.disabled_inputs, noise=opts.noise or "plain",
+                          noise_params=opts.noise_params)
         state, arrays = None, None
     try:
         strategy = _make_strategy(cfg, scn, state, arrays)
     except (KeyError, ValueError, TypeError) as exc:
         raise EvolveError(f"checkpoint {out / CHECKPOINT} cannot be restored: {exc}") from None
+    predict = opts.predict
     if state is None:
         next_gen = 0
         totals = RunTotals()
@@ -766,116 +831,156 @@ def evolve(out: str | os.PathLike[str], scenario: Scenario | str | None = None, 
     if predict is not None and (isinstance(predict, bool) or not isinstance(predict, int)
                                 or predict < 0):
         raise EvolveError(f"--predict must be a non-negative integer, got {predict!r}")
-    plain = cfg.noise == "plain"
+    backend = opts.backend
     own_backend = backend is None
     if backend is None:  # before touching DIR: an unreachable cluster leaves nothing behind
-        backend = make_backend(scn, dask=dask, workers=workers,
+        backend = make_backend(scn, dask=opts.dask, workers=opts.workers,
                                disabled_inputs=cfg.disabled_inputs)
     elif tuple(getattr(backend, "disabled_inputs", ())) != cfg.disabled_inputs:
         raise EvolveError(f"the given backend evaluates with inputs "
                           f"{tuple(getattr(backend, 'disabled_inputs', ()))} disabled, the run "
                           f"with {cfg.disabled_inputs}")
+    return _Run(out=out, scn=scn, cfg=cfg, strategy=strategy, totals=totals, log=log,
+                next_gen=next_gen, predict=predict, backend=backend, own_backend=own_backend)
 
-    def unfinished() -> bool:
-        if plain:
-            return next_gen <= cfg.generations
-        return totals.simulations + cfg.evals <= cfg.simulations
 
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        for stale in out.glob(f".{CHECKPOINT}.*.tmp"):  # left by a kill -9 during a write
-            with contextlib.suppress(OSError):
-                stale.unlink()
-        if not resume:  # generation "-1": a run killed during the initial batch can resume
-            write_checkpoint(out / CHECKPOINT, cfg, 0, strategy, totals, log, predict)
-        rewrite_log(out / LOG, log)  # on resume: drops a row appended after the checkpoint
-        bar = Progress(cfg.generations + 1, enabled=progress)
-        t_session = time.perf_counter()
-        session_eval = 0.0
-        session_sims = 0
-        ev = _Evaluator(backend, cfg, totals)
-        with _InterruptGuard() as guard:
-            try:
-                while unfinished():
-                    if stop_after is not None and next_gen >= stop_after:
-                        raise KeyboardInterrupt
-                    t0 = time.perf_counter()
-                    n_before = strategy.stats()[0]
-                    ev.begin(next_gen)
-                    left = None if plain else (cfg.simulations - totals.simulations) // cfg.evals
-                    strategy.run_generation(next_gen, ev, left)
-                    with guard.critical():
-                        dt_gen = time.perf_counter() - t0
-                        ev.commit()
-                        totals.wall_s += dt_gen
-                        session_eval += ev.eval_s
-                        session_sims += ev.sims
-                        filled, qd, mx, mean = strategy.stats()
-                        row = {"generation": next_gen, "genomes": totals.genomes,
-                               "simulations": totals.simulations, "filled": filled,
-                               "coverage_pct": 100.0 * filled / scn.archive.n_cells,
-                               "qd_score": qd, "max_fitness": mx, "mean_fitness": mean,
-                               "new_cells": filled - n_before, "eval_s": round(ev.eval_s, 4),
-                               "generation_s": round(dt_gen, 4),
-                               "sims_per_s": round(ev.sims / ev.eval_s, 2)
-                               if ev.eval_s > 0 else 0.0,
-                               "resimulations": totals.resimulations}
-                        log.append(row)
-                        next_gen += 1
-                        tc = time.perf_counter()
-                        write_checkpoint(out / CHECKPOINT, cfg, next_gen, strategy, totals, log,
-                                         predict)
-                        append_log(out / LOG, row)
-                        # counted in the next checkpoint (and in the result)
-                        totals.wall_s += time.perf_counter() - tc
-                    el = time.perf_counter() - t_session
-                    rate = session_sims / session_eval if session_eval > 0 else 0.0
-                    left_sims = (cfg.batch * cfg.evals * (cfg.generations + 1 - next_gen)
-                                 if plain else cfg.simulations - totals.simulations)
-                    eta = left_sims * (el / session_sims) if session_sims else float("nan")
-                    bar.update(next_gen, totals.genomes, filled, qd, mx, rate, eta,
-                               fraction=None if plain else totals.simulations / cfg.simulations)
-            except KeyboardInterrupt:
-                bar.close()
-                raise EvolutionInterrupted(out, next_gen) from None
-        bar.close()
-        done = cfg.generations if plain else max(next_gen - 1, 0)
-        rep = build_repertoire(strategy, scn, cfg, totals, done,
-                               extra={"backend": backend.description,
-                                      "wall_s": round(totals.wall_s, 3),
-                                      "eval_s": round(totals.eval_s, 3)})
-        prediction_s = 0.0
-        if predict:
-            from repertoires.predictions import add_predictions
+def _check_resume_budget(out: Path, cfg: EvolveConfig, state: dict[str, Any]) -> None:
+    """A resume continues or extends a run, never shortens it below what it has done."""
+    done = int(state["next_generation"]) - 1  # generations after the initial batch
+    spent = int(state["totals"]["simulations"])
+    if cfg.noise == "plain" and cfg.generations < done:
+        raise EvolveError(
+            f"--generations {cfg.generations}: the run in {out} has already done {done} "
+            f"generations (budget {state['config']['generations']}); --resume continues or "
+            f"extends a run and never rewrites its history: give --generations {done} or "
+            "more, or start a new run in another --out (nothing was changed)")
+    if cfg.noise != "plain" and cfg.simulations < spent:
+        raise EvolveError(
+            f"--generations {cfg.generations}: a budget of {cfg.simulations} simulations, "
+            f"but the run in {out} has already spent {spent} (budget "
+            f"{state['config']['generations']} generations); --resume continues or "
+            "extends a run and never rewrites its history: give --generations "
+            f"{state['config']['generations']} or more, or start a new run in another "
+            "--out (nothing was changed)")
 
-            tp = time.perf_counter()
-            try:
-                rep = add_predictions(rep, evals=int(predict), seed=0, backend=backend,
-                                      progress=bool(bar.enabled),
-                                      checkpoint=out / PREDICTION_CHECKPOINT)
-            except KeyboardInterrupt:
-                raise EvolutionInterrupted(out, next_gen) from None
-            prediction_s = time.perf_counter() - tp
-        rep.save(out / REPERTOIRE)
-        if figure:
-            from repertoires.figures import save_repertoire_figure
 
-            save_repertoire_figure(rep, out / FIGURE,
-                                   title=f"{scn.name}: {len(rep)} elites "
-                                         f"({100 * rep.coverage:.1f} %), QD {rep.qd_score:.1f}")
-        session_wall = time.perf_counter() - t_session
-        summary = {"config": {k: v for k, v in asdict(cfg).items() if k != "scenario_yaml"},
-                   "totals": asdict(totals), "elites": len(rep),
-                   "coverage_pct": 100 * rep.coverage, "qd_score": rep.qd_score,
-                   "repertoire_id": rep.repertoire_id, "backend": backend.description,
-                   "budget_simulations": cfg.simulations, "generations_run": next_gen - 1,
-                   "predictions": ({"evals": int(predict), "seed": 0,
-                                    "simulations": int(predict) * len(rep),
-                                    "wall_s": round(prediction_s, 3)} if predict else None)}
-        text = json.dumps(summary, indent=2, sort_keys=True).encode()
-        atomic_write(out / SUMMARY, lambda f: f.write(text))
-        return EvolveResult(repertoire=rep, out=out, config=cfg, totals=totals,
-                            session_wall_s=session_wall, session_eval_s=session_eval, log=log)
-    finally:
-        if own_backend:
-            backend.close()
+def _start_dir(run: _Run, resume: bool) -> None:
+    """Create the run directory, drop temp files a kill -9 left, write the first checkpoint of
+    a new run and the log as the checkpoint has it."""
+    out = run.out
+    out.mkdir(parents=True, exist_ok=True)
+    for stale in out.glob(f".{CHECKPOINT}.*.tmp"):  # left by a kill -9 during a write
+        with contextlib.suppress(OSError):
+            stale.unlink()
+    if not resume:  # generation "-1": a run killed during the initial batch can resume
+        write_checkpoint(out / CHECKPOINT, run.cfg, 0, run.strategy, run.totals, run.log,
+                         run.predict)
+    rewrite_log(out / LOG, run.log)  # on resume: drops a row appended after the checkpoint
+
+
+def _run_generations(run: _Run, opts: EvolveOptions) -> Progress:
+    """Run generations until the budget is spent, each checkpointed; Ctrl-C / SIGTERM (or
+    ``stop_after``) raise :class:`EvolutionInterrupted` after the last checkpoint."""
+    cfg, totals = run.cfg, run.totals
+    bar = Progress(cfg.generations + 1, enabled=opts.progress)
+    run.t_session = time.perf_counter()
+    ev = _Evaluator(run.backend, cfg, totals)
+    with _InterruptGuard() as guard:
+        try:
+            while run.unfinished():
+                if opts.stop_after is not None and run.next_gen >= opts.stop_after:
+                    raise KeyboardInterrupt
+                filled, qd, mx = _one_generation(run, ev, guard)
+                el = time.perf_counter() - run.t_session
+                rate = run.session_sims / run.session_eval if run.session_eval > 0 else 0.0
+                left_sims = (cfg.batch * cfg.evals * (cfg.generations + 1 - run.next_gen)
+                             if run.plain else cfg.simulations - totals.simulations)
+                eta = left_sims * (el / run.session_sims) if run.session_sims else float("nan")
+                bar.update(run.next_gen, totals.genomes, filled, qd, mx, rate, eta,
+                           fraction=None if run.plain else totals.simulations / cfg.simulations)
+        except KeyboardInterrupt:
+            bar.close()
+            raise EvolutionInterrupted(run.out, run.next_gen) from None
+    bar.close()
+    return bar
+
+
+def _one_generation(run: _Run, ev: _Evaluator, guard: _InterruptGuard) -> tuple[int, float,
+                                                                                  float]:
+    """One generation: the strategy's evaluations, then (not interruptible) the counters, the
+    log row and the checkpoint. Returns (filled cells, QD score, max fitness)."""
+    cfg, totals, strategy = run.cfg, run.totals, run.strategy
+    t0 = time.perf_counter()
+    n_before = strategy.stats()[0]
+    ev.begin(run.next_gen)
+    left = None if run.plain else (cfg.simulations - totals.simulations) // cfg.evals
+    strategy.run_generation(run.next_gen, ev, left)
+    with guard.critical():
+        dt_gen = time.perf_counter() - t0
+        ev.commit()
+        totals.wall_s += dt_gen
+        run.session_eval += ev.eval_s
+        run.session_sims += ev.sims
+        filled, qd, mx, mean = strategy.stats()
+        row = {"generation": run.next_gen, "genomes": totals.genomes,
+               "simulations": totals.simulations, "filled": filled,
+               "coverage_pct": 100.0 * filled / run.scn.archive.n_cells,
+               "qd_score": qd, "max_fitness": mx, "mean_fitness": mean,
+               "new_cells": filled - n_before, "eval_s": round(ev.eval_s, 4),
+               "generation_s": round(dt_gen, 4),
+               "sims_per_s": round(ev.sims / ev.eval_s, 2) if ev.eval_s > 0 else 0.0,
+               "resimulations": totals.resimulations}
+        run.log.append(row)
+        run.next_gen += 1
+        tc = time.perf_counter()
+        write_checkpoint(run.out / CHECKPOINT, cfg, run.next_gen, strategy, totals, run.log,
+                         run.predict)
+        append_log(run.out / LOG, row)
+        # counted in the next checkpoint (and in the result)
+        totals.wall_s += time.perf_counter() - tc
+    return filled, qd, mx
+
+
+def _finish(run: _Run, opts: EvolveOptions, bar: Progress) -> EvolveResult:
+    """The repertoire of the finished run (with predictions if asked), its figure and
+    ``run.json``."""
+    cfg, totals, scn, out, backend = run.cfg, run.totals, run.scn, run.out, run.backend
+    done = cfg.generations if run.plain else max(run.next_gen - 1, 0)
+    rep = build_repertoire(run.strategy, scn, cfg, totals, done,
+                           extra={"backend": backend.description,
+                                  "wall_s": round(totals.wall_s, 3),
+                                  "eval_s": round(totals.eval_s, 3)})
+    predict = run.predict
+    prediction_s = 0.0
+    if predict:
+        from repertoires.predictions import add_predictions
+
+        tp = time.perf_counter()
+        try:
+            rep = add_predictions(rep, evals=int(predict), seed=0, backend=backend,
+                                  progress=bool(bar.enabled),
+                                  checkpoint=out / PREDICTION_CHECKPOINT)
+        except KeyboardInterrupt:
+            raise EvolutionInterrupted(out, run.next_gen) from None
+        prediction_s = time.perf_counter() - tp
+    rep.save(out / REPERTOIRE)
+    if opts.figure:
+        from repertoires.figures import save_repertoire_figure
+
+        save_repertoire_figure(rep, out / FIGURE,
+                               title=f"{scn.name}: {len(rep)} elites "
+                                     f"({100 * rep.coverage:.1f} %), QD {rep.qd_score:.1f}")
+    session_wall = time.perf_counter() - run.t_session
+    summary = {"config": {k: v for k, v in asdict(cfg).items() if k != "scenario_yaml"},
+               "totals": asdict(totals), "elites": len(rep),
+               "coverage_pct": 100 * rep.coverage, "qd_score": rep.qd_score,
+               "repertoire_id": rep.repertoire_id, "backend": backend.description,
+               "budget_simulations": cfg.simulations, "generations_run": run.next_gen - 1,
+               "predictions": ({"evals": int(predict), "seed": 0,
+                                "simulations": int(predict) * len(rep),
+                                "wall_s": round(prediction_s, 3)} if predict else None)}
+    text = json.dumps(summary, indent=2, sort_keys=True).encode()
+    atomic_write(out / SUMMARY, lambda f: f.write(text))
+    return EvolveResult(repertoire=rep, out=out, config=cfg, totals=totals,
+                        session_wall_s=session_wall, session_eval_s=run.session_eval,
+                        log=run.log)
