@@ -23,7 +23,7 @@ import math
 import re
 import reprlib
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -212,76 +212,42 @@ def _int_range(lo: int, hi: int):
 
 _NUM = (int, float)
 
-_SCHEMA: dict[str, Any] = {
-    "schema": (int, lambda v: None if v == SCHEMA_VERSION else f"unsupported version {v}"),
-    "name": (str, None),
-    "description": (str, None),
-    "agents": (int, _int_range(1, 250)),
-    "area": {
-        "width_m": (_NUM, _pos),
-        "height_m": (_NUM, _pos),
-        "origin_lat_deg": (_NUM, lambda v: _within(v, -90, 90)),
-        "origin_lon_deg": (_NUM, lambda v: _within(v, -180, 180)),
-        "origin_alt_m": (_NUM, None),
-    },
-    "start": {"positions": (str, _choice("integer_uniform", "uniform"))},
-    "time": {
-        "duration_s": (_NUM, _pos),
-        "physics_dt_s": (_NUM, _pos),
-        "controller_period_s": (_NUM, _pos),
-        "snapshot_period_s": (_NUM, _pos),
-        "stop_after_last_snapshot": (bool, None),
-    },
-    "vehicle": {"max_speed_mps": (_NUM, _pos), "max_accel_mps2": (_NUM, _pos)},
-    "coverage": {"cell_size_m": (_NUM, _pos)},
-    "comm": {"radius_m": (_NUM, _pos)},
-    "rf": {
-        "tx_power_db": (_NUM, None),
-        "path_loss_exponent": (_NUM, _pos),
-        "noise_std_db": (_NUM, _nonneg),
-    },
-    "emitters": (list, None),
-    "localization": {
-        "prediction_period_steps": (int, _int_range(1, 10**6)),
-        "samples_per_prediction": (int, _int_range(2, 250)),
-        "candidates": (int, _int_range(1, 10**6)),
-        "history": (int, _int_range(1, 10**6)),
-    },
-    "controller": {
-        "neighbours": (int, _int_range(0, 6)),
-        "setpoint_gain_mps": (_NUM, _pos),
-        "input_divisor": (_NUM, _pos),
-        "exponent_clip": (_NUM, _pos),
-        "min_spread_m": (_NUM, _pos),
-        "least_visited_min_weight": (_NUM, None),
-    },
-    "stall": {
-        "period_s": (_NUM, _pos),
-        "min_displacement_m": (_NUM, _nonneg),
-        "reference": (str, _choice("ffi2020_aliased", "position")),
-    },
-    "descriptors": {
-        "exploration_normaliser": ((str, int, float), None),
-        "network_grouping": (str, _choice("ffi2020", "components")),
-        "network_disc": (str, _choice("polygon64", "exact")),
-        "network_pi": (_NUM, _pos),
-        "localization_normaliser_m": (_NUM, _pos),
-    },
-    "genome": {"bounds": ((str, dict), None)},
-    "archive": {
-        "dims": (list, None),
-        "ranges": (list, None),
-        "binning": (str, _choice("ffi2020", "uniform")),
-    },
-    "evolution": {
-        "mutation": (str, _choice("ffi2020", "uniform")),
-        "mutation_sigma": (dict, None),
-        "init": (int, _int_range(1, 10**7)),
-        "batch": (int, _int_range(1, 10**7)),
-        "generations": (int, _int_range(0, 10**7)),
-        "evals": (int, _int_range(1, 10**5)),
-    },
-}
+def _key(typ: Any, check: Callable[[Any], str | None] | None = None, *,
+         path: tuple[str, ...] | None = None) -> Any:
+    """A dataclass field read from the scenario key of the same name (or at ``path`` from the
+    top, for a :class:`Scenario` field): its type(s) and check, from which the validation
+    (:func:`_schema`, one message naming the key) and the loader (:func:`_build`) derive.
+    ``typ`` is a type or a tuple; ``_NUM`` loads as float, bool as bool, anything else as
+    given (fields with a tuple of types or a container are parsed by hand)."""
+    meta: dict[str, Any] = {"yaml": (typ, check)}
+    if path is not None:
+        meta["path"] = path
+    return field(metadata=meta)
+
+
+def _section(cls: type) -> Any:
+    """A :class:`Scenario` field holding the YAML section of the same name, typed ``cls``."""
+    return field(metadata={"section": cls})
+
+
+def _schema_of(cls: type) -> dict[str, Any]:
+    """{key: (type, check)} of a section dataclass, in field order."""
+    return {f.name: f.metadata["yaml"] for f in fields(cls) if "yaml" in f.metadata}
+
+
+def _build(cls: type, data: dict[str, Any], **given: Any) -> Any:
+    """An instance of section ``cls`` from its validated YAML mapping; ``given`` supplies the
+    fields parsed by hand."""
+    kw = {}
+    for f in fields(cls):
+        if "yaml" not in f.metadata or f.name in given:
+            continue
+        typ = f.metadata["yaml"][0]
+        v = data[f.name]
+        kw[f.name] = float(v) if typ is _NUM else bool(v) if typ is bool else v
+    return cls(**kw, **given)
+
+
 
 
 def _type_name(t: Any) -> str:
@@ -344,11 +310,11 @@ class Area:
     """The flight area: x east in [0, width_m], y north in [0, height_m], metres from the
     south-west corner, which sits at (origin_lat_deg, origin_lon_deg, origin_alt_m AMSL)."""
 
-    width_m: float
-    height_m: float
-    origin_lat_deg: float
-    origin_lon_deg: float
-    origin_alt_m: float
+    width_m: float = _key(_NUM, _pos)
+    height_m: float = _key(_NUM, _pos)
+    origin_lat_deg: float = _key(_NUM, lambda v: _within(v, -90, 90))
+    origin_lon_deg: float = _key(_NUM, lambda v: _within(v, -180, 180))
+    origin_alt_m: float = _key(_NUM)
 
 
 @dataclass(frozen=True)
@@ -356,11 +322,11 @@ class Time:
     """Simulation timing, seconds. Controller updates run ``physics_dt_s / controller_period_s``
     times per physics step (an integer); snapshots every ``snapshot_period_s``."""
 
-    duration_s: float
-    physics_dt_s: float
-    controller_period_s: float
-    snapshot_period_s: float
-    stop_after_last_snapshot: bool
+    duration_s: float = _key(_NUM, _pos)
+    physics_dt_s: float = _key(_NUM, _pos)
+    controller_period_s: float = _key(_NUM, _pos)
+    snapshot_period_s: float = _key(_NUM, _pos)
+    stop_after_last_snapshot: bool = _key(bool)
 
     @property
     def steps(self) -> int:
@@ -387,17 +353,17 @@ class Time:
 class Vehicle:
     """Point-mass limits: speed in m/s, horizontal acceleration in m/s^2."""
 
-    max_speed_mps: float
-    max_accel_mps2: float
+    max_speed_mps: float = _key(_NUM, _pos)
+    max_accel_mps2: float = _key(_NUM, _pos)
 
 
 @dataclass(frozen=True)
 class RF:
     """Log-distance path loss [dB]: P = tx_power_db - 10 alpha log10(d) + N(0, noise_std_db^2)."""
 
-    tx_power_db: float
-    path_loss_exponent: float
-    noise_std_db: float
+    tx_power_db: float = _key(_NUM)
+    path_loss_exponent: float = _key(_NUM, _pos)
+    noise_std_db: float = _key(_NUM, _nonneg)
 
 
 @dataclass(frozen=True)
@@ -406,22 +372,22 @@ class Localization:
     of every agent, uses ``samples_per_prediction`` of them, keeps the best of ``candidates``
     uniform points; the last ``history`` predictions form the localization descriptor."""
 
-    prediction_period_steps: int
-    samples_per_prediction: int
-    candidates: int
-    history: int
+    prediction_period_steps: int = _key(int, _int_range(1, 10**6))
+    samples_per_prediction: int = _key(int, _int_range(2, 250))
+    candidates: int = _key(int, _int_range(1, 10**6))
+    history: int = _key(int, _int_range(1, 10**6))
 
 
 @dataclass(frozen=True)
 class Controller:
     """Constants of the Sigmoid-Well controller (MODEL 5); identical in every shipped preset."""
 
-    neighbours: int
-    setpoint_gain_mps: float
-    input_divisor: float
-    exponent_clip: float
-    min_spread_m: float
-    least_visited_min_weight: float
+    neighbours: int = _key(int, _int_range(0, 6))
+    setpoint_gain_mps: float = _key(_NUM, _pos)
+    input_divisor: float = _key(_NUM, _pos)
+    exponent_clip: float = _key(_NUM, _pos)
+    min_spread_m: float = _key(_NUM, _pos)
+    least_visited_min_weight: float = _key(_NUM)
 
 
 @dataclass(frozen=True)
@@ -430,20 +396,20 @@ class Stall:
     ``min_displacement_m``; ``reference`` is ``ffi2020_aliased`` (MODEL 1.5 quirk) or
     ``position`` (the real displacement since the previous check)."""
 
-    period_s: float
-    min_displacement_m: float
-    reference: str
+    period_s: float = _key(_NUM, _pos)
+    min_displacement_m: float = _key(_NUM, _nonneg)
+    reference: str = _key(str, _choice("ffi2020_aliased", "position"))
 
 
 @dataclass(frozen=True)
 class Descriptors:
     """How the three behaviour descriptors are computed (MODEL 6)."""
 
-    exploration_normaliser: float
-    network_grouping: str
-    network_disc: str
-    network_pi: float
-    localization_normaliser_m: float
+    exploration_normaliser: float = _key((str, int, float))  # 'auto' or a number: by hand
+    network_grouping: str = _key(str, _choice("ffi2020", "components"))
+    network_disc: str = _key(str, _choice("polygon64", "exact"))
+    network_pi: float = _key(_NUM, _pos)
+    localization_normaliser_m: float = _key(_NUM, _pos)
 
 
 @dataclass(frozen=True)
@@ -452,9 +418,9 @@ class Archive:
     localization), over ``ranges``; ``binning`` is ``uniform`` (width = range / dims) or
     ``ffi2020`` (idx = trunc(v / (1 / (D - 1)) + 1e-5), clipped; MODEL 8)."""
 
-    dims: tuple[int, int, int]
-    ranges: tuple[tuple[float, float], ...]
-    binning: str
+    dims: tuple[int, int, int] = _key(list)  # parsed by hand (_parse_archive)
+    ranges: tuple[tuple[float, float], ...] = _key(list)
+    binning: str = _key(str, _choice("ffi2020", "uniform"))
 
     def index_of(self, descriptors: np.ndarray) -> np.ndarray:
         """Cell indices of descriptor vectors.
@@ -492,12 +458,12 @@ class Archive:
 class Evolution:
     """MAP-Elites defaults (MODEL 7-8): budget and the mutation operator."""
 
-    mutation: str
-    mutation_sigma: dict[str, float]
-    init: int
-    batch: int
-    generations: int
-    evals: int
+    mutation: str = _key(str, _choice("ffi2020", "uniform"))
+    mutation_sigma: dict[str, float] = _key(dict)  # k, t, c, sigma: checked by hand
+    init: int = _key(int, _int_range(1, 10**7))
+    batch: int = _key(int, _int_range(1, 10**7))
+    generations: int = _key(int, _int_range(0, 10**7))
+    evals: int = _key(int, _int_range(1, 10**5))
 
 
 @dataclass(frozen=True)
@@ -508,24 +474,25 @@ class Scenario:
     evolved in.
     """
 
-    name: str
-    description: str
-    agents: int
-    area: Area
-    start_positions: str
-    time: Time
-    vehicle: Vehicle
-    cell_size_m: float
-    comm_radius_m: float
-    rf: RF
-    emitters: tuple[tuple[float, float], ...]
-    localization: Localization
-    controller: Controller
-    stall: Stall
-    descriptors: Descriptors
-    genome_bounds: dict[str, tuple[float, float]]
-    archive: Archive
-    evolution: Evolution
+    name: str = _key(str)
+    description: str = _key(str)  # the one optional key
+    agents: int = _key(int, _int_range(1, 250))
+    area: Area = _section(Area)
+    start_positions: str = _key(str, _choice("integer_uniform", "uniform"),
+                                path=("start", "positions"))
+    time: Time = _section(Time)
+    vehicle: Vehicle = _section(Vehicle)
+    cell_size_m: float = _key(_NUM, _pos, path=("coverage", "cell_size_m"))
+    comm_radius_m: float = _key(_NUM, _pos, path=("comm", "radius_m"))
+    rf: RF = _section(RF)
+    emitters: tuple[tuple[float, float], ...] = _key(list)  # parsed by hand (_parse_points)
+    localization: Localization = _section(Localization)
+    controller: Controller = _section(Controller)
+    stall: Stall = _section(Stall)
+    descriptors: Descriptors = _section(Descriptors)
+    genome_bounds: dict[str, tuple[float, float]] = _key((str, dict), path=("genome", "bounds"))
+    archive: Archive = _section(Archive)
+    evolution: Evolution = _section(Evolution)
     yaml_text: str = field(repr=False, compare=False)
     source: str = field(default="<string>", compare=False)
 
@@ -568,10 +535,7 @@ class Scenario:
     @classmethod
     def _from_dict(cls, d: Any, text: str, source: str) -> Scenario:
         _validate_tree(d, _SCHEMA)
-        t = d["time"]
-        time = Time(float(t["duration_s"]), float(t["physics_dt_s"]),
-                    float(t["controller_period_s"]), float(t["snapshot_period_s"]),
-                    bool(t["stop_after_last_snapshot"]))
+        time = _build(Time, d["time"])
         ratio = time.physics_dt_s / time.controller_period_s
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
             raise ScenarioError("time.controller_period_s: must divide time.physics_dt_s "
@@ -581,28 +545,21 @@ class Scenario:
             if abs(v - round(v)) > 1e-9:
                 raise ScenarioError(f"time.{key}: must be a multiple of time.physics_dt_s")
         _check_time_limits(time)
-        a = d["area"]
-        area = Area(*(float(a[k]) for k in ("width_m", "height_m", "origin_lat_deg",
-                                              "origin_lon_deg", "origin_alt_m")))
+        area = _build(Area, d["area"])
         emitters = _parse_points("emitters", d["emitters"], area)
         if not emitters:
             raise ScenarioError("emitters: needs at least one emitter position")
         agents = d["agents"]
-        loc = Localization(**d["localization"])
+        loc = _build(Localization, d["localization"])
         if loc.samples_per_prediction > agents:
             raise ScenarioError(f"localization.samples_per_prediction: must be <= agents "
                                 f"({agents}), got {loc.samples_per_prediction}")
-        c = d["controller"]
-        controller = Controller(c["neighbours"], *(float(c[k]) for k in (
-            "setpoint_gain_mps", "input_divisor", "exponent_clip", "min_spread_m",
-            "least_visited_min_weight")))
-        s = d["stall"]
-        stall = Stall(float(s["period_s"]), float(s["min_displacement_m"]), s["reference"])
-        v = s["period_s"] / time.physics_dt_s
+        controller = _build(Controller, d["controller"])
+        stall = _build(Stall, d["stall"])
+        v = stall.period_s / time.physics_dt_s
         if abs(v - round(v)) > 1e-9:
             raise ScenarioError("stall.period_s: must be a multiple of time.physics_dt_s")
-        vehicle = Vehicle(float(d["vehicle"]["max_speed_mps"]),
-                          float(d["vehicle"]["max_accel_mps2"]))
+        vehicle = _build(Vehicle, d["vehicle"])
         cell = float(d["coverage"]["cell_size_m"])
         for axis, size in (("width_m", area.width_m), ("height_m", area.height_m)):
             n = size / cell
@@ -626,8 +583,7 @@ class Scenario:
             norm = agents * vehicle.max_speed_mps * time.duration_s / cell / n_cells
         elif not norm > 0:
             raise ScenarioError(f"descriptors.exploration_normaliser: must be > 0, got {norm}")
-        descriptors = Descriptors(float(norm), de["network_grouping"], de["network_disc"],
-                                  float(de["network_pi"]), float(de["localization_normaliser_m"]))
+        descriptors = _build(Descriptors, de, exploration_normaliser=float(norm))
         bounds = _parse_bounds(d["genome"]["bounds"])
         archive = _parse_archive(d["archive"])
         ev = d["evolution"]
@@ -639,14 +595,13 @@ class Scenario:
         extra = sorted(set(sig) - {"k", "t", "c", "sigma"})
         if extra:
             raise ScenarioError(f"evolution.mutation_sigma.{extra[0]}: unknown key")
-        evolution = Evolution(ev["mutation"], {k: float(sig[k]) for k in ("k", "t", "c", "sigma")},
-                              ev["init"], ev["batch"], ev["generations"], ev["evals"])
+        evolution = _build(Evolution, ev,
+                           mutation_sigma={k: float(sig[k]) for k in ("k", "t", "c", "sigma")})
         return cls(
             name=d["name"], description=d.get("description", ""), agents=agents, area=area,
             start_positions=d["start"]["positions"], time=time, vehicle=vehicle,
             cell_size_m=cell, comm_radius_m=float(d["comm"]["radius_m"]),
-            rf=RF(*(float(d["rf"][k]) for k in ("tx_power_db", "path_loss_exponent",
-                                                 "noise_std_db"))),
+            rf=_build(RF, d["rf"]),
             emitters=emitters, localization=loc, controller=controller, stall=stall,
             descriptors=descriptors, genome_bounds=bounds, archive=archive, evolution=evolution,
             yaml_text=text, source=source,
@@ -697,6 +652,28 @@ class Scenario:
         lo = np.concatenate([np.full(8, self.genome_bounds[g][0]) for g in blocks])
         hi = np.concatenate([np.full(8, self.genome_bounds[g][1]) for g in blocks])
         return lo, hi
+
+
+def _scenario_schema() -> dict[str, Any]:
+    """The validation tree, derived from the dataclasses' fields: {key: (type, check) or
+    {sub-key: ...}}, in the order the keys are checked (and the first missing one named)."""
+    tree: dict[str, Any] = {
+        "schema": (int, lambda v: None if v == SCHEMA_VERSION else f"unsupported version {v}")}
+    for f in fields(Scenario):
+        m = f.metadata
+        if "section" in m:
+            tree[f.name] = _schema_of(m["section"])
+        elif "yaml" in m:
+            *parents, last = m.get("path", (f.name,))
+            node = tree
+            for p in parents:
+                node = node.setdefault(p, {})
+            node[last] = m["yaml"]
+    return tree
+
+
+#: The scenario schema, derived once from the typed sections below.
+_SCHEMA = _scenario_schema()
 
 
 def _check_time_limits(time: Time) -> None:
