@@ -19,8 +19,9 @@ from .mavsim.config import DEFAULT_RATES_HZ, SimConfig, parse_endpoint, parse_fa
 def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Add the ``sim`` subcommand to ``sub``; its ``func`` runs the simulator."""
     p = sub.add_parser(
-        "sim", help="run N simulated PX4-style vehicles that speak MAVLink",
-        description="A point-mass MAVLink simulator standing in for a swarm of PX4 vehicles: "
+        "sim", help="run N simulated PX4- or ArduPilot-style vehicles that speak MAVLink",
+        description="A point-mass MAVLink simulator standing in for a swarm of PX4 (or "
+        "ArduPilot Copter, --autopilot) vehicles: "
         "each vehicle (sysid 1..N, compid 1) streams telemetry to every --gcs endpoint and "
         "listens on its own autopilot port (port-base + sysid); the swarm radio is the port "
         "port-base. Standard clients (MAVSDK, QGroundControl, pymavlink) work unchanged. "
@@ -36,6 +37,10 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--speed", type=parse_speed, default=1.0, metavar="X|max",
                    help="simulated seconds per wall second (default: 1); with --lockstep the "
                    "most it may run, 'max' (or 0) for as fast as the participants go")
+    p.add_argument("--autopilot", default="px4", metavar="px4|ardupilot|LIST",
+                   help="the vehicles' autopilot: px4 (default) or ardupilot (ArduCopter's "
+                   "modes, parameters, GUIDED and failsafes); a comma-separated list is "
+                   "repeated over the fleet (px4,ardupilot: odd sysids PX4, even ArduPilot)")
     p.add_argument("--lockstep", action="store_true",
                    help="lockstep: simulated time advances one physics step only when every "
                    "participant (e.g. 'mfswarm onboard --lockstep') has handled the previous "
@@ -159,7 +164,8 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
         quiet=args.quiet, lockstep=args.lockstep,
         lockstep_participants=args.lockstep_participants,
         lockstep_join_timeout_s=args.lockstep_join_timeout,
-        lockstep_timeout_s=args.lockstep_timeout, autostart_alt_m=args.autostart)
+        lockstep_timeout_s=args.lockstep_timeout, autostart_alt_m=args.autostart,
+        autopilot=args.autopilot)
     cfg.validate()
     return cfg
 

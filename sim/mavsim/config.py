@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from mfbase.errors import MfswarmError
+from onboard.autopilots import Autopilot, parse_autopilots
 from onboard.ports import DEFAULT_PORT_BASE, check_plan
 from sim.scenario import Scenario
 
@@ -178,6 +179,14 @@ class SimConfig:
     lockstep_join_timeout_s: float = 120.0  # wall seconds
     lockstep_timeout_s: float = 10.0  # wall seconds
     autostart_alt_m: float | None = None
+    autopilot: str = "px4"  # px4, ardupilot, or a list repeated over the fleet (px4,ardupilot)
+
+    def autopilots(self) -> tuple[Autopilot, ...]:
+        """One personality per vehicle (sysid order), from ``autopilot``."""
+        try:
+            return parse_autopilots(self.autopilot, self.vehicles)
+        except ValueError as exc:
+            raise MfswarmError(f"--autopilot {self.autopilot!r}: {exc}") from None
 
     def validate(self) -> None:
         """Raise :class:`MfswarmError` naming the first impossible setting."""
@@ -214,3 +223,4 @@ class SimConfig:
         for ok, flag, msg in checks:
             if not ok:
                 raise MfswarmError(f"{flag}: {msg}")
+        self.autopilots()

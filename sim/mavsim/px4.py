@@ -2,69 +2,44 @@
 
 from __future__ import annotations
 
-import struct
-from typing import NamedTuple
-
+from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
-# PX4 main modes (px4_custom_mode.h)
-MAIN_MANUAL = 1
-MAIN_ALTCTL = 2
-MAIN_POSCTL = 3
-MAIN_AUTO = 4
-MAIN_ACRO = 5
-MAIN_OFFBOARD = 6
-MAIN_STABILIZED = 7
-MAIN_RATTITUDE = 8
-# AUTO sub modes
-SUB_READY = 1
-SUB_TAKEOFF = 2
-SUB_LOITER = 3
-SUB_MISSION = 4
-SUB_RTL = 5
-SUB_LAND = 6
+from onboard.autopilots import px4_pair
 
-MODE_NAMES: dict[tuple[int, int], str] = {
-    (MAIN_MANUAL, 0): "MANUAL", (MAIN_ALTCTL, 0): "ALTCTL", (MAIN_POSCTL, 0): "POSCTL",
-    (MAIN_AUTO, SUB_READY): "AUTO.READY", (MAIN_AUTO, SUB_TAKEOFF): "AUTO.TAKEOFF",
-    (MAIN_AUTO, SUB_LOITER): "AUTO.LOITER", (MAIN_AUTO, SUB_MISSION): "AUTO.MISSION",
-    (MAIN_AUTO, SUB_RTL): "AUTO.RTL", (MAIN_AUTO, SUB_LAND): "AUTO.LAND",
-    (MAIN_ACRO, 0): "ACRO", (MAIN_OFFBOARD, 0): "OFFBOARD", (MAIN_STABILIZED, 0): "STABILIZED",
-    (MAIN_RATTITUDE, 0): "RATTITUDE",
-}
+from .params import INT32, REAL32, ParamSpec, decode_param, encode_param, widened_range
 
+__all__ = ["INT32", "REAL32", "ParamSpec", "decode_param", "encode_param", "PARAMS", "param_range"]
+
+# PX4 main and AUTO sub modes (px4_custom_mode.h), as pymavlink's mavutil names them
+MAIN_MANUAL = mavutil.PX4_CUSTOM_MAIN_MODE_MANUAL
+MAIN_ALTCTL = mavutil.PX4_CUSTOM_MAIN_MODE_ALTCTL
+MAIN_POSCTL = mavutil.PX4_CUSTOM_MAIN_MODE_POSCTL
+MAIN_AUTO = mavutil.PX4_CUSTOM_MAIN_MODE_AUTO
+MAIN_ACRO = mavutil.PX4_CUSTOM_MAIN_MODE_ACRO
+MAIN_OFFBOARD = mavutil.PX4_CUSTOM_MAIN_MODE_OFFBOARD
+MAIN_STABILIZED = mavutil.PX4_CUSTOM_MAIN_MODE_STABILIZED
+MAIN_RATTITUDE = mavutil.PX4_CUSTOM_MAIN_MODE_RATTITUDE
+SUB_READY = mavutil.PX4_CUSTOM_SUB_MODE_AUTO_READY
+SUB_TAKEOFF = mavutil.PX4_CUSTOM_SUB_MODE_AUTO_TAKEOFF
+SUB_LOITER = mavutil.PX4_CUSTOM_SUB_MODE_AUTO_LOITER
+SUB_MISSION = mavutil.PX4_CUSTOM_SUB_MODE_AUTO_MISSION
+SUB_RTL = mavutil.PX4_CUSTOM_SUB_MODE_AUTO_RTL
+SUB_LAND = mavutil.PX4_CUSTOM_SUB_MODE_AUTO_LAND
+
+#: (main, sub) pairs of the modes tests and tools name (sub 0 outside AUTO).
 HOLD = (MAIN_AUTO, SUB_LOITER)
 TAKEOFF = (MAIN_AUTO, SUB_TAKEOFF)
 LAND = (MAIN_AUTO, SUB_LAND)
 RTL = (MAIN_AUTO, SUB_RTL)
 MISSION = (MAIN_AUTO, SUB_MISSION)
 OFFBOARD = (MAIN_OFFBOARD, 0)
+decode_custom_mode = px4_pair
 
 
 def custom_mode(main: int, sub: int) -> int:
     """PX4 ``custom_mode`` of HEARTBEAT: main mode in bits 16-23, sub mode in bits 24-31."""
     return (main << 16) | (sub << 24)
-
-
-def decode_custom_mode(cm: int) -> tuple[int, int]:
-    """(main, sub) of a PX4 ``custom_mode``."""
-    return (cm >> 16) & 0xFF, (cm >> 24) & 0xFF
-
-
-REAL32 = mavlink.MAV_PARAM_TYPE_REAL32
-INT32 = mavlink.MAV_PARAM_TYPE_INT32
-
-class ParamSpec(NamedTuple):
-    """One parameter: default (``None``: from the scenario), MAV_PARAM_TYPE, the accepted range
-    ``lo..hi`` (inclusive, PX4's documented min/max unless noted), whether PARAM_SET may change
-    it, and what it means."""
-
-    default: float | int | None
-    ptype: int
-    lo: float
-    hi: float
-    doc: str
-    read_only: bool = False
 
 
 #: Parameters every simulated vehicle has, with PX4's documented ranges (PX4 parameter reference,
@@ -110,24 +85,8 @@ PARAMS: dict[str, ParamSpec] = {
 
 
 def param_range(name: str, default: float | int) -> tuple[float, float]:
-    """Accepted range of parameter ``name`` on a vehicle whose default is ``default``: PX4's
-    range, widened to include the default (a scenario may define a vehicle PX4 would not)."""
-    spec = PARAMS[name]
-    return min(spec.lo, default), max(spec.hi, default)
-
-
-def encode_param(value: float | int, ptype: int) -> float:
-    """PARAM_VALUE ``param_value`` field: floats as is, integers byte-wise (as PX4 does)."""
-    if ptype == INT32:
-        return struct.unpack("<f", struct.pack("<i", int(value)))[0]
-    return float(value)
-
-
-def decode_param(raw: float, ptype: int) -> float | int:
-    """Inverse of :func:`encode_param`."""
-    if ptype == INT32:
-        return struct.unpack("<i", struct.pack("<f", raw))[0]
-    return float(raw)
+    """Accepted range of PX4 parameter ``name`` on a vehicle whose default is ``default``."""
+    return widened_range(PARAMS[name], default)
 
 
 CAPABILITIES = (

@@ -1,9 +1,12 @@
-"""One simulated PX4-style vehicle: its modes, commands, parameters, mission and telemetry.
+"""One simulated vehicle (PX4 or ArduPilot Copter): its modes, commands, parameters, mission and
+telemetry.
 
 The vehicle's kinematic state lives in the swarm-wide arrays of :class:`sim.mavsim.world.World`
 (row ``idx``), so that the physics step is vectorised over all vehicles. This class decides the
 velocity setpoints (horizontal in the area frame, vertical climb rate) each physics tick and speaks
-MAVLink on the vehicle's autopilot port.
+MAVLink on the vehicle's autopilot port. What differs between PX4 and ArduPilot (mode numbers,
+parameter names and units, preconditions, failsafes) comes from its personality
+(:mod:`sim.mavsim.personality`); commands are dispatched through :data:`_COMMANDS`.
 
 Frames: area frame x east / y north [m] from the SW corner; LOCAL_NED has its origin at the
 vehicle's home (its start point on the ground), x north, y east, z down, as PX4's EKF origin.
@@ -13,6 +16,7 @@ from __future__ import annotations
 
 import asyncio
 import math
+import time
 from typing import TYPE_CHECKING, Any
 
 from pymavlink.dialects.v20 import common as mavlink
@@ -20,7 +24,10 @@ from pymavlink.dialects.v20 import common as mavlink
 from mfbase.mavlink import Encoder
 from onboard.geo import area_to_latlon, latlon_to_area
 
-from . import px4
+from . import ardupilot
+from .params import decode_param, encode_param
+from .personality import SIM_PX4, SimAutopilot
+from .px4 import SENSORS
 
 if TYPE_CHECKING:
     from .world import World
@@ -36,10 +43,16 @@ MAX_INTERVAL_S = 60.0
 #: HEARTBEAT cannot be slowed below 1 Hz nor turned off: it is how every client sees the link.
 MAX_HEARTBEAT_INTERVAL_S = 1.0
 
-# Mask bits of SET_POSITION_TARGET_LOCAL_NED.type_mask
-_IGN_X, _IGN_Y, _IGN_Z = 1, 2, 4
-_IGN_VX, _IGN_VY, _IGN_VZ = 8, 16, 32
-_IGN_YAW, _IGN_YAW_RATE = 1024, 2048
+# Mask bits of SET_POSITION_TARGET_*.type_mask
+_IGN_X, _IGN_Y, _IGN_Z = (M.POSITION_TARGET_TYPEMASK_X_IGNORE, M.POSITION_TARGET_TYPEMASK_Y_IGNORE,
+                          M.POSITION_TARGET_TYPEMASK_Z_IGNORE)
+_IGN_VX, _IGN_VY, _IGN_VZ = (M.POSITION_TARGET_TYPEMASK_VX_IGNORE,
+                             M.POSITION_TARGET_TYPEMASK_VY_IGNORE,
+                             M.POSITION_TARGET_TYPEMASK_VZ_IGNORE)
+_IGN_YAW, _IGN_YAW_RATE = (M.POSITION_TARGET_TYPEMASK_YAW_IGNORE,
+                           M.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
+#: MAV_CMD_COMPONENT_ARM_DISARM param2 that forces (PX4 both ways, ArduPilot's disarm).
+FORCE_MAGIC = 21196
 
 LANDED_STATES = {"ground": M.MAV_LANDED_STATE_ON_GROUND, "air": M.MAV_LANDED_STATE_IN_AIR,
                  "takeoff": M.MAV_LANDED_STATE_TAKEOFF, "landing": M.MAV_LANDED_STATE_LANDING}
@@ -50,9 +63,10 @@ def _finite(x: float) -> bool:
 
 
 class Vehicle:
-    """A simulated multicopter with sysid ``idx + 1``, compid 1 (autopilot)."""
+    """A simulated multicopter with sysid ``idx + 1``, compid 1 (autopilot), that behaves as
+    ``personality`` (PX4 by default)."""
 
-    def __init__(self, world: World, idx: int) -> None:
+    def __init__(self, world: World, idx: int, personality: SimAutopilot = SIM_PX4) -> None:
         self.w = world
         self.idx = idx
         self.sysid = idx + 1
@@ -60,24 +74,24 @@ class Vehicle:
         self.transport: Any = None  # the autopilot port's socket (mfbase.mavlink.DatagramSocket)
         self.peers: dict[Addr, float] = {}
         self.dests: list[Addr] = list(world.gcs)
-        scn = world.cfg.scenario
+        self.ap = personality
         self.params: dict[str, float | int] = {}
         self.param_types: dict[str, int] = {}
         self.param_ranges: dict[str, tuple[float, float]] = {}
-        for name, spec in px4.PARAMS.items():
-            default = spec.default
-            if default is None:
-                default = {"MPC_XY_VEL_MAX": scn.vehicle.max_speed_mps,
-                           "MPC_ACC_HOR": scn.vehicle.max_accel_mps2,
-                           "MPC_XY_CRUISE": scn.vehicle.max_speed_mps,
-                           "MAV_SYS_ID": self.sysid}[name]
+        for name, (default, ptype, rng) in personality.defaults(world.cfg.scenario,
+                                                                 self.sysid).items():
             self.params[name] = default
-            self.param_types[name] = spec.ptype
-            self.param_ranges[name] = px4.param_range(name, default)
+            self.param_types[name] = ptype
+            self.param_ranges[name] = rng
         self.param_names = list(self.params)
-        # state
+        # state: the reported mode (HEARTBEAT custom_mode) and the behaviour flown
         self.armed = False
-        self.mode: tuple[int, int] = px4.HOLD
+        self.mode = personality.mode_for("hold") if personality.key == "px4" else \
+            personality.ap.custom_mode("STABILIZE")  # what each autopilot boots in
+        self.kind = personality.kind_of(self.mode) or "hold"
+        self.gcs_heard = -INF  # last HEARTBEAT of the ground station (ArduPilot's FS_GCS)
+        self.gcs_heard_wall = -INF
+        self.gcs_failsafe = False
         self.dead = False
         self.gps_ok = True
         self.gps_restore_t = INF
@@ -98,7 +112,7 @@ class Vehicle:
         self.hold_h = 0.0
         self.takeoff_h = 0.0
         self.rtl_phase = 0
-        self.cruise = float(self.params["MPC_XY_CRUISE"])
+        self.cruise = self.q("cruise")
         # offboard setpoint
         self.sp_t = -INF
         self.sp_mask = 0xFFFF
@@ -108,6 +122,7 @@ class Vehicle:
         self.sp_h: float | None = None
         self.sp_vz: float = 0.0  # climb rate (up) [m/s]
         self.sp_yaw: float | None = None
+        self.sp_lapsed = True  # the last setpoint is older than the autopilot's timeout
         # telemetry schedule: msgid -> interval [s] (<= 0: off); generation per stream
         self.intervals: dict[int, float] = {}
         self.gen: dict[int, int] = {}
@@ -161,6 +176,10 @@ class Vehicle:
         self.send(M.MAVLink_statustext_message(severity, text[:50].encode()))
         self.w.log(f"vehicle {self.sysid}: {text}")
 
+    def q(self, name: str) -> float:
+        """A parameter-derived quantity in SI units (:meth:`SimAutopilot.q`)."""
+        return self.ap.q(self.params, name)
+
     # ------------------------------------------------------------------ geometry
     @property
     def x(self) -> float:
@@ -182,24 +201,36 @@ class Vehicle:
         return self.w.alt[self.idx] > 0.0
 
     # ------------------------------------------------------------------ modes
-    def set_mode(self, mode: tuple[int, int], t: float) -> None:
-        """Enter ``mode`` and initialise its targets."""
-        if mode == self.mode and mode != px4.HOLD:
+    def set_mode(self, mode: int, t: float, kind: str | None = None) -> None:
+        """Enter ``mode`` (a HEARTBEAT custom_mode) flying behaviour ``kind`` (default: the
+        mode's) and initialise its targets."""
+        kind = kind or self.ap.kind_of(mode) or "hold"
+        if mode == self.mode and kind == self.kind and kind != "hold":
             return
         self.mode = mode
-        if mode != px4.OFFBOARD:
+        self.kind = kind
+        if kind != "companion":
             self.yaw_target = None
-        if mode == px4.HOLD or mode[0] in (px4.MAIN_POSCTL, px4.MAIN_ALTCTL, px4.MAIN_MANUAL,
-                                           px4.MAIN_STABILIZED, px4.MAIN_ACRO,
-                                           px4.MAIN_RATTITUDE):
+        if kind in ("hold", "manual"):
             self.hold_xy = None
             self.hold_h = self.h
-        elif mode == px4.LAND:
+        elif kind == "land":
             self.hold_xy = None
-        elif mode == px4.RTL:
+        elif kind == "rtl":
             self.rtl_phase = 0
-        elif mode == px4.MISSION:
+        elif kind == "mission":
             self.mission_cur = min(self.mission_cur, max(len(self.mission) - 1, 0))
+        elif kind == "companion" and self.ap.key == "ardupilot":
+            # GUIDED starts by holding where it is, until a setpoint comes
+            self.sp_t = -INF
+            self.sp_xy = None
+            self.sp_lapsed = True
+            self.hold_xy = None
+            self.hold_h = self.h
+
+    def enter(self, kind: str, t: float) -> None:
+        """Enter the mode the autopilot uses by itself for behaviour ``kind``."""
+        self.set_mode(self.ap.mode_for(kind), t, kind)
 
     def update(self, t: float, dt: float) -> None:
         """Choose this tick's setpoints (writes the world's ``vsp``/``wsp`` rows)."""
@@ -214,9 +245,11 @@ class Vehicle:
             w.wsp[i] = -50.0  # free fall (motors off)
             w.acc_dn[i] = 9.81
             return
-        w.acc_dn[i] = float(self.params["MPC_ACC_DOWN_MAX"])
-        w.acc_up[i] = float(self.params["MPC_ACC_UP_MAX"])
+        w.acc_dn[i] = self.q("acc_dn")
+        w.acc_up[i] = self.q("acc_up")
         self._battery(t, dt)
+        if self.ap.key == "ardupilot":
+            self._gcs_failsafe(t)
         h = float(w.alt[i])
         landed = h <= 0.0
         if not self.armed:
@@ -231,7 +264,7 @@ class Vehicle:
                 self.touchdown = True
                 self.statustext(M.MAV_SEVERITY_INFO, "Landing detected")
             self.landed_state = "ground"
-            disarm_s = float(self.params["COM_DISARM_LAND"])  # <= 0: no auto-disarm (PX4)
+            disarm_s = self.q("disarm_land_s")  # <= 0: no auto-disarm
             if self.touchdown and disarm_s > 0 and t - self.landed_since >= disarm_s:
                 self.touchdown = False
                 self.armed = False
@@ -240,19 +273,28 @@ class Vehicle:
         else:
             self.was_airborne = True
             self.touchdown = False
-        mode = self.mode
+        kind = self.kind
         vx = vy = 0.0
         wz = 0.0
-        zup = float(self.params["MPC_Z_VEL_MAX_UP"])
-        zdn = float(self.params["MPC_Z_VEL_MAX_DN"])
-        if mode == px4.OFFBOARD:
-            if t - self.sp_t > float(self.params["COM_OF_LOSS_T"]):
-                self.set_mode(px4.HOLD, t)
-                self.statustext(M.MAV_SEVERITY_WARNING,
-                                "Failsafe: offboard signal lost, holding position")
-                return self.update(t, 0.0)
+        zup = self.q("z_up")
+        zdn = self.q("z_dn")
+        stale = kind == "companion" and t - self.sp_t > self.q("sp_timeout")
+        if stale and self.ap.key == "px4":
+            self.enter("hold", t)
+            self.statustext(M.MAV_SEVERITY_WARNING,
+                            "Failsafe: offboard signal lost, holding position")
+            return self.update(t, 0.0)
+        if stale and self.sp_xy is not None and self.sp_mask & _IGN_VX and self.sp_mask & _IGN_VY:
+            stale = False  # ArduPilot GUIDED: a position target does not lapse
+        if stale and not self.sp_lapsed:  # ArduPilot GUIDED: the vehicle stops where it is
+            self.sp_lapsed = True
+            self.hold_xy = None
+            self.hold_h = h
+        elif not stale:
+            self.sp_lapsed = False
+        if kind == "companion" and not stale:
             if self.sp_xy is not None:
-                vx, vy = self._goto(self.sp_xy, float(self.params["MPC_XY_VEL_MAX"]))
+                vx, vy = self._goto(self.sp_xy, self.q("xy_vel_max"))
                 vx += self.sp_vxy[0] if not self.sp_mask & _IGN_VX else 0.0
                 vy += self.sp_vxy[1] if not self.sp_mask & _IGN_VY else 0.0
             else:
@@ -264,31 +306,33 @@ class Vehicle:
                 wz = self.sp_vz
             if self.sp_yaw is not None:
                 self.yaw_target = self.sp_yaw
-        elif mode == px4.TAKEOFF:
-            wz = min(float(self.params["MPC_TKO_SPEED"]), zup,
-                     max(0.3, 1.0 * (self.takeoff_h - h)))
+        elif kind == "takeoff":
+            wz = min(self.q("tko_speed"), zup, max(0.3, 1.0 * (self.takeoff_h - h)))
             if h >= self.takeoff_h - 0.05:
-                self.set_mode(px4.HOLD, t)
+                if self.ap.key == "px4":
+                    self.enter("hold", t)
+                    self.statustext(M.MAV_SEVERITY_INFO, "Takeoff complete, holding")
+                else:  # ArduCopter: the takeoff ends in GUIDED, holding
+                    self.set_mode(self.mode, t, "companion")
                 self.hold_xy = (self.x, self.y)
                 self.hold_h = self.takeoff_h
-                self.statustext(M.MAV_SEVERITY_INFO, "Takeoff complete, holding")
-        elif mode == px4.LAND:
+        elif kind == "land":
             vx, vy = self._brake_and_hold()
-            wz = -float(self.params["MPC_LAND_SPEED"]) if h > 0 else 0.0
-        elif mode == px4.RTL:
+            wz = -self.q("land_speed") if h > 0 else 0.0
+        elif kind == "rtl":
             vx, vy, wz = self._rtl(t, h, zup, zdn)
-        elif mode == px4.MISSION:
+        elif kind == "mission":
             vx, vy, wz = self._mission(t, h, zup, zdn)
-        else:  # HOLD and the manual modes (no sticks: hold)
+        else:  # hold, the manual modes (no sticks: hold) and a lapsed GUIDED setpoint
             vx, vy = self._brake_and_hold()
             wz = _clip(1.0 * (self.hold_h - h), -zdn, zup) if not landed or self.hold_h > 0 else 0
         if landed and wz <= 0.0:
             vx = vy = 0.0
             w.vel[i, 0] = w.vel[i, 1] = 0.0
             self.landed_state = "ground"
-        elif self.mode == px4.TAKEOFF:
+        elif self.kind == "takeoff":
             self.landed_state = "takeoff"
-        elif self.mode == px4.LAND or (self.mode == px4.RTL and self.rtl_phase == 2):
+        elif self.kind == "land" or (self.kind == "rtl" and self.rtl_phase == 2):
             self.landed_state = "landing"
         else:
             self.landed_state = "air"
@@ -296,7 +340,7 @@ class Vehicle:
         w.vsp[i, 1] = vy
         w.wsp[i] = _clip(wz, -zdn, zup)
         # yaw: toward the target at <= 90 deg/s, else along the velocity when moving
-        if (self.yaw_target is None and mode[0] == px4.MAIN_AUTO and mode != px4.HOLD
+        if (self.yaw_target is None and kind in ("takeoff", "land", "rtl", "mission")
                 and math.hypot(w.vel[i, 0], w.vel[i, 1]) > 1.0):
             target = math.atan2(w.vel[i, 0], w.vel[i, 1])
         else:
@@ -320,12 +364,12 @@ class Vehicle:
         d = math.hypot(dx, dy)
         if d < 1e-3:
             return 0.0, 0.0
-        a = min(float(self.params["MPC_ACC_HOR"]), self.w.cfg.scenario.vehicle.max_accel_mps2)
+        a = min(self.q("acc_hor"), self.w.cfg.scenario.vehicle.max_accel_mps2)
         s = min(vmax, math.sqrt(2.0 * a * d) * 0.8, 1.0 * d)
         return dx / d * s, dy / d * s
 
     def _rtl(self, t: float, h: float, zup: float, zdn: float) -> tuple[float, float, float]:
-        ret_h = max(float(self.params["RTL_RETURN_ALT"]), 0.0)
+        ret_h = max(self.q("rtl_alt"), 0.0)
         if self.rtl_phase == 0:  # climb to the return altitude
             self.hold_h = max(h, ret_h)
             if h >= self.hold_h - 0.5:
@@ -337,7 +381,7 @@ class Vehicle:
                 self.rtl_phase = 2
             return vx, vy, _clip(self.hold_h - h, -zdn, zup)
         vx, vy = self._goto(self.home, self.cruise)
-        return vx, vy, -float(self.params["MPC_LAND_SPEED"]) if h > 0 else 0.0
+        return vx, vy, -self.q("land_speed") if h > 0 else 0.0
 
     def _mission(self, t: float, h: float, zup: float, zdn: float) -> tuple[float, float, float]:
         """Fly the uploaded mission: waypoints, takeoff, land, return; others are skipped."""
@@ -349,12 +393,12 @@ class Vehicle:
                 break
             self.mission_cur += 1
         if self.mission_cur >= len(self.mission):
-            self.set_mode(px4.HOLD, t)
+            self.enter("hold", t)
             self.statustext(M.MAV_SEVERITY_INFO, "Mission finished, loitering")
             return 0.0, 0.0, 0.0
         it = self.mission[self.mission_cur]
         if it.command == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-            self.set_mode(px4.RTL, t)
+            self.enter("rtl", t)
             return 0.0, 0.0, 0.0
         tx, ty, th = self._item_target(it, h)
         if it.command == M.MAV_CMD_NAV_TAKEOFF:
@@ -362,12 +406,12 @@ class Vehicle:
         if it.command == M.MAV_CMD_NAV_LAND:
             vx, vy = self._goto((tx, ty), self.cruise)
             if math.hypot(tx - self.x, ty - self.y) < 0.5:
-                self.set_mode(px4.LAND, t)
+                self.enter("land", t)
                 self.hold_xy = (tx, ty)
             return vx, vy, 0.0
         vx, vy = self._goto((tx, ty), self.cruise)
         wz = _clip(th - h, -zdn, zup)
-        rad = max(float(self.params["NAV_ACC_RAD"]), 0.5)
+        rad = max(self.q("acc_rad"), 0.5)
         if (math.hypot(tx - self.x, ty - self.y) < rad and abs(th - h) < 0.5
                 and it.command != M.MAV_CMD_NAV_LOITER_UNLIM):
             self.mission_cur += 1
@@ -397,21 +441,41 @@ class Vehicle:
         if dt > 0 and self.armed:
             drain = 1.0 if self.w.alt[self.idx] > 0 else 0.05
             self.battery = max(0.0, self.battery - drain * dt / self.w.cfg.battery_s)
-        b = self.battery
-        p = self.params
-        if b <= float(p["BAT_EMERGEN_THR"]) and self.bat_warned < 3:
-            self.bat_warned = 3
-            self.statustext(M.MAV_SEVERITY_EMERGENCY, "Emergency battery level, landing")
-            if self.airborne():
-                self.set_mode(px4.LAND, t)
-        elif b <= float(p["BAT_CRIT_THR"]) and self.bat_warned < 2:
-            self.bat_warned = 2
-            self.statustext(M.MAV_SEVERITY_CRITICAL, "Critical battery level, returning")
-            if self.airborne() and self.mode not in (px4.LAND, px4.RTL):
-                self.set_mode(px4.RTL, t)
-        elif b <= float(p["BAT_LOW_THR"]) and self.bat_warned < 1:
-            self.bat_warned = 1
-            self.statustext(M.MAV_SEVERITY_WARNING, "Low battery level")
+        for level, threshold, action, severity, text in self.ap.battery_events(self.params):
+            if self.battery <= threshold and self.bat_warned < level:
+                self.bat_warned = level
+                self.statustext(severity, text)
+                if action is not None and self.airborne() and self.kind != "land" and not (
+                        action == "rtl" and self.kind == "rtl"):
+                    self.enter(action, t)
+                break
+
+    def _gcs_failsafe(self, t: float) -> None:
+        """ArduCopter's FS_GCS_ENABLE: once a ground station (sysid SYSID_MYGCS) has been heard,
+        FS_GCS_TIMEOUT s of HEARTBEAT silence while armed triggers the configured action (on the
+        ground: disarm). In lockstep the silence must hold on both clocks (a ground station
+        lives in wall time)."""
+        action = ardupilot.FS_GCS_ACTIONS.get(int(self.params["FS_GCS_ENABLE"]))
+        timeout = float(self.params["FS_GCS_TIMEOUT"])
+        silent = self.gcs_heard > -INF and t - self.gcs_heard > timeout
+        if silent and self.w.lockstep is not None:
+            silent = time.monotonic() - self.gcs_heard_wall > timeout
+        if not silent:
+            if self.gcs_failsafe:
+                self.gcs_failsafe = False
+                self.statustext(M.MAV_SEVERITY_INFO, "GCS Failsafe Cleared")
+            return
+        if self.gcs_failsafe or action is None or not self.armed:
+            return
+        self.gcs_failsafe = True
+        if not self.airborne():
+            self.armed = False
+            self.statustext(M.MAV_SEVERITY_CRITICAL, "GCS Failsafe: disarming")
+        elif self.kind != "land":
+            self.statustext(M.MAV_SEVERITY_CRITICAL,
+                            f"GCS Failsafe On: {'RTL' if action == 'rtl' else 'LAND'}")
+            if not (action == "rtl" and self.kind == "rtl"):
+                self.enter(action, t)
 
     # ------------------------------------------------------------------ faults
     def inject(self, kind: str, value: float, t: float) -> None:
@@ -424,8 +488,8 @@ class Vehicle:
             self.gps_ok = False
             self.gps_restore_t = t + value if value > 0 else INF
             self.statustext(M.MAV_SEVERITY_CRITICAL, "Fault injected: GPS lost")
-            if self.airborne() and self.armed and self.mode != px4.LAND:
-                self.set_mode(px4.LAND, t)
+            if self.airborne() and self.armed and self.kind != "land":
+                self.enter("land", t)
                 self.statustext(M.MAV_SEVERITY_CRITICAL, "Failsafe: no global position, landing")
         elif kind == "gps_ok":
             self.gps_ok = True
@@ -497,118 +561,180 @@ class Vehicle:
             self._ack(msg.command, result, msg, addr)
 
     def command(self, cmd: int, p: list[float], msg: Any, addr: Addr, t: float) -> int | None:
-        """Execute a MAV_CMD; return the MAV_RESULT to acknowledge (None: already answered)."""
-        A, TR, DEN, UNS = (M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_TEMPORARILY_REJECTED,
-                           M.MAV_RESULT_DENIED, M.MAV_RESULT_UNSUPPORTED)
-        if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
-            force = _i(p[1]) == 21196
-            if p[0] >= 0.5:
-                if self.armed:
-                    return A
-                if not force and (not self.gps_ok or self.battery <= float(
-                        self.params["BAT_CRIT_THR"])):
-                    self.statustext(M.MAV_SEVERITY_CRITICAL, "Arming denied: preflight checks")
-                    return DEN
-                self.armed = True
-                self.touchdown = False
-                if self.mode not in (px4.OFFBOARD,):
-                    self.set_mode(px4.HOLD, t)
-                    self.hold_h = self.h
-                self.statustext(M.MAV_SEVERITY_INFO, "Armed")
-                return A
-            if not self.armed:
-                return A
-            if self.airborne() and not force:
-                self.statustext(M.MAV_SEVERITY_CRITICAL, "Disarming denied: not landed")
-                return DEN
-            self.armed = False
-            self.statustext(M.MAV_SEVERITY_INFO, "Disarmed")
-            return A
-        if cmd == M.MAV_CMD_NAV_TAKEOFF:
-            if not self.armed or not self.gps_ok:
-                return TR
-            target = float(self.params["MIS_TAKEOFF_ALT"])
-            if _finite(p[6]):
-                target = p[6] - self.w.cfg.scenario.area.origin_alt_m
-            self.takeoff_h = max(target, 0.5)
-            self.set_mode(px4.TAKEOFF, t)
-            return A
-        if cmd == M.MAV_CMD_NAV_LAND:
-            if not self.armed:
-                return TR
-            self.set_mode(px4.LAND, t)
-            return A
-        if cmd == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-            if not self.armed or not self.gps_ok:
-                return TR
-            self.set_mode(px4.RTL, t)
-            return A
-        if cmd == M.MAV_CMD_DO_SET_MODE:
-            if not _i(p[0]) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-                return DEN
-            main, sub = _i(p[1]), _i(p[2])
-            if main != px4.MAIN_AUTO:
-                sub = 0
-            mode = (main, sub)
-            if mode not in px4.MODE_NAMES or mode == (px4.MAIN_AUTO, px4.SUB_READY):
-                return DEN
-            return self._switch(mode, t)
-        if cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:
-            msgid = _i(p[0])
-            if msgid not in _BUILDERS:
-                return DEN
-            interval = self._requested_interval(msgid, p[1])
-            if interval is None:
-                return DEN
-            self.w.set_interval(self, msgid, interval)
-            return A
-        if cmd == M.MAV_CMD_GET_MESSAGE_INTERVAL:
-            msgid = _i(p[0])
-            if msgid not in _BUILDERS:
-                return DEN
-            iv = self.intervals.get(msgid, -1.0)
-            self._ack(cmd, A, msg, addr)
-            self.send(M.MAVLink_message_interval_message(msgid, int(iv * 1e6) if iv > 0 else -1),
-                      addr)
-            return None
-        if cmd in (M.MAV_CMD_REQUEST_MESSAGE, M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
-                   M.MAV_CMD_GET_HOME_POSITION):
-            msgid = {M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: M.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
-                     M.MAV_CMD_GET_HOME_POSITION: M.MAVLINK_MSG_ID_HOME_POSITION
-                     }.get(cmd, _i(p[0]))
-            out = self.build_request(msgid, t)
-            if out is None:
-                return UNS if cmd == M.MAV_CMD_REQUEST_MESSAGE else DEN
-            self._ack(cmd, A, msg, addr)
-            for m in out:
-                self.send(m, addr)
-            return None
-        if cmd == M.MAV_CMD_INJECT_FAILURE:
-            return self._inject_cmd(p, msg, addr, t)
-        if cmd == M.MAV_CMD_DO_REPOSITION:
-            if not self.armed or not self.airborne() or not self.gps_ok:
-                return TR
-            a = self.w.cfg.scenario.area
-            x, y = self.x, self.y
-            if _finite(p[4]) and _finite(p[5]):
-                x, y = latlon_to_area(p[4], p[5], a.origin_lat_deg, a.origin_lon_deg)
-            if _finite(p[0]) and p[0] > 0:
-                self.cruise = min(p[0], float(self.params["MPC_XY_VEL_MAX"]))
-            self.set_mode(px4.HOLD, t)
-            self.hold_xy = (x, y)
-            self.hold_h = p[6] - a.origin_alt_m if _finite(p[6]) else self.h
-            return A
-        if cmd == M.MAV_CMD_DO_CHANGE_SPEED:
-            if p[1] > 0:
-                self.cruise = min(p[1], float(self.params["MPC_XY_VEL_MAX"]))
-            return A
-        if cmd == M.MAV_CMD_MISSION_START:
-            if not self.mission:
-                return DEN
-            if _finite(p[0]) and 0 <= p[0] < len(self.mission):
-                self.mission_cur = _i(p[0])
-            return self._switch(px4.MISSION, t)
-        return UNS
+        """Execute a MAV_CMD (:data:`_COMMANDS`); return the MAV_RESULT to acknowledge (None:
+        already answered)."""
+        fn = _COMMANDS.get(cmd)
+        if fn is None:
+            return M.MAV_RESULT_UNSUPPORTED
+        return fn(self, cmd, p, msg, addr, t)
+
+    def _refused(self, px4_result: int) -> int:
+        """The MAV_RESULT of a refusal: PX4's own ``px4_result``, ArduPilot's FAILED."""
+        return self.ap.refusal if self.ap.refusal is not None else px4_result
+
+    def _cmd_arm(self, cmd: int, p: list[float], msg: Any, addr: Addr, t: float) -> int:
+        """MAV_CMD_COMPONENT_ARM_DISARM, with each autopilot's checks: PX4 refuses without GPS
+        or on a critical battery; ArduCopter also outside an armable mode (STABILIZE, GUIDED,
+        LOITER ... not RTL, LAND, AUTO), with its pre-arm checks (ARMING_CHECK) and its force
+        values (2989 to arm, 21196 to disarm)."""
+        ardu = self.ap.key == "ardupilot"
+        if p[0] >= 0.5:
+            if self.armed:
+                return M.MAV_RESULT_ACCEPTED
+            force = _i(p[1]) == (ardupilot.FORCE_ARM if ardu else FORCE_MAGIC)
+            crit = next((thr for level, thr, *_ in self.ap.battery_events(self.params)
+                         if level == 2), 0.0)
+            checks = not force and (not ardu or int(self.params["ARMING_CHECK"]) != 0)
+            if ardu:
+                name = self.ap.ap.mode_name(self.mode)
+                if name not in ardupilot.ARMABLE:
+                    self.statustext(M.MAV_SEVERITY_CRITICAL, "Arm: Mode not armable")
+                    return M.MAV_RESULT_FAILED
+                if not self.gps_ok and (name in ardupilot.NEEDS_POSITION or checks):
+                    self.statustext(M.MAV_SEVERITY_CRITICAL, "PreArm: Need Position Estimate")
+                    return M.MAV_RESULT_FAILED
+                if checks and self.battery <= crit:
+                    self.statustext(M.MAV_SEVERITY_CRITICAL, "PreArm: Battery 1 below minimum")
+                    return M.MAV_RESULT_FAILED
+            elif checks and (not self.gps_ok or self.battery <= crit):
+                self.statustext(M.MAV_SEVERITY_CRITICAL, "Arming denied: preflight checks")
+                return M.MAV_RESULT_DENIED
+            self.armed = True
+            self.touchdown = False
+            self.gcs_failsafe = False
+            if not ardu and self.kind != "companion":
+                self.enter("hold", t)
+                self.hold_h = self.h
+            elif ardu:
+                self.hold_xy = None
+                self.hold_h = self.h
+            self.statustext(M.MAV_SEVERITY_INFO, "Arming motors" if ardu else "Armed")
+            return M.MAV_RESULT_ACCEPTED
+        if not self.armed:
+            return M.MAV_RESULT_ACCEPTED
+        if self.airborne() and _i(p[1]) != FORCE_MAGIC:
+            self.statustext(M.MAV_SEVERITY_CRITICAL, "Disarm: not landed" if ardu
+                            else "Disarming denied: not landed")
+            return self._refused(M.MAV_RESULT_DENIED)
+        self.armed = False
+        self.statustext(M.MAV_SEVERITY_INFO, "Disarming motors" if ardu else "Disarmed")
+        return M.MAV_RESULT_ACCEPTED
+
+    def _cmd_takeoff(self, cmd: int, p: list[float], msg: Any, addr: Addr, t: float) -> int:
+        """MAV_CMD_NAV_TAKEOFF. PX4: param7 AMSL [m] (NaN: MIS_TAKEOFF_ALT), the vehicle enters
+        AUTO.TAKEOFF. ArduCopter: param7 above home [m], only armed, landed and in GUIDED (the
+        mode stays GUIDED)."""
+        if self.ap.key == "ardupilot":
+            if (not self.armed or self.airborne() or not self.gps_ok
+                    or self.ap.kind_of(self.mode) != "companion" or not _finite(p[6])):
+                return M.MAV_RESULT_FAILED
+            self.takeoff_h = max(p[6], 0.5)
+            self.set_mode(self.mode, t, "takeoff")
+            return M.MAV_RESULT_ACCEPTED
+        if not self.armed or not self.gps_ok:
+            return M.MAV_RESULT_TEMPORARILY_REJECTED
+        target = self.q("takeoff_alt")
+        if _finite(p[6]):
+            target = p[6] - self.w.cfg.scenario.area.origin_alt_m
+        self.takeoff_h = max(target, 0.5)
+        self.enter("takeoff", t)
+        return M.MAV_RESULT_ACCEPTED
+
+    def _cmd_land(self, cmd: int, p: list[float], msg: Any, addr: Addr, t: float) -> int:
+        """MAV_CMD_NAV_LAND at the current position."""
+        if not self.armed:
+            return self._refused(M.MAV_RESULT_TEMPORARILY_REJECTED)
+        self.enter("land", t)
+        return M.MAV_RESULT_ACCEPTED
+
+    def _cmd_rtl(self, cmd: int, p: list[float], msg: Any, addr: Addr, t: float) -> int:
+        """MAV_CMD_NAV_RETURN_TO_LAUNCH."""
+        if not self.armed or not self.gps_ok:
+            return self._refused(M.MAV_RESULT_TEMPORARILY_REJECTED)
+        self.enter("rtl", t)
+        return M.MAV_RESULT_ACCEPTED
+
+    def _cmd_set_mode(self, cmd: int, p: list[float], msg: Any, addr: Addr, t: float) -> int:
+        """MAV_CMD_DO_SET_MODE: param1 base mode (CUSTOM_MODE_ENABLED), then PX4's main/sub
+        mode or ArduPilot's mode number."""
+        mode = self.ap.ap.mode_from_command(_i(p[0]), _i(p[1]), _i(p[2]))
+        if mode is None or self.ap.kind_of(mode) is None:
+            return self._refused(M.MAV_RESULT_DENIED)
+        return self._switch(mode, t)
+
+    def _cmd_set_interval(self, cmd: int, p: list[float], msg: Any, addr: Addr,
+                          t: float) -> int:
+        msgid = _i(p[0])
+        if msgid not in _BUILDERS:
+            return M.MAV_RESULT_DENIED
+        interval = self._requested_interval(msgid, p[1])
+        if interval is None:
+            return M.MAV_RESULT_DENIED
+        self.w.set_interval(self, msgid, interval)
+        return M.MAV_RESULT_ACCEPTED
+
+    def _cmd_get_interval(self, cmd: int, p: list[float], msg: Any, addr: Addr,
+                          t: float) -> int | None:
+        msgid = _i(p[0])
+        if msgid not in _BUILDERS:
+            return M.MAV_RESULT_DENIED
+        iv = self.intervals.get(msgid, -1.0)
+        self._ack(cmd, M.MAV_RESULT_ACCEPTED, msg, addr)
+        self.send(M.MAVLink_message_interval_message(msgid, int(iv * 1e6) if iv > 0 else -1),
+                  addr)
+        return None
+
+    def _cmd_request(self, cmd: int, p: list[float], msg: Any, addr: Addr,
+                     t: float) -> int | None:
+        """MAV_CMD_REQUEST_MESSAGE (param1 the message id) and its older forms."""
+        msgid = {M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: M.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+                 M.MAV_CMD_GET_HOME_POSITION: M.MAVLINK_MSG_ID_HOME_POSITION
+                 }.get(cmd, _i(p[0]))
+        out = self.build_request(msgid, t)
+        if out is None:
+            return M.MAV_RESULT_UNSUPPORTED if cmd == M.MAV_CMD_REQUEST_MESSAGE \
+                else M.MAV_RESULT_DENIED
+        self._ack(cmd, M.MAV_RESULT_ACCEPTED, msg, addr)
+        for m in out:
+            self.send(m, addr)
+        return None
+
+    def _cmd_reposition(self, cmd: int, p: list[float], msg: Any, addr: Addr, t: float) -> int:
+        """MAV_CMD_DO_REPOSITION: PX4 holds at the point; ArduCopter flies there in GUIDED."""
+        if not self.armed or not self.airborne() or not self.gps_ok:
+            return self._refused(M.MAV_RESULT_TEMPORARILY_REJECTED)
+        a = self.w.cfg.scenario.area
+        x, y = self.x, self.y
+        if _finite(p[4]) and _finite(p[5]):
+            x, y = latlon_to_area(p[4], p[5], a.origin_lat_deg, a.origin_lon_deg)
+        if _finite(p[0]) and p[0] > 0:
+            self.cruise = min(p[0], self.q("xy_vel_max"))
+        h = p[6] - a.origin_alt_m if _finite(p[6]) else self.h
+        if self.ap.key == "ardupilot":
+            self.enter("companion", t)
+            self.sp_xy, self.sp_vxy, self.sp_h, self.sp_vz, self.sp_yaw = (x, y), (0.0, 0.0), \
+                h, 0.0, None
+            self.sp_mask = _IGN_VX | _IGN_VY | _IGN_VZ | _IGN_YAW | _IGN_YAW_RATE | 448
+            self.sp_t = t
+            return M.MAV_RESULT_ACCEPTED
+        self.enter("hold", t)
+        self.hold_xy = (x, y)
+        self.hold_h = h
+        return M.MAV_RESULT_ACCEPTED
+
+    def _cmd_change_speed(self, cmd: int, p: list[float], msg: Any, addr: Addr,
+                          t: float) -> int:
+        if p[1] > 0:
+            self.cruise = min(p[1], self.q("xy_vel_max"))
+        return M.MAV_RESULT_ACCEPTED
+
+    def _cmd_mission_start(self, cmd: int, p: list[float], msg: Any, addr: Addr,
+                           t: float) -> int:
+        if not self.mission:
+            return self._refused(M.MAV_RESULT_DENIED)
+        if _finite(p[0]) and 0 <= p[0] < len(self.mission):
+            self.mission_cur = _i(p[0])
+        return self._switch(self.ap.mode_for("mission"), t)
 
     def _requested_interval(self, msgid: int, us: float) -> float | None:
         """SET_MESSAGE_INTERVAL param2 [us] -> the stream interval [s] (<= 0: off), or None to
@@ -628,27 +754,42 @@ class Vehicle:
             return None
         return max(us * 1e-6, self.w.dt)
 
-    def _switch(self, mode: tuple[int, int], t: float) -> int:
-        """Mode change by command, with PX4's preconditions."""
-        if mode == px4.OFFBOARD:
-            if t - self.sp_t > float(self.params["COM_OF_LOSS_T"]):
+    def _switch(self, mode: int, t: float) -> int:
+        """Mode change by command or SET_MODE, with the autopilot's preconditions."""
+        kind = self.ap.kind_of(mode)
+        if self.ap.key == "ardupilot":
+            name = self.ap.ap.mode_name(mode)
+            if ((name in ardupilot.NEEDS_POSITION and not self.gps_ok)
+                    or (kind == "mission" and not self.mission)):
+                self.statustext(M.MAV_SEVERITY_WARNING, f"Mode change to {name} failed")
+                return M.MAV_RESULT_FAILED
+            if mode != self.mode:
+                self.set_mode(mode, t)
+            return M.MAV_RESULT_ACCEPTED
+        if kind == "companion":
+            if t - self.sp_t > self.q("sp_timeout"):
                 self.statustext(M.MAV_SEVERITY_CRITICAL,
                                 "Switching to Offboard rejected: no setpoints")
                 return M.MAV_RESULT_TEMPORARILY_REJECTED
-        elif mode == px4.TAKEOFF:
+        elif kind == "takeoff":
             if not self.armed:
                 return M.MAV_RESULT_TEMPORARILY_REJECTED
-            self.takeoff_h = max(float(self.params["MIS_TAKEOFF_ALT"]), 0.5)
-        elif mode == px4.MISSION:
+            self.takeoff_h = max(self.q("takeoff_alt"), 0.5)
+        elif kind == "mission":
             if not self.mission:
                 self.statustext(M.MAV_SEVERITY_CRITICAL, "Mission rejected: no valid mission")
                 return M.MAV_RESULT_DENIED
-        elif mode == px4.RTL and not self.gps_ok:
+        elif kind == "rtl" and not self.gps_ok:
             return M.MAV_RESULT_TEMPORARILY_REJECTED
         self.set_mode(mode, t)
         return M.MAV_RESULT_ACCEPTED
 
-    def _inject_cmd(self, p: list[float], msg: Any, addr: Addr, t: float) -> int | None:
+    def _inject_cmd(self, cmd: int, p: list[float], msg: Any, addr: Addr,
+                    t: float) -> int | None:
+        """MAV_CMD_INJECT_FAILURE (PX4's failure injection, SYS_FAILURE_EN; ArduPilot has
+        none: UNSUPPORTED, use --fault)."""
+        if self.ap.key != "px4":
+            return M.MAV_RESULT_UNSUPPORTED
         if int(self.params["SYS_FAILURE_EN"]) != 1:
             return M.MAV_RESULT_DENIED
         unit, ftype, inst = _i(p[0]), _i(p[1]), _i(p[2])
@@ -679,8 +820,9 @@ class Vehicle:
         return M.MAV_RESULT_ACCEPTED
 
     def on_set_position_target(self, msg: Any, addr: Addr, t: float) -> None:
-        """SET_POSITION_TARGET_LOCAL_NED: store the setpoint in the area frame."""
-        if msg.target_system != self.sysid:
+        """SET_POSITION_TARGET_LOCAL_NED: store the setpoint in the area frame (ArduCopter takes
+        them only in GUIDED and airborne, a setpoint ending a takeoff; PX4 at any time)."""
+        if msg.target_system != self.sysid or not self._takes_setpoints():
             return
         frame = msg.coordinate_frame
         if frame not in (M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_OFFSET_NED, M.MAV_FRAME_BODY_NED,
@@ -734,7 +876,7 @@ class Vehicle:
 
     def on_set_position_target_global(self, msg: Any, addr: Addr, t: float) -> None:
         """SET_POSITION_TARGET_GLOBAL_INT: lat/lon [1e-7 deg], alt AMSL or relative [m]."""
-        if msg.target_system != self.sysid:
+        if msg.target_system != self.sysid or not self._takes_setpoints():
             return
         frame = msg.coordinate_frame
         if frame not in (M.MAV_FRAME_GLOBAL_INT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
@@ -764,19 +906,35 @@ class Vehicle:
         self.sp_frame = M.MAV_FRAME_LOCAL_NED
         self.sp_t = t
 
+    def _takes_setpoints(self) -> bool:
+        if self.ap.key == "px4":
+            return True
+        if self.kind not in ("companion", "takeoff") or not self.airborne():
+            self.w.counters["setpoints_ignored_not_guided"] += 1
+            return False
+        if self.kind == "takeoff":  # ArduCopter: a setpoint ends the GUIDED takeoff
+            self.kind = "companion"
+        return True
+
     def on_set_mode(self, msg: Any, addr: Addr, t: float) -> None:
-        if msg.target_system == self.sysid and msg.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-            main, sub = px4.decode_custom_mode(msg.custom_mode)
-            if main != px4.MAIN_AUTO:
-                sub = 0
-            if (main, sub) in px4.MODE_NAMES:
-                self._switch((main, sub), t)
+        if msg.target_system != self.sysid:
+            return
+        mode = self.ap.ap.mode_from_set_mode(msg.base_mode, msg.custom_mode)
+        if mode is not None and self.ap.kind_of(mode) is not None:
+            self._switch(mode, t)
+
+    def on_heartbeat(self, msg: Any, addr: Addr, t: float) -> None:
+        """A ground station's HEARTBEAT (sysid SYSID_MYGCS): ArduPilot's FS_GCS watches it."""
+        if self.ap.key == "ardupilot" and msg.get_srcSystem() == int(self.params["SYSID_MYGCS"]):
+            self.gcs_heard = t
+            self.gcs_heard_wall = time.monotonic()
 
     # parameters
     def _param_value(self, name: str, addr: Addr | None) -> None:
         ptype = self.param_types[name]
         self.send(M.MAVLink_param_value_message(
-            name.encode(), px4.encode_param(self.params[name], ptype), ptype,
+            name.encode(), encode_param(self.params[name], ptype, self.ap.ap.bytewise_params),
+            ptype,
             len(self.param_names), self.param_names.index(name)), addr)
 
     def on_param_request_list(self, msg: Any, addr: Addr, t: float) -> None:
@@ -794,7 +952,8 @@ class Vehicle:
             self._param_value(name, addr)
 
     def on_param_set(self, msg: Any, addr: Addr, t: float) -> None:
-        """PARAM_SET: a value inside the parameter's range (:data:`px4.PARAMS`) is taken; one
+        """PARAM_SET: a value inside the parameter's range (:data:`px4.PARAMS`,
+        :data:`ardupilot.PARAMS`) is taken; one
         outside it, a non-finite one or a read-only parameter is refused with PARAM_ERROR to the
         sender and a STATUSTEXT. Either way PARAM_VALUE (new or unchanged value) goes to all
         links, as PX4 broadcasts it, so a client that knows no PARAM_ERROR sees the refusal."""
@@ -803,17 +962,17 @@ class Vehicle:
         if name not in self.params:
             return  # PX4 stays silent on unknown names
         ptype = self.param_types[name]
-        value = px4.decode_param(msg.param_value, ptype)
+        value = decode_param(msg.param_value, ptype, self.ap.ap.bytewise_params)
         lo, hi = self.param_ranges[name]
-        if px4.PARAMS[name].read_only:
+        if self.ap.params[name].read_only:
             self._param_error(name, msg, addr, "READ_ONLY", f"Param {name} is read-only")
         elif not (math.isfinite(value) and lo <= value <= hi):
             self._param_error(name, msg, addr, "VALUE_OUT_OF_RANGE",
                               f"Param {name}: {value:.6g} outside {lo:g}..{hi:g}")
         else:
             self.params[name] = value
-            if name == "MPC_XY_CRUISE":
-                self.cruise = float(value)
+            if name in ("MPC_XY_CRUISE", "WPNAV_SPEED", "RTL_SPEED"):
+                self.cruise = self.q("cruise")
         self._param_value(name, None)  # PX4 broadcasts the (new or kept) value on all links
 
     def _param_error(self, name: str, msg: Any, addr: Addr, error: str, text: str) -> None:
@@ -975,30 +1134,17 @@ class Vehicle:
         return None
 
     def msg_autopilot_version(self) -> Any:
-        ver = (1 << 24) | (14 << 16) | (0 << 8) | 255  # 1.14.0 release
         return M.MAVLink_autopilot_version_message(
-            px4.CAPABILITIES, ver, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0,
+            self.ap.capabilities, self.ap.version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0,
             0x4D465357000000 + self.sysid, [0] * 18)
 
     def msg_heartbeat(self, t: float) -> Any:
-        base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-        main, sub = self.mode
-        if main in (px4.MAIN_AUTO, px4.MAIN_OFFBOARD):
-            base |= M.MAV_MODE_FLAG_AUTO_ENABLED | M.MAV_MODE_FLAG_GUIDED_ENABLED \
-                | M.MAV_MODE_FLAG_STABILIZE_ENABLED
-        elif main == px4.MAIN_POSCTL:
-            base |= M.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED | M.MAV_MODE_FLAG_STABILIZE_ENABLED \
-                | M.MAV_MODE_FLAG_GUIDED_ENABLED
-        else:
-            base |= M.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED | M.MAV_MODE_FLAG_STABILIZE_ENABLED
-        if self.armed:
-            base |= M.MAV_MODE_FLAG_SAFETY_ARMED
-        if self.bat_warned >= 2:
+        if self.bat_warned >= 2 or self.gcs_failsafe:
             status = M.MAV_STATE_CRITICAL
         else:
             status = M.MAV_STATE_ACTIVE if self.armed else M.MAV_STATE_STANDBY
-        return M.MAVLink_heartbeat_message(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, base,
-                                           px4.custom_mode(main, sub), status, 3)
+        return M.MAVLink_heartbeat_message(M.MAV_TYPE_QUADROTOR, self.ap.ap.autopilot,
+                                           self.ap.base_mode(self), self.mode, status, 3)
 
     def msg_system_time(self, t: float) -> Any:
         """SYSTEM_TIME at simulated time ``t``; in lockstep it is the tick (sim.mavsim.lockstep)."""
@@ -1010,13 +1156,13 @@ class Vehicle:
                                              (t_us // 1000) & 0xFFFFFFFF)
 
     def msg_sys_status(self, t: float) -> Any:
-        health = px4.SENSORS
+        health = SENSORS
         if not self.gps_ok:
             health &= ~(M.MAV_SYS_STATUS_SENSOR_GPS | M.MAV_SYS_STATUS_PREARM_CHECK)
         if self.bat_warned >= 2:
             health &= ~M.MAV_SYS_STATUS_SENSOR_BATTERY
         volt, cur = self._power()
-        return M.MAVLink_sys_status_message(px4.SENSORS, px4.SENSORS, health, 250,
+        return M.MAVLink_sys_status_message(SENSORS, SENSORS, health, 250,
                                             int(volt * 1000), int(cur * 100),
                                             int(round(self.battery * 100)), 0, 0, 0, 0, 0, 0)
 
@@ -1106,7 +1252,7 @@ class Vehicle:
                                           float("nan"), h)
 
     def msg_position_target_local_ned(self, t: float) -> Any:
-        if self.mode != px4.OFFBOARD:
+        if self.kind != "companion":
             return None
         nan = float("nan")
         x = y = nan
@@ -1156,7 +1302,26 @@ _BUILDERS = {
 }
 STREAMS = _BUILDERS  # the messages SET_MESSAGE_INTERVAL can change
 
+#: MAV_CMD -> handler(vehicle, command, params, message, sender, t) -> MAV_RESULT (None: done).
+_COMMANDS = {
+    M.MAV_CMD_COMPONENT_ARM_DISARM: Vehicle._cmd_arm,
+    M.MAV_CMD_NAV_TAKEOFF: Vehicle._cmd_takeoff,
+    M.MAV_CMD_NAV_LAND: Vehicle._cmd_land,
+    M.MAV_CMD_NAV_RETURN_TO_LAUNCH: Vehicle._cmd_rtl,
+    M.MAV_CMD_DO_SET_MODE: Vehicle._cmd_set_mode,
+    M.MAV_CMD_SET_MESSAGE_INTERVAL: Vehicle._cmd_set_interval,
+    M.MAV_CMD_GET_MESSAGE_INTERVAL: Vehicle._cmd_get_interval,
+    M.MAV_CMD_REQUEST_MESSAGE: Vehicle._cmd_request,
+    M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: Vehicle._cmd_request,
+    M.MAV_CMD_GET_HOME_POSITION: Vehicle._cmd_request,
+    M.MAV_CMD_INJECT_FAILURE: Vehicle._inject_cmd,
+    M.MAV_CMD_DO_REPOSITION: Vehicle._cmd_reposition,
+    M.MAV_CMD_DO_CHANGE_SPEED: Vehicle._cmd_change_speed,
+    M.MAV_CMD_MISSION_START: Vehicle._cmd_mission_start,
+}
+
 _HANDLERS = {
+    "HEARTBEAT": Vehicle.on_heartbeat,
     "COMMAND_LONG": Vehicle.on_command,
     "COMMAND_INT": Vehicle.on_command,
     "SET_POSITION_TARGET_LOCAL_NED": Vehicle.on_set_position_target,

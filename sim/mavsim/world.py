@@ -44,6 +44,7 @@ from sim.rf import rss_db_d2
 from .clock import SimClock
 from .config import SimConfig
 from .lockstep import Lockstep
+from .personality import SIM_AUTOPILOTS
 from .radio import SwarmRadio
 from .vehicle import STREAMS, Vehicle
 
@@ -92,7 +93,9 @@ class World:
         self.counters: dict[str, int] = defaultdict(int)
         self.rx = LinkStats()
         self.decoder = FrameDecoder(cfg.signing_key, self.rx)
-        self.vehicles = [Vehicle(self, i) for i in range(n)]
+        self.autopilots = cfg.autopilots()
+        self.vehicles = [Vehicle(self, i, SIM_AUTOPILOTS[self.autopilots[i].key])
+                         for i in range(n)]
         self.radio = SwarmRadio(self, np.random.default_rng(s_radio))
         self.lockstep = Lockstep(self) if cfg.lockstep else None
         self._heap: list[tuple[float, int, int, int, int]] = []
@@ -201,8 +204,7 @@ class World:
         # per-vehicle limits from MPC_ACC_HOR / MPC_XY_VEL_MAX, grouped (usually one group)
         groups: dict[tuple[float, float], list[int]] = {}
         for v in self.vehicles:
-            key = (min(a_max, float(v.params["MPC_ACC_HOR"])),
-                   min(v_max, float(v.params["MPC_XY_VEL_MAX"])))
+            key = (min(a_max, v.q("acc_hor")), min(v_max, v.q("xy_vel_max")))
             groups.setdefault(key, []).append(v.idx)
         prev = self.vel.copy()
         w, h = scn.area.width_m, scn.area.height_m
@@ -297,16 +299,23 @@ class World:
 
     def autostart(self, t: float) -> None:
         """``--autostart ALT``: arm every vehicle and take off to ALT [m] above home, through
-        the vehicles' own command handling (with its checks and STATUSTEXT)."""
+        the vehicles' own command handling (with its checks and STATUSTEXT); an ArduPilot
+        vehicle is put in GUIDED first, as a ground station does."""
         alt = self.cfg.autostart_alt_m
         if alt is None:
             return
-        amsl = self.cfg.scenario.area.origin_alt_m + alt
+        home_amsl = self.cfg.scenario.area.origin_alt_m
         nan = float("nan")
         for v in self.vehicles:
+            ap = v.ap.ap
+            if ap.takeoff_mode is not None:
+                v.command(M.MAV_CMD_DO_SET_MODE, [*ap.set_mode_params(ap.takeoff_mode), 0, 0, 0, 0],
+                          None, None, t)
             r = v.command(M.MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0, 0, 0, 0, 0, 0], None, None, t)
             if r == M.MAV_RESULT_ACCEPTED:
-                v.command(M.MAV_CMD_NAV_TAKEOFF, [0.0, 0, 0, nan, nan, nan, amsl], None, None, t)
+                v.command(M.MAV_CMD_NAV_TAKEOFF,
+                          [0.0, 0, 0, nan, nan, nan, ap.takeoff_param7(alt, home_amsl)],
+                          None, None, t)
         self.log(f"autostart: {self.n} vehicles armed, taking off to {alt:g} m")
 
     async def run(self, stop: asyncio.Event | None = None) -> None:
@@ -490,7 +499,8 @@ async def serve(cfg: SimConfig, ready_line: bool = True) -> dict:
               f"{autopilot_port(1, cfg.port_base)}..{autopilot_port(cfg.vehicles, cfg.port_base)}"
               f", swarm radio {swarm_port(cfg.port_base)}, gcs "
               f"{', '.join(f'{h}:{p}' for h, p in cfg.gcs) or 'none'}, speed {speed}"
-              f"{', lockstep' if cfg.lockstep else ''}", flush=True)
+              f"{', lockstep' if cfg.lockstep else ''}"
+              f"{'' if cfg.autopilot == 'px4' else ', autopilot ' + cfg.autopilot}", flush=True)
     try:
         await world.run(stop)
     finally:
