@@ -1,6 +1,7 @@
 """The onboard node: flies the selected behaviour primitive on one drone over MAVLink.
 
-It runs on the drone's companion computer between the autopilot (PX4) and the swarm network:
+It runs on the drone's companion computer between the autopilot (PX4 or ArduPilot Copter, told
+apart by its HEARTBEAT: :mod:`onboard.autopilots`) and the swarm network:
 
 * **knows** its own state from the autopilot (HEARTBEAT, GLOBAL_POSITION_INT, GPS_RAW_INT,
   EXTENDED_SYS_STATE, DEBUG_VECT ``RSS``), every other vehicle's position from swarm
@@ -10,6 +11,8 @@ It runs on the drone's companion computer between the autopilot (PX4) and the sw
 * **does** the controller at the scenario's controller rate with the same ``onboard.controller``
   code the batch simulator evaluates, streams ``SET_POSITION_TARGET_LOCAL_NED`` velocity
   setpoints (type mask 3527, altitude held at ``altitude_m``) at ``setpoint_hz`` while engaged,
+  in the autopilot's companion mode (PX4 OFFBOARD, ArduPilot GUIDED; leaving it is the operator
+  taking over: the node disengages),
   answers the DESIGN.md commands (MAV_CMD_USER_1 select, MAV_CMD_USER_2 engage/disengage) with
   COMMAND_ACK, and sends a HEARTBEAT (MAV_TYPE_ONBOARD_CONTROLLER, custom_mode = the active flat
   cell index or 0xFFFFFFFF);
@@ -19,7 +22,8 @@ It runs on the drone's companion computer between the autopilot (PX4) and the sw
   router's filters); replies and events (acks, parameters, missions, status text) always pass;
   what a GCS needs at full rate it gets on the autopilot's own telemetry link;
 * **guards**: geofence, speed limit and NaN guard on every setpoint; on loss of the autopilot
-  link or of its own position it stops commanding (PX4 then holds) and says so; on loss of the
+  link or of its own position it stops commanding (PX4 then holds after COM_OF_LOSS_T, ArduPilot
+  stops after GUID_TIMEOUT) and says so; on loss of the
   ground station it keeps flying (the swarm is autonomous) unless told to hold; switching
   primitives in flight swaps the controller parameters without a stop.
 
@@ -49,6 +53,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from mfbase.errors import MfswarmError
 from mfbase.mavlink import Encoder, Link, make_link
+from onboard.autopilots import Autopilot, of_heartbeat
 from onboard.controller import decode_genome, enabled_mask, velocity_setpoint
 from onboard.coverage import enter_cell, least_visited_direction
 from onboard.geo import latlon_to_area
@@ -59,14 +64,16 @@ from onboard.safety import safe_velocity
 from onboard.scenario import Scenario
 
 M = mavlink
-ONBOARD_COMPID = 191
+ONBOARD_COMPID = M.MAV_COMP_ID_ONBOARD_COMPUTER
 GCS_SYSID = 255
-CMD_SELECT = 31010  # MAV_CMD_USER_1
-CMD_ENGAGE = 31011  # MAV_CMD_USER_2
-TYPE_MASK_VELOCITY = 3527  # ignore position, acceleration, yaw, yaw rate
-PX4_MAIN_OFFBOARD = 6
-PX4_MAIN_AUTO = 4
-PX4_SUB_LOITER = 3
+CMD_SELECT = M.MAV_CMD_USER_1
+CMD_ENGAGE = M.MAV_CMD_USER_2
+#: ignore position, acceleration, yaw, yaw rate (3527): a velocity setpoint
+TYPE_MASK_VELOCITY = (
+    M.POSITION_TARGET_TYPEMASK_X_IGNORE | M.POSITION_TARGET_TYPEMASK_Y_IGNORE
+    | M.POSITION_TARGET_TYPEMASK_Z_IGNORE | M.POSITION_TARGET_TYPEMASK_AX_IGNORE
+    | M.POSITION_TARGET_TYPEMASK_AY_IGNORE | M.POSITION_TARGET_TYPEMASK_AZ_IGNORE
+    | M.POSITION_TARGET_TYPEMASK_YAW_IGNORE | M.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
 
 
 #: Autopilot messages forwarded to the swarm, with their rate caps [Hz of simulated time]
@@ -85,11 +92,6 @@ FORWARD_HZ: dict[str, float] = {
 #: lockstep ticks, and commands a ground station sends through the autopilot's forwarding.
 AUTOPILOT_READS = ("HEARTBEAT", "GLOBAL_POSITION_INT", "GPS_RAW_INT", "EXTENDED_SYS_STATE",
                    "DEBUG_VECT", "SYSTEM_TIME", "COMMAND_LONG", "COMMAND_INT")
-
-
-def px4_mode(custom_mode: int) -> tuple[int, int]:
-    """(main, sub) of a PX4 custom mode (main << 16 | sub << 24)."""
-    return (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
 
 
 @dataclass
@@ -138,7 +140,8 @@ class NodeStatus:
     gcs_ok: bool = False
     armed: bool = False
     airborne: bool = False
-    offboard: bool = False
+    offboard: bool = False  # in the autopilot's companion mode (PX4 OFFBOARD, ArduPilot GUIDED)
+    autopilot: str = ""  # the autopilot's label once heard (PX4, ArduPilot)
     setpoints_sent: int = 0
     predictions: int = 0
     acks: dict[str, int] = field(default_factory=dict)
@@ -198,7 +201,8 @@ class OnboardNode:
         self.params: np.ndarray | None = None
         self.engaged = False
         self.vsp = (0.0, 0.0)
-        self.rng = rng_from_seed(self.cfg.seed, self.sysid or 0, 191)
+        self.rng = rng_from_seed(self.cfg.seed, self.sysid or 0, ONBOARD_COMPID)
+        self.ap: Autopilot | None = None  # from the autopilot's HEARTBEAT
         self._tasks: list[asyncio.Task] = []
         self._stopped = asyncio.Event()
         self._t0 = 0.0
@@ -380,7 +384,7 @@ class OnboardNode:
         if self.sysid is None and 1 <= sysid <= 250:
             self.sysid = sysid
             self.enc = Encoder(sysid, ONBOARD_COMPID)
-            self.rng = rng_from_seed(self.cfg.seed, sysid, 191)
+            self.rng = rng_from_seed(self.cfg.seed, sysid, ONBOARD_COMPID)
 
     def _position(self, msg) -> tuple[float, float, float]:  # noqa: ANN001
         """Area-frame (x, y, altitude) [m] of a GLOBAL_POSITION_INT. The result is cached on the
@@ -441,7 +445,13 @@ class OnboardNode:
                 self.swarm.send(raw)  # router: the autopilot's traffic goes to the swarm
         if kind == "HEARTBEAT":
             self.status.armed = bool(msg.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
-            self.status.offboard = px4_mode(msg.custom_mode)[0] == PX4_MAIN_OFFBOARD
+            ap = of_heartbeat(msg)
+            if ap is not None and ap is not self.ap:
+                self.ap = ap
+                self.status.autopilot = ap.label
+                self._say(f"autopilot: {ap.label}, flies {ap.companion_mode}")
+            self.status.offboard = ap is not None and ap.is_mode(msg.custom_mode,
+                                                                  ap.companion_mode)
         elif kind == "GLOBAL_POSITION_INT":
             x, y, alt = self._position(msg)
             self.own = self._update_track(src, x, y, alt, t)
@@ -524,7 +534,7 @@ class OnboardNode:
             self.engaged = False
             self.vsp = (0.0, 0.0)
             if was or st.offboard:
-                self._set_mode(PX4_MAIN_AUTO, PX4_SUB_LOITER)
+                self._set_hold()
             self._say("disengaged: holding")
             return M.MAV_RESULT_ACCEPTED
         reason = None
@@ -543,7 +553,8 @@ class OnboardNode:
             return M.MAV_RESULT_DENIED
         self.engaged = True
         self._controller_tick()
-        # the stream job asks for OFFBOARD once setpoints flow (PX4 refuses it before)
+        # the stream job asks for the companion mode once setpoints flow (PX4 refuses OFFBOARD
+        # before; ArduPilot ignores setpoints outside GUIDED, so they take effect then)
         self._mode_request_at = -1e9
         self._mode_requests = 0
         self._engaged_setpoints = 0
@@ -551,13 +562,17 @@ class OnboardNode:
         self._say("engaged")
         return M.MAV_RESULT_ACCEPTED
 
-    def _set_mode(self, main: int, sub: int = 0) -> None:
-        if self.sysid is None:
+    def _set_mode(self, name: str) -> None:
+        """Ask the autopilot for mode ``name`` (MAV_CMD_DO_SET_MODE in its personality's form)."""
+        if self.sysid is None or self.ap is None:
             return
         cmd = M.MAVLink_command_long_message(self.sysid, 1, M.MAV_CMD_DO_SET_MODE, 0,
-                                             M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub,
-                                             0, 0, 0, 0)
+                                             *self.ap.set_mode_params(name), 0, 0, 0, 0)
         self._send(self.autopilot, cmd)
+
+    def _set_hold(self) -> None:
+        if self.ap is not None:
+            self._set_mode(self.ap.hold_mode)
 
     # ----------------------------------------------------------------------------- jobs
     def _timeout(self, sim_s: float) -> float:
@@ -642,7 +657,7 @@ class OnboardNode:
     def _stream(self) -> None:
         st = self.status
         if not self.engaged or not (st.autopilot_ok and st.position_ok) or self.own is None:
-            return  # PX4 leaves OFFBOARD by itself after COM_OF_LOSS_T without setpoints
+            return  # the autopilot stops by itself (COM_OF_LOSS_T, GUID_TIMEOUT)
         vx, vy = self.vsp
         err = self.own.alt - self.cfg.altitude_m
         vz = max(-self.cfg.max_climb_mps, min(self.cfg.max_climb_mps,
@@ -658,18 +673,23 @@ class OnboardNode:
         t = self.now()
         if st.offboard:
             self._offboard_seen = True
+        elif self.ap is None:
+            return  # no HEARTBEAT yet: which mode to ask for is not known
         elif self._offboard_seen:
-            # the vehicle left OFFBOARD after we had it: the pilot or a failsafe took over
-            self._say("vehicle left OFFBOARD: disengaged", M.MAV_SEVERITY_WARNING)
+            # the vehicle left its companion mode after we had it: the pilot or a failsafe
+            # took over
+            self._say(f"vehicle left {self.ap.companion_mode}: disengaged",
+                      M.MAV_SEVERITY_WARNING)
             self.engaged = False
         elif self._engaged_setpoints > 2 and t - self._mode_request_at > 1.0:
             if self._mode_requests >= 5:
-                self._say("autopilot refuses OFFBOARD: disengaged", M.MAV_SEVERITY_ERROR)
+                self._say(f"autopilot refuses {self.ap.companion_mode}: disengaged",
+                          M.MAV_SEVERITY_ERROR)
                 self.engaged = False
                 return
             self._mode_request_at = t
             self._mode_requests += 1
-            self._set_mode(PX4_MAIN_OFFBOARD)
+            self._set_mode(self.ap.companion_mode)
 
 
 def _name(msg) -> str:  # noqa: ANN001
@@ -680,7 +700,7 @@ def _name(msg) -> str:  # noqa: ANN001
 def warm_up(scenario: Scenario) -> None:
     """Compile (or load from numba's cache) every numba function the node calls, before any
     link opens: a first call inside the event loop would stall it for seconds, long enough for
-    the node's own link timeouts and PX4's offboard failsafe to trip."""
+    the node's own link timeouts and the autopilot's setpoint failsafe to trip."""
     ctrl = scenario.controller_constants()
     params = decode_genome(np.zeros(32))
     pos = np.array([[1.0, 2.0], [3.0, 4.0]])

@@ -16,8 +16,12 @@ from pathlib import Path
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from onboard.autopilots import Autopilot, of_heartbeat
+
 ROOT = Path(__file__).resolve().parents[1]
 M = mavlink
+ONBOARD = M.MAV_COMP_ID_ONBOARD_COMPUTER
+SELECT, ENGAGE = M.MAV_CMD_USER_1, M.MAV_CMD_USER_2
 
 
 # Pass/fail thresholds of the closed-loop flight tests (tests/test_closed_loop.py). A flight is
@@ -224,7 +228,8 @@ def swarm(n: int, speed: float, *onboard_args: str, sim_args: tuple[str, ...] = 
                         str(speed), *onboard_args)
         gcs.processes = {"sim": sim, "onboard": nodes}
         gcs.wait(lambda: len(gcs.vehicle_addr) == n
-                 and len({s for (s, c, t) in gcs.latest if c == 191 and t == "HEARTBEAT"}) == n,
+                 and len({s for (s, c, t) in gcs.latest if c == ONBOARD and t == "HEARTBEAT"})
+                 == n,
                  60, f"{n} vehicles and their onboard nodes on the swarm radio")
         yield gcs, base
     finally:
@@ -245,26 +250,53 @@ def _pos_of(msg, scn) -> tuple[float, float]:  # noqa: ANN001
                           scn.area.origin_lon_deg)
 
 
+def autopilot_of(gcs: Gcs, sysid: int) -> Autopilot | None:
+    """Vehicle ``sysid``'s autopilot personality, from its latest HEARTBEAT (None: unheard)."""
+    return of_heartbeat(gcs.latest.get((sysid, 1, "HEARTBEAT")))
+
+
+def in_companion_mode(gcs: Gcs, sysid: int) -> bool:
+    """Vehicle ``sysid`` is in its autopilot's companion mode (PX4 OFFBOARD, ArduPilot
+    GUIDED)."""
+    hb = gcs.latest.get((sysid, 1, "HEARTBEAT"))
+    ap = of_heartbeat(hb)
+    return ap is not None and ap.is_mode(hb.custom_mode, ap.companion_mode)
+
+
 def takeoff_all(gcs: Gcs, n: int, altitude: float = 20.0, timeout: float = 60.0) -> None:
     """Arm and take off vehicles 1..n (through their onboard nodes' routing, re-sending to those
-    that have not acknowledged); wait until all are near ``altitude`` [m]."""
-    gcs.wait(lambda: len(gcs.vehicle_addr) == n, timeout, "vehicle telemetry")
+    that have not acknowledged); wait until all are near ``altitude`` [m]. ArduPilot vehicles
+    are put in GUIDED first (their take-off needs it) and get param7 above home; the scenario's
+    origin is at 0 m AMSL, so PX4's AMSL param7 is the same number."""
+    gcs.wait(lambda: len(gcs.vehicle_addr) == n and all(
+        autopilot_of(gcs, s) is not None for s in range(1, n + 1)), timeout, "vehicle telemetry")
     nan = float("nan")
-    for command, params in ((M.MAV_CMD_COMPONENT_ARM_DISARM, (1,)),
-                            (M.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, nan, nan, nan, altitude))):
+    aps = {s: autopilot_of(gcs, s) for s in range(1, n + 1)}
+
+    def mode_params(s: int) -> tuple[float, ...] | None:
+        ap = aps[s]
+        return None if ap.takeoff_mode is None else ap.set_mode_params(ap.takeoff_mode)
+
+    def takeoff_params(s: int) -> tuple[float, ...]:
+        return 0, 0, 0, nan, nan, nan, aps[s].takeoff_param7(altitude, 0.0)
+
+    for command, params in ((M.MAV_CMD_DO_SET_MODE, mode_params),
+                            (M.MAV_CMD_COMPONENT_ARM_DISARM, lambda s: (1,)),
+                            (M.MAV_CMD_NAV_TAKEOFF, takeoff_params)):
         since = len(gcs.log)
         end = time.time() + timeout
+        targets = {s for s in range(1, n + 1) if params(s) is not None}
         while True:
             done = {m.get_srcSystem() for _, _, m in gcs.log[since:]
                     if m.get_type() == "COMMAND_ACK" and m.command == command
                     and m.get_srcComponent() == 1 and m.result == 0}
-            missing = set(range(1, n + 1)) - done
+            missing = targets - done
             if not missing:
                 break
             if time.time() > end:
                 raise AssertionError(f"vehicles {sorted(missing)} did not accept {command}")
             for s in missing:
-                gcs.command_vehicle(s, command, *params)
+                gcs.command_vehicle(s, command, *params(s))
             gcs.heartbeat()
             gcs.poll(0.5)
 
@@ -275,16 +307,20 @@ def takeoff_all(gcs: Gcs, n: int, altitude: float = 20.0, timeout: float = 60.0)
     gcs.wait(up, timeout, "all vehicles at altitude")
 
 
-def set_param_all(gcs: Gcs, n: int, name: str, value: float, timeout: float = 60.0) -> None:
-    """PARAM_SET ``name`` = ``value`` (REAL32) on vehicles 1..n through the swarm, re-sent until
-    every vehicle echoes it in PARAM_VALUE."""
+def set_param_all(gcs: Gcs, n: int, name: str, value: float, timeout: float = 60.0,
+                  autopilot: str | None = None) -> None:
+    """PARAM_SET ``name`` = ``value`` (REAL32) on vehicles 1..n (only those whose autopilot is
+    ``autopilot``, e.g. ``px4``, if given) through the swarm, re-sent until every one echoes it
+    in PARAM_VALUE."""
     end = time.time() + timeout
     since = len(gcs.log)
+    targets = {s for s in range(1, n + 1)
+               if autopilot is None or getattr(autopilot_of(gcs, s), "key", None) == autopilot}
     while True:
         done = {m.get_srcSystem() for _, _, m in gcs.log[since:]
                 if m.get_type() == "PARAM_VALUE" and str(m.param_id).rstrip("\x00") == name
                 and abs(m.param_value - value) < 1e-6}
-        missing = set(range(1, n + 1)) - done
+        missing = targets - done
         if not missing:
             return
         if time.time() > end:
@@ -303,12 +339,12 @@ def sweep(gcs: Gcs, n: int, command: int, *params: float, timeout: float = 60.0,
     Commands and acks may be lost on the radio, and a node refuses to engage until its vehicle
     is armed and in the air, so one broadcast is not enough."""
     end = time.time() + timeout
-    gcs.command_swarm(0, 191, command, *params)
+    gcs.command_swarm(0, ONBOARD, command, *params)
 
     def accepted() -> set[int]:
         return {m.get_srcSystem() for _, _, m in gcs.log[since:]
                 if m.get_type() == "COMMAND_ACK" and m.command == command
-                and m.get_srcComponent() == 191 and m.result == 0}
+                and m.get_srcComponent() == ONBOARD and m.result == 0}
 
     while True:
         gcs.poll(0.5)
@@ -317,17 +353,17 @@ def sweep(gcs: Gcs, n: int, command: int, *params: float, timeout: float = 60.0,
             return
         if time.time() > end:
             why = [m.text for _, _, m in gcs.log if m.get_type() == "STATUSTEXT"
-                   and m.get_srcComponent() == 191 and m.get_srcSystem() in missing][-5:]
+                   and m.get_srcComponent() == ONBOARD and m.get_srcSystem() in missing][-5:]
             raise AssertionError(f"nodes {sorted(missing)} did not accept command {command}: "
                                  f"{why}")
         gcs.heartbeat()
         for s in missing:
-            gcs.command_swarm(s, 191, command, *params)
+            gcs.command_swarm(s, ONBOARD, command, *params)
 
 
 def engage_all(gcs: Gcs, n: int, timeout: float = 60.0) -> None:
     """Engage every node (see :func:`sweep`)."""
-    sweep(gcs, n, 31011, 1, timeout=timeout, since=len(gcs.log))
+    sweep(gcs, n, ENGAGE, 1, timeout=timeout, since=len(gcs.log))
 
 
 def sim_time_s(log: list) -> float:
@@ -344,7 +380,8 @@ def fly(n: int, speed: float, repertoire: str, primitive: str, *, seed: int = 0,
         switch_to: str | None = None, switch_at_s: float | None = None,
         sim_args: tuple[str, ...] = (), onboard_args: tuple[str, ...] = ()) -> dict:
     """Fly ``primitive`` of ``repertoire`` with ``n`` simulated vehicles for ``duration_s``
-    simulated seconds after every vehicle is in OFFBOARD, and return the record.
+    simulated seconds after every vehicle is in its companion mode (PX4 OFFBOARD, ArduPilot
+    GUIDED: ``sim_args`` may hold ``--autopilot``), and return the record.
 
     Returns a dict with ``log`` (:class:`sim.flightlog.FlightLog`, the simulator's time [s] from
     the moment every vehicle was in OFFBOARD), ``acks`` and ``gcs`` (the :class:`Gcs`, closed).
@@ -364,16 +401,13 @@ def fly(n: int, speed: float, repertoire: str, primitive: str, *, seed: int = 0,
                          *sim_args)) as (gcs, _):
         takeoff_all(gcs, n)
         # Under time acceleration a busy host's scheduling jitter is magnified `speed` times;
-        # give PX4's offboard-loss failsafe the same wall-clock slack as the nodes' timeouts.
-        set_param_all(gcs, n, "COM_OF_LOSS_T", max(1.0, 0.5 * speed))
-        sweep(gcs, n, 31010, flat, rep.repertoire_id, since=len(gcs.log))
+        # give PX4's offboard-loss failsafe the same wall-clock slack as the nodes' timeouts
+        # (ArduPilot's GUID_TIMEOUT is 3 s already).
+        set_param_all(gcs, n, "COM_OF_LOSS_T", max(1.0, 0.5 * speed), autopilot="px4")
+        sweep(gcs, n, SELECT, flat, rep.repertoire_id, since=len(gcs.log))
         engage_all(gcs, n)
-
-        def offboard() -> bool:
-            return all((getattr(gcs.latest.get((s, 1, "HEARTBEAT")), "custom_mode", 0) >> 16)
-                       & 0xFF == 6 for s in range(1, n + 1))
-
-        gcs.wait(offboard, 30, "every vehicle in OFFBOARD")
+        gcs.wait(lambda: all(in_companion_mode(gcs, s) for s in range(1, n + 1)), 30,
+                 "every vehicle in its companion mode (OFFBOARD, GUIDED)")
         # Times are the simulator's own (GLOBAL_POSITION_INT.time_boot_ms), not this process's
         # receive time x speed: a busy test process reads late, and that must not shift the log.
         t0 = sim_time_s(gcs.log)
@@ -390,7 +424,7 @@ def fly(n: int, speed: float, repertoire: str, primitive: str, *, seed: int = 0,
                 last_hb = time.time()
             if (switch_to is not None and not switched and switch_at_s is not None
                     and now - t0 >= switch_at_s):
-                gcs.command_swarm(0, 191, 31010, rep.resolve(switch_to), rep.repertoire_id)
+                gcs.command_swarm(0, ONBOARD, SELECT, rep.resolve(switch_to), rep.repertoire_id)
                 switched = True
             gcs.poll(0.02)
         log = FlightLog()
@@ -400,8 +434,8 @@ def fly(n: int, speed: float, repertoire: str, primitive: str, *, seed: int = 0,
             if kind == "GLOBAL_POSITION_INT" and m.get_srcComponent() == 1:
                 t = m.time_boot_ms / 1000.0
                 log.add_position(m.get_srcSystem(), t - t0, *_pos_of(m, scn))
-            elif (kind == "DEBUG_VECT" and m.get_srcComponent() == 191
+            elif (kind == "DEBUG_VECT" and m.get_srcComponent() == ONBOARD
                   and str(m.name).rstrip("\x00") == "EMIT"):
                 log.add_prediction(m.get_srcSystem(), t - t0, m.y, m.x)  # as heard then
         return {"log": log, "scenario": scn, "flat": flat, "gcs": gcs,
-                "select_acks": gcs.acks(31010, 191)}
+                "select_acks": gcs.acks(SELECT, ONBOARD)}
