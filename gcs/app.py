@@ -30,6 +30,7 @@ from textual.screen import ModalScreen, Screen
 from textual.widgets import ContentSwitcher, Footer, Header, Input, Label, Static
 
 from mfbase.errors import MfswarmError
+from onboard.autopilots import Autopilot
 from repertoires.repertoire import Repertoire
 
 from . import commands as cmd
@@ -51,7 +52,7 @@ _COMMAND_ACTIONS = frozenset({"arm", "disarm", "takeoff", "land", "return_home",
 #: Table ack-column names of the commands a replay shows (as the live sweeps name them).
 _SHORT = {M_ARM: "ARM", cmd.M.MAV_CMD_NAV_TAKEOFF: "TKO", cmd.M.MAV_CMD_NAV_LAND: "LND",
           cmd.M.MAV_CMD_NAV_RETURN_TO_LAUNCH: "RTL", cmd.MAV_CMD_SELECT_PRIMITIVE: "SEL",
-          cmd.MAV_CMD_ENGAGE: "ENG"}
+          cmd.MAV_CMD_ENGAGE: "ENG", cmd.M.MAV_CMD_DO_SET_MODE: "MODE"}
 #: Lines of the fleet view that are not table rows: header, health bar, status line, footer,
 #: the descriptor panel (4) and the table's header.
 CHROME_LINES = 9
@@ -392,7 +393,8 @@ class GcsApp(App[int]):
 
     def _send(self, msg: Any, sysid: int) -> int:
         """Commands for the onboard nodes go on the swarm network when there is one."""
-        if self.swarm_link is not None and getattr(msg, "target_component", 0) == 191:
+        if (self.swarm_link is not None
+                and getattr(msg, "target_component", 0) == cmd.ONBOARD_COMPID):
             return self.swarm_link.send(msg, sysid)
         if self.link is None:
             return 0
@@ -862,9 +864,16 @@ class GcsApp(App[int]):
     async def _sweeps(self, specs: list[cmd.CommandSpec], targets: list[int],
                       chain: bool) -> None:
         for spec in specs:
+            passing: list[int] = []
+            if spec.only is not None:
+                passing = [s for s in targets if not spec.only(s)]
+                targets = [s for s in targets if spec.only(s)]
+                if not targets:  # not for any of these: they go on to the next command
+                    targets = passing
+                    continue
             if spec.broadcast and set(targets) != {v.sysid for v in self.fleet.alive()}:
                 spec = cmd.CommandSpec(spec.short, spec.title, spec.command, spec.compid,
-                                       spec.params, False, spec.timeout_s)
+                                       spec.params, False, spec.timeout_s, spec.only)
             sweep = self.dispatcher.new_sweep(spec, targets)
             sweep.on_change = lambda ids, sw=sweep: self.fleet.set_ack(
                 ids, sw.states.get)
@@ -889,7 +898,7 @@ class GcsApp(App[int]):
             else:
                 self.notify(self.status, timeout=4)
             if chain:
-                targets = summ["ok"]
+                targets = sorted(summ["ok"] + passing)
                 if not targets:
                     break
                 await asyncio.sleep(0.3)
@@ -914,13 +923,27 @@ class GcsApp(App[int]):
         self._start([cmd.arm(False)])
 
     def _takeoff_alt(self, sysid: int) -> float:
+        """MAV_CMD_NAV_TAKEOFF param7 for ``--takeoff-alt`` above vehicle ``sysid``'s home:
+        AMSL on PX4 (NaN while its home is unknown: PX4's default), above home on ArduPilot."""
         v = self.fleet.get(sysid)
-        if v is None or v.home_amsl_m is None:
+        if v is None:
+            return math.nan
+        if v.autopilot is not None and not v.autopilot.takeoff_amsl:
+            return v.autopilot.takeoff_param7(self.takeoff_alt_m, 0.0)
+        if v.home_amsl_m is None:
             return math.nan
         return v.home_amsl_m + self.takeoff_alt_m
 
+    def _autopilot_of(self, sysid: int) -> Autopilot | None:
+        v = self.fleet.get(sysid)
+        return v.autopilot if v is not None else None
+
     def action_takeoff(self) -> None:
-        self._start([cmd.arm(True), cmd.takeoff(self._takeoff_alt)], chain=True)
+        """Arm and take off the selection; ArduPilot vehicles are put in GUIDED first (their
+        take-off needs it), PX4 ones go straight to arming."""
+        guided = cmd.set_mode(self._autopilot_of, lambda ap: ap.takeoff_mode, "MODE",
+                              "take-off mode")
+        self._start([guided, cmd.arm(True), cmd.takeoff(self._takeoff_alt)], chain=True)
 
     def _take_over(self, spec: cmd.CommandSpec) -> None:
         """An autopilot mode command that must not be undone by an engaged onboard node: first

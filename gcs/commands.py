@@ -22,19 +22,22 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink
 
 from mfbase.errors import MfswarmError
+from onboard.autopilots import Autopilot
 
 from .fleet import ONBOARD_COMPID, AckState
 
 M = mavlink
-MAV_CMD_SELECT_PRIMITIVE = 31010  # MAV_CMD_USER_1
-MAV_CMD_ENGAGE = 31011  # MAV_CMD_USER_2
+MAV_CMD_SELECT_PRIMITIVE = M.MAV_CMD_USER_1
+MAV_CMD_ENGAGE = M.MAV_CMD_USER_2
 AUTOPILOT_COMPID = M.MAV_COMP_ID_AUTOPILOT1
 NAN = float("nan")
 
+#: MAV_RESULT -> pymavlink's name without the prefix (TEMPORARILY_REJECTED shortened as before);
+#: CANCELLED (6) is missing from some pymavlink dialects.
 RESULT_NAMES = {
-    M.MAV_RESULT_ACCEPTED: "ACCEPTED", M.MAV_RESULT_TEMPORARILY_REJECTED: "TEMP_REJECTED",
-    M.MAV_RESULT_DENIED: "DENIED", M.MAV_RESULT_UNSUPPORTED: "UNSUPPORTED",
-    M.MAV_RESULT_FAILED: "FAILED", M.MAV_RESULT_IN_PROGRESS: "IN_PROGRESS",
+    **{value: entry.name.removeprefix("MAV_RESULT_")
+       for value, entry in M.enums["MAV_RESULT"].items() if not entry.name.endswith("ENUM_END")},
+    M.MAV_RESULT_TEMPORARILY_REJECTED: "TEMP_REJECTED",
     getattr(M, "MAV_RESULT_CANCELLED", 6): "CANCELLED",
 }
 
@@ -51,6 +54,8 @@ class CommandSpec:
         params: the 7 parameters, or a function sysid -> 7 parameters (per-vehicle values).
         broadcast: send one sysid-0 copy first (when the targets are every known vehicle).
         timeout_s: this command's ack timeout [s] (None: the dispatcher's).
+        only: which targets the command is for (None: all); with a chain the others pass on
+            to the next command (e.g. GUIDED before an ArduPilot take-off, nothing for PX4).
     """
 
     short: str
@@ -60,6 +65,7 @@ class CommandSpec:
     params: tuple[float, ...] | Callable[[int], tuple[float, ...]]
     broadcast: bool = False
     timeout_s: float | None = None
+    only: Callable[[int], bool] | None = None
 
     def params_for(self, sysid: int) -> tuple[float, ...]:
         p = self.params(sysid) if callable(self.params) else self.params
@@ -72,10 +78,29 @@ def arm(on: bool = True) -> CommandSpec:
                        M.MAV_CMD_COMPONENT_ARM_DISARM, AUTOPILOT_COMPID, (1.0 if on else 0.0,))
 
 
-def takeoff(alt_amsl: Callable[[int], float]) -> CommandSpec:
-    """MAV_CMD_NAV_TAKEOFF; param7 = target altitude AMSL [m] per vehicle (NaN: its default)."""
+def takeoff(param7: Callable[[int], float]) -> CommandSpec:
+    """MAV_CMD_NAV_TAKEOFF; param7 per vehicle: PX4 the target altitude AMSL [m] (NaN: its
+    default), ArduPilot the altitude above home (:meth:`Autopilot.takeoff_param7`)."""
     return CommandSpec("TKO", "take off", M.MAV_CMD_NAV_TAKEOFF, AUTOPILOT_COMPID,
-                       lambda s: (NAN, 0.0, 0.0, NAN, NAN, NAN, alt_amsl(s)))
+                       lambda s: (NAN, 0.0, 0.0, NAN, NAN, NAN, param7(s)))
+
+
+def set_mode(autopilot_of: Callable[[int], Autopilot | None], name: Callable[[Autopilot],
+             str | None], short: str = "MODE", title: str = "set mode") -> CommandSpec:
+    """MAV_CMD_DO_SET_MODE in each vehicle's autopilot's form (:mod:`onboard.autopilots`): mode
+    ``name(autopilot)``; vehicles whose autopilot is unknown or has no such mode (None) are
+    left out (:attr:`CommandSpec.only`)."""
+    def params(s: int) -> tuple[float, ...]:
+        ap = autopilot_of(s)
+        mode = name(ap) if ap is not None else None
+        return ap.set_mode_params(mode) if ap is not None and mode is not None else (0.0,)
+
+    def only(s: int) -> bool:
+        ap = autopilot_of(s)
+        return ap is not None and name(ap) is not None
+
+    return CommandSpec(short, title, M.MAV_CMD_DO_SET_MODE, AUTOPILOT_COMPID, params,
+                       only=only)
 
 
 def land() -> CommandSpec:

@@ -17,10 +17,11 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from onboard.autopilots import Autopilot, of_heartbeat
 from onboard.geo import latlon_to_area
 
 M = mavlink
-ONBOARD_COMPID = 191
+ONBOARD_COMPID = M.MAV_COMP_ID_ONBOARD_COMPUTER
 NO_PRIMITIVE = 0xFFFFFFFF
 #: Seconds of silence after which a vehicle is shown stale (dimmed), then lost.
 STALE_S = 3.0
@@ -32,19 +33,30 @@ _FULL = (1 << SEQ_WINDOW) - 1
 #: Health buckets, most severe first.
 BUCKETS = ("LOST", "CRIT", "WARN", "OK")
 
-_PX4_MAIN = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 4: "AUTO", 5: "ACRO", 6: "OFFBRD",
-             7: "STAB", 8: "RATT"}
-_PX4_AUTO = {1: "READY", 2: "TAKEOFF", 3: "HOLD", 4: "MISSION", 5: "RTL", 6: "LAND"}
+#: Table abbreviations of pymavlink's mode names (the mode column is 7 characters wide).
+_SHORT_MODE = {
+    "px4": {"OFFBOARD": "OFFBRD", "LOITER": "HOLD", "STABILIZED": "STAB", "RATTITUDE": "RATT",
+            "FOLLOWME": "FOLLOW"},
+    "ardupilot": {"STABILIZE": "STABLZ", "ALT_HOLD": "ALTHOLD", "SMART_RTL": "SRTL",
+                  "GUIDED_NOGPS": "GNOGPS", "AVOID_ADSB": "AVOID", "AUTOTUNE": "ATUNE",
+                  "AUTOROTATE": "AROTATE", "AUTO_RTL": "AUTORTL", "RATE_ACRO": "RACRO",
+                  "FLOWHOLD": "FLOWHLD", "SYSTEMID": "SYSID"},
+}
 _FIX = {0: "none", 1: "none", 2: "2D", 3: "3D", 4: "DGPS", 5: "RTKf", 6: "RTK"}
 
 
+def mode_label(ap: Autopilot, custom_mode: int) -> str:
+    """The table's name of ``custom_mode`` on autopilot ``ap``: pymavlink's mode name
+    (:mod:`onboard.autopilots`), abbreviated to 7 characters where needed."""
+    name = ap.mode_name(custom_mode)
+    return _SHORT_MODE[ap.key].get(name, name)
+
+
 def px4_mode_name(custom_mode: int) -> str:
-    """Short name of a PX4 ``custom_mode`` (main mode bits 16-23, sub mode 24-31)."""
-    main = (custom_mode >> 16) & 0xFF
-    sub = (custom_mode >> 24) & 0xFF
-    if main == 4:
-        return _PX4_AUTO.get(sub, f"AUTO.{sub}")
-    return _PX4_MAIN.get(main, f"mode{main}")
+    """Short name of a PX4 ``custom_mode`` (:func:`mode_label` for PX4)."""
+    from onboard.autopilots import PX4
+
+    return mode_label(PX4, custom_mode)
 
 
 _SHORT_RESULT = {"DENIED": "DENY", "TEMP_REJECTED": "BUSY", "UNSUPPORTED": "UNSUP",
@@ -88,6 +100,7 @@ class VehicleState:
     first_heard: float
     last_heard: float
     mode: str = "?"
+    autopilot: Autopilot | None = None  # from its HEARTBEAT (PX4, ArduPilot)
     armed: bool = False
     system_status: int = 0
     battery_pct: int | None = None
@@ -309,8 +322,10 @@ class Fleet:
             return
         v.armed = bool(msg.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
         v.system_status = int(msg.system_status)
-        if msg.autopilot == M.MAV_AUTOPILOT_PX4:
-            v.mode = px4_mode_name(int(msg.custom_mode))
+        ap = of_heartbeat(msg)
+        if ap is not None:
+            v.autopilot = ap
+            v.mode = mode_label(ap, int(msg.custom_mode))
         else:
             v.mode = f"cm{int(msg.custom_mode)}"
 

@@ -12,6 +12,7 @@ from collections.abc import Iterable, Sequence
 
 import numpy as np
 
+from ..fleet import ONBOARD_COMPID
 from .analysis import AXES, Flight, lost_vehicles
 
 #: STATUSTEXT rows shown (the rest are counted).
@@ -145,7 +146,7 @@ def render(f: Flight, figures: dict[str, bytes], end_t: float | None,
                    ("ACCEPTED", "IN_PROGRESS")]
             ok = c.get("ACCEPTED", 0)
             cls = "ok" if ok == len(sw.targets) else "bad"
-            rows.append((f"{sw.t:.1f}", _e(sw.name), "onboard" if sw.compid == 191 else
+            rows.append((f"{sw.t:.1f}", _e(sw.name), "onboard" if sw.compid == ONBOARD_COMPID else
                          f"comp {sw.compid}", f"{sw.source}", str(len(sw.targets)),
                          f"<span class='{cls}'>{ok}/{len(sw.targets)}</span>",
                          _e(", ".join(f"{k} {n}" for k, n in sorted(c.items())
