@@ -29,8 +29,8 @@ from textual.css.query import NoMatches
 from textual.screen import ModalScreen, Screen
 from textual.widgets import ContentSwitcher, Footer, Header, Input, Label, Static
 
+from mfbase.autopilots import Autopilot
 from mfbase.errors import MfswarmError
-from onboard.autopilots import Autopilot
 from repertoires.repertoire import Repertoire
 
 from . import commands as cmd

@@ -21,8 +21,8 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from mfbase.autopilots import Autopilot
 from mfbase.errors import MfswarmError
-from onboard.autopilots import Autopilot
 
 from .fleet import ONBOARD_COMPID, AckState
 
@@ -87,7 +87,7 @@ def takeoff(param7: Callable[[int], float]) -> CommandSpec:
 
 def set_mode(autopilot_of: Callable[[int], Autopilot | None], name: Callable[[Autopilot],
              str | None], short: str = "MODE", title: str = "set mode") -> CommandSpec:
-    """MAV_CMD_DO_SET_MODE in each vehicle's autopilot's form (:mod:`onboard.autopilots`): mode
+    """MAV_CMD_DO_SET_MODE in each vehicle's autopilot's form (:mod:`mfbase.autopilots`): mode
     ``name(autopilot)``; vehicles whose autopilot is unknown or has no such mode (None) are
     left out (:attr:`CommandSpec.only`)."""
     def params(s: int) -> tuple[float, ...]:

@@ -17,7 +17,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from onboard.autopilots import Autopilot, of_heartbeat
+from mfbase.autopilots import PX4, Autopilot, of_heartbeat
 from onboard.geo import latlon_to_area
 
 M = mavlink
@@ -47,15 +47,13 @@ _FIX = {0: "none", 1: "none", 2: "2D", 3: "3D", 4: "DGPS", 5: "RTKf", 6: "RTK"}
 
 def mode_label(ap: Autopilot, custom_mode: int) -> str:
     """The table's name of ``custom_mode`` on autopilot ``ap``: pymavlink's mode name
-    (:mod:`onboard.autopilots`), abbreviated to 7 characters where needed."""
+    (:mod:`mfbase.autopilots`), abbreviated to 7 characters where needed."""
     name = ap.mode_name(custom_mode)
     return _SHORT_MODE[ap.key].get(name, name)
 
 
 def px4_mode_name(custom_mode: int) -> str:
     """Short name of a PX4 ``custom_mode`` (:func:`mode_label` for PX4)."""
-    from onboard.autopilots import PX4
-
     return mode_label(PX4, custom_mode)
 
 

@@ -1,7 +1,7 @@
 """The onboard node: flies the selected behaviour primitive on one drone over MAVLink.
 
 It runs on the drone's companion computer between the autopilot (PX4 or ArduPilot Copter, told
-apart by its HEARTBEAT: :mod:`onboard.autopilots`) and the swarm network:
+apart by its HEARTBEAT: :mod:`mfbase.autopilots`) and the swarm network:
 
 * **knows** its own state from the autopilot (HEARTBEAT, GLOBAL_POSITION_INT, GPS_RAW_INT,
   EXTENDED_SYS_STATE, DEBUG_VECT ``RSS``), every other vehicle's position from swarm
@@ -51,9 +51,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from mfbase.autopilots import Autopilot, of_heartbeat
 from mfbase.errors import MfswarmError
 from mfbase.mavlink import Encoder, Link, make_link
-from onboard.autopilots import Autopilot, of_heartbeat
 from onboard.controller import decode_genome, enabled_mask, velocity_setpoint
 from onboard.coverage import enter_cell, least_visited_direction
 from onboard.geo import latlon_to_area

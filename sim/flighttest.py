@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from onboard.autopilots import Autopilot, of_heartbeat
+from mfbase.autopilots import Autopilot, of_heartbeat
 
 ROOT = Path(__file__).resolve().parents[1]
 M = mavlink

@@ -3,7 +3,7 @@
 In process and on simulated time (the world of tests/test_hardening_mavsim.py, stepped by hand):
 the HEARTBEAT, the modes from pymavlink's table, arming refusals, MAV_CMD_NAV_TAKEOFF in GUIDED,
 GUIDED velocity and GUID_TIMEOUT, WPNAV_SPEED, FS_GCS_ENABLE and the parameter set. The shared
-personality (onboard.autopilots) is checked against pymavlink's tables. MAVProxy and MAVSDK
+personality (mfbase.autopilots) is checked against pymavlink's tables. MAVProxy and MAVSDK
 against a simulator process are in tests/test_ardupilot_clients.py.
 """
 
@@ -16,7 +16,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as M
 from test_hardening_mavsim import GCS, Capture, SimTime, command, feed, mark, run, sent
 
-from onboard.autopilots import ARDUPILOT, PX4, of_heartbeat, parse_autopilots
+from mfbase.autopilots import ARDUPILOT, PX4, of_heartbeat, parse_autopilots
 from sim.mavsim import SimConfig, World
 from sim.mavsim.ardupilot import PARAMS as AP_PARAMS
 from sim.mavsim.params import decode_param, encode_param

@@ -7,8 +7,8 @@ import socket
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from mfbase.autopilots import Autopilot, parse_autopilots
 from mfbase.errors import MfswarmError
-from onboard.autopilots import Autopilot, parse_autopilots
 from onboard.ports import DEFAULT_PORT_BASE, check_plan
 from sim.scenario import Scenario
 

@@ -3,7 +3,7 @@
 :class:`sim.mavsim.vehicle.Vehicle` flies *behaviours* (``hold``, ``manual``, ``takeoff``,
 ``land``, ``rtl``, ``mission``, ``companion`` = follow a companion's setpoints) and reports a
 HEARTBEAT ``custom_mode``. A personality maps the autopilot's modes (named by pymavlink, through
-:mod:`onboard.autopilots`) to behaviours and back, holds its parameter table, converts the
+:mod:`mfbase.autopilots`) to behaviours and back, holds its parameter table, converts the
 parameters the physics needs to SI units (:meth:`SimAutopilot.q`), and builds the HEARTBEAT's
 ``base_mode`` as that autopilot does. Usually the mode decides the behaviour; under ArduPilot a
 takeoff happens inside GUIDED (the mode stays GUIDED while the behaviour is ``takeoff``).
@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from onboard.autopilots import ARDUPILOT, PX4, Autopilot
+from mfbase.autopilots import ARDUPILOT, PX4, Autopilot
 
 from . import ardupilot, px4
 from .params import ParamSpec, widened_range

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
-from onboard.autopilots import px4_pair
+from mfbase.autopilots import px4_pair
 
 from .params import INT32, REAL32, ParamSpec, decode_param, encode_param, widened_range
 
