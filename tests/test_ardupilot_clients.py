@@ -21,7 +21,8 @@ from pathlib import Path
 import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as M
-from test_mavsim import Link, SimProcess  # tests/ on sys.path
+from support import SimProcess  # tests/ on sys.path
+from test_mavsim import Link
 
 from sim.flighttest import free_port
 

@@ -12,8 +12,8 @@ from pathlib import Path
 
 import pytest
 from pymavlink.dialects.v20 import common as M
-from test_gcs_fakes import ROOT, SimProcess  # tests/ on sys.path
-from test_gcs_pilot import PUBLISHED, acks_of, make_app, wait_for
+from support import PUBLISHED, ROOT, SimProcess  # tests/ on sys.path
+from test_gcs_pilot import acks_of, make_app, wait_for
 from test_gcs_snapshots import NOW, _decode, _prepare, fixed_app, steady_cursors
 
 from gcs import commands as cmd
@@ -83,7 +83,7 @@ async def test_mixed_fleet_takes_off_flies_and_returns(tmp_path: Path) -> None:
     rep = Repertoire.load(PUBLISHED)
     n = 4
     port = free_udp_port()
-    sim = SimProcess(n, port, 4.0, "--autopilot", "px4,ardupilot").start()
+    sim = SimProcess("--autopilot", "px4,ardupilot", vehicles=n, gcs_port=port, speed=4.0).start()
     onboard = subprocess.Popen(
         [sys.executable, "-m", "mfswarm_cli", "onboard", "--sim", str(n), "--port-base",
          str(sim.base), "--speed", "4", "--repertoire", str(PUBLISHED)], cwd=ROOT,
