@@ -1,6 +1,12 @@
 """Scripted flight tests: start ``mfswarm sim`` and ``mfswarm onboard --sim N`` as real processes,
 talk to them over loopback UDP as a ground station would (sysid 255, compid 190), fly a
 primitive and record the flight. Used by the integration tests and by ``bench/closed_loop.py``.
+
+By default the simulator and the nodes run in lockstep (``--lockstep``, docs/mavsim.md): a busy
+host slows a flight down but cannot change it, so no timeout needs loosening (PX4's 1-s
+COM_OF_LOSS_T stays). The ground station here is not a participant: it lives in wall time, its
+retries and timeouts are wall seconds, and it judges the flight on the simulator's clock
+(``time_boot_ms``), however fast that runs.
 """
 
 from __future__ import annotations
@@ -116,10 +122,13 @@ class Gcs:
         self.mav = M.MAVLink(None, 255, 190)
         self.mav.robust_parsing = True
         self.direct = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        # a simulator far faster than real time: room for what arrives while this process waits
+        self.direct.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
         self.direct.bind(("127.0.0.1", gcs_port))
         self.direct.setblocking(False)
         self.radio = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         if mcast_group is None:
+            self.radio.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
             self.radio.bind(("127.0.0.1", 0))
             self.swarm_addr = ("127.0.0.1", swarm_port)
         else:  # a member of a multicast swarm segment on loopback
@@ -211,21 +220,26 @@ class Gcs:
 
 
 @contextmanager
-def swarm(n: int, speed: float, *onboard_args: str, sim_args: tuple[str, ...] = ()):
+def swarm(n: int, speed: float | str, *onboard_args: str, sim_args: tuple[str, ...] = (),
+          lockstep: bool = True):
     """Simulator + ``n`` onboard nodes + a :class:`Gcs` on the swarm radio; yields (gcs, base).
 
     The simulator gets no direct GCS link and puts no telemetry on the radio itself: everything
-    the GCS hears comes through the onboard nodes' routing, as on real drones.
+    the GCS hears comes through the onboard nodes' routing, as on real drones. ``lockstep``
+    (default): the nodes are the simulator's lockstep participants and ``speed`` is a cap
+    (``"max"``: none); else both run free at ``speed``.
     """
     base = free_port_block(n + 1)
     gport = free_port()
-    sim = mfswarm("sim", "--vehicles", str(n), "--speed", str(speed), "--port-base", str(base),
-                  "--gcs", "none", "--radio-telemetry-hz", "0", "--quiet", *sim_args)
+    speed = str(speed)
+    ls = ("--lockstep",) if lockstep else ()
+    sim = mfswarm("sim", "--vehicles", str(n), "--speed", speed, "--port-base", str(base),
+                  "--gcs", "none", "--radio-telemetry-hz", "0", "--quiet", *ls, *sim_args)
     gcs = Gcs(gport, base)
     nodes = None
     try:
         nodes = mfswarm("onboard", "--sim", str(n), "--port-base", str(base), "--speed",
-                        str(speed), *onboard_args)
+                        speed, *ls, *onboard_args)
         gcs.processes = {"sim": sim, "onboard": nodes}
         gcs.wait(lambda: len(gcs.vehicle_addr) == n
                  and len({s for (s, c, t) in gcs.latest if c == ONBOARD and t == "HEARTBEAT"})
@@ -375,17 +389,21 @@ def sim_time_s(log: list) -> float:
     return 0.0
 
 
-def fly(n: int, speed: float, repertoire: str, primitive: str, *, seed: int = 0,
+def fly(n: int, speed: float | str, repertoire: str, primitive: str, *, seed: int = 0,
         emitter: int = 0, duration_s: float = 800.0, scenario: str | None = None,
         switch_to: str | None = None, switch_at_s: float | None = None,
-        sim_args: tuple[str, ...] = (), onboard_args: tuple[str, ...] = ()) -> dict:
+        sim_args: tuple[str, ...] = (), onboard_args: tuple[str, ...] = (),
+        lockstep: bool = True, stall_s: float = 60.0) -> dict:
     """Fly ``primitive`` of ``repertoire`` with ``n`` simulated vehicles for ``duration_s``
     simulated seconds after every vehicle is in its companion mode (PX4 OFFBOARD, ArduPilot
     GUIDED: ``sim_args`` may hold ``--autopilot``), and return the record.
 
+    ``speed``: simulated seconds per wall second, with ``lockstep`` (default) a cap, ``"max"``
+    for none. The flight fails if simulated time stands still for ``stall_s`` wall seconds.
     Returns a dict with ``log`` (:class:`sim.flightlog.FlightLog`, the simulator's time [s] from
     the moment every vehicle was in OFFBOARD), ``acks`` and ``gcs`` (the :class:`Gcs`, closed).
-    ``switch_at_s`` is on the same clock.
+    ``switch_at_s`` is on the same clock: the switch is sent when the ground station hears
+    that time, so in lockstep at a high rate it lands a little later (``switched_at_s``).
     """
     from onboard.repfile import read_flight_repertoire
     from onboard.scenario import Scenario
@@ -398,12 +416,14 @@ def fly(n: int, speed: float, repertoire: str, primitive: str, *, seed: int = 0,
     extra = ("--scenario", scenario) if scenario else ()
     with swarm(n, speed, "--repertoire", repertoire, "--seed", str(seed), *extra, *onboard_args,
                sim_args=("--seed", str(seed), "--emitter", str(emitter), *extra,
-                         *sim_args)) as (gcs, _):
+                         *sim_args), lockstep=lockstep) as (gcs, _):
         takeoff_all(gcs, n)
-        # Under time acceleration a busy host's scheduling jitter is magnified `speed` times;
-        # give PX4's offboard-loss failsafe the same wall-clock slack as the nodes' timeouts
-        # (ArduPilot's GUID_TIMEOUT is 3 s already).
-        set_param_all(gcs, n, "COM_OF_LOSS_T", max(1.0, 0.5 * speed), autopilot="px4")
+        if not lockstep:
+            # Free-running under time acceleration a busy host's scheduling jitter is magnified
+            # `speed` times; give PX4's offboard-loss failsafe the nodes' wall-clock slack
+            # (ArduPilot's GUID_TIMEOUT is 3 s already). In lockstep no slack is needed.
+            set_param_all(gcs, n, "COM_OF_LOSS_T", max(1.0, 0.5 * float(speed)),
+                          autopilot="px4")
         sweep(gcs, n, SELECT, flat, rep.repertoire_id, since=len(gcs.log))
         engage_all(gcs, n)
         gcs.wait(lambda: all(in_companion_mode(gcs, s) for s in range(1, n + 1)), 30,
@@ -412,20 +432,23 @@ def fly(n: int, speed: float, repertoire: str, primitive: str, *, seed: int = 0,
         # receive time x speed: a busy test process reads late, and that must not shift the log.
         t0 = sim_time_s(gcs.log)
         start = len(gcs.log)
-        switched = False
+        switched_at = None
         last_hb = 0.0
-        wall_limit = time.time() + 5.0 * duration_s / speed + 30.0
+        progress = (t0, time.time())  # (simulated s, wall s) when it last moved
         while (now := sim_time_s(gcs.log)) - t0 < duration_s:
-            if time.time() > wall_limit:
+            if now > progress[0]:
+                progress = (now, time.time())
+            elif time.time() - progress[1] > stall_s:
                 raise AssertionError(f"simulated time stopped at {now - t0:.0f} of "
-                                     f"{duration_s:.0f} s (no vehicle telemetry?)")
+                                     f"{duration_s:.0f} s for {stall_s:g} s (no vehicle "
+                                     "telemetry?)")
             if time.time() - last_hb > 0.5:
                 gcs.heartbeat()
                 last_hb = time.time()
-            if (switch_to is not None and not switched and switch_at_s is not None
+            if (switch_to is not None and switched_at is None and switch_at_s is not None
                     and now - t0 >= switch_at_s):
                 gcs.command_swarm(0, ONBOARD, SELECT, rep.resolve(switch_to), rep.repertoire_id)
-                switched = True
+                switched_at = now - t0
             gcs.poll(0.02)
         log = FlightLog()
         t = t0
@@ -438,4 +461,4 @@ def fly(n: int, speed: float, repertoire: str, primitive: str, *, seed: int = 0,
                   and str(m.name).rstrip("\x00") == "EMIT"):
                 log.add_prediction(m.get_srcSystem(), t - t0, m.y, m.x)  # as heard then
         return {"log": log, "scenario": scn, "flat": flat, "gcs": gcs,
-                "select_acks": gcs.acks(SELECT, ONBOARD)}
+                "select_acks": gcs.acks(SELECT, ONBOARD), "switched_at_s": switched_at}

@@ -1,6 +1,9 @@
-"""Closed loop: `mfswarm sim` + `mfswarm onboard --sim 10` (real processes, loopback UDP,
-accelerated time) fly published primitives as the batch simulator predicts, switch primitives in
-flight, and survive a lossy, slow swarm radio and a vehicle that dies."""
+"""Closed loop: `mfswarm sim` + `mfswarm onboard --sim 10` (real processes, loopback UDP, in
+lockstep at --speed max: as fast as the host allows, and no slower host can trip a timeout, so
+PX4's offboard-loss failsafe keeps its default 1 s) fly published primitives as the batch
+simulator predicts, switch primitives in flight, and survive a lossy, slow swarm radio and a
+vehicle that dies. The ground station (the test) is not a lockstep participant: its commands,
+retries and timeouts are in wall time while simulated time runs many times faster."""
 
 from pathlib import Path
 
@@ -55,7 +58,7 @@ def test_primitive_flies_as_the_batch_simulator_predicts():
     A flight is one random draw, so the thresholds come from the batch simulator's single runs
     (bench/flight_test_calibration.py; figures in docs/closed_loop.md). An earlier check,
     exploration >= 0.1, failed 1 % of correct runs: HHH genuinely stalls that often."""
-    r = fly(10, 12.0, REP_PATH, HHH_CELL, seed=3, emitter=3)
+    r = fly(10, "max", REP_PATH, HHH_CELL, seed=3, emitter=3)
     d = flight_descriptors(r["log"], r["scenario"])
     ev = evaluate(REP.genome_of(r["flat"]), r["scenario"], evals=60, seed=1)
     mean, std = ev.descriptors[0], ev.descriptor_std[0]
@@ -78,8 +81,10 @@ def test_switching_primitive_in_flight_reorganises_the_swarm():
     150-200 s with 350-400 s after a switch at 200 s; LHL's web has not always formed by then,
     and it failed 8 % of correct runs. Without the switch, LHL would stay under BROKEN_MAX in
     about 1 % of runs: the test sees a switch that did not happen."""
-    r = fly(10, 12.0, REP_PATH, SWITCH_FROM, seed=5, emitter=1, duration_s=SWITCH_END_S,
+    r = fly(10, "max", REP_PATH, SWITCH_FROM, seed=5, emitter=1, duration_s=SWITCH_END_S,
             switch_to=SWITCH_TO, switch_at_s=SWITCH_AT_S)
+    # sent when the ground station heard 400 s: well before the window judged after it
+    assert SWITCH_AT_S <= r["switched_at_s"] < SWITCH_AT_S + 50, r["switched_at_s"]
     log, scn, gcs = r["log"], r["scenario"], r["gcs"]
     web = network(log, scn, SWITCH_AT_S - 200, SWITCH_AT_S).max()
     after = network(log, scn, SWITCH_AT_S + 100, SWITCH_AT_S + 200).mean()
@@ -100,9 +105,10 @@ def test_lossy_slow_radio_and_a_dead_vehicle():
     """20 % loss and 200 ms latency on the swarm radio: every node still acknowledges the
     selection, the swarm flies, no node crashes; a vehicle killed in flight is dropped from the
     others' neighbour inputs. (The dead vehicle's radio dies with it, so its node goes quiet on
-    the swarm; the nodes' process keeps running.)"""
+    the swarm; the nodes' process keeps running.) Free-running at 8x this test tripped the
+    offboard-loss failsafe on a loaded host; in lockstep no vehicle may leave OFFBOARD."""
     n = 10
-    with swarm(n, 8.0, "--repertoire", REP_PATH,
+    with swarm(n, "max", "--repertoire", REP_PATH,
                sim_args=("--radio-loss", "0.2", "--radio-latency", "0.2", "--seed", "2")
                ) as (gcs, _):
         takeoff_all(gcs, n, timeout=90)
@@ -138,3 +144,6 @@ def test_lossy_slow_radio_and_a_dead_vehicle():
         assert alive == set(range(1, n + 1)) - {3}
         assert gcs.processes["onboard"].poll() is None  # no node crashed the process
         assert gcs.processes["sim"].poll() is None
+        problems = [m.text for _, _, m in gcs.log if m.get_type() == "STATUSTEXT"
+                    and ("left OFFBOARD" in m.text or "Failsafe" in m.text)]
+        assert not problems, problems

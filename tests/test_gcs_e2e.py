@@ -2,7 +2,9 @@
 
 Takes off, picks a primitive with the intent query, engages, and reads every vehicle's
 acknowledgement and OFFBOARD mode in the fleet table; quitting stops every process the demo
-started.
+started. The demo runs in lockstep (``--lockstep --speed 4``: a cap, so that the terminal UI
+keeps up on a loaded host); the one flight test left free-running is the README tour
+(tests/test_readme_tour.py).
 """
 
 from __future__ import annotations
@@ -60,8 +62,8 @@ def test_demo_in_tmux_take_off_pick_engage(tmp_path: Path) -> None:
     base = random.randrange(20000, 60000, 256)
     port = free_udp_port()
     session = f"gcs-e2e-{base}"
-    cmd = (f"cd {ROOT} && {sys.executable} -m mfswarm_cli demo --vehicles {n} --speed 4 "
-           f"--gcs udp:127.0.0.1:{port} --port-base {base} --log-dir {tmp_path}; "
+    cmd = (f"cd {ROOT} && {sys.executable} -m mfswarm_cli demo --vehicles {n} --lockstep "
+           f"--speed 4 --gcs udp:127.0.0.1:{port} --port-base {base} --log-dir {tmp_path}; "
            "echo DEMO-EXITED $?; sleep 30")
     tmux("new-session", "-d", "-s", session, "-x", "120", "-y", "40", cmd)
     try:

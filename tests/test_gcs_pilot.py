@@ -60,13 +60,15 @@ def acks_of(app: GcsApp, short: str) -> dict[int, str]:
 async def test_fly_with_the_real_onboard_nodes(rep: Repertoire, tmp_path: Path) -> None:
     """Take off, query the repertoire, pick the best match, engage: every vehicle acknowledges
     each step and flies OFFBOARD; emergency land needs a confirmation naming the count; the
-    tlog reads back with pymavlink and the audit log has every command and ack."""
+    tlog reads back with pymavlink and the audit log has every command and ack. The simulator
+    and the nodes run in lockstep at up to 4x (the app, in wall time, is not a participant; a
+    higher cap lets RTL land the vehicles before a loaded test gets to its emergency land)."""
     n = 4
     port = free_udp_port()
-    with SimProcess(vehicles=n, gcs_port=port, speed=4.0) as sim:
+    with SimProcess("--lockstep", vehicles=n, gcs_port=port, speed=4.0) as sim:
         onboard = subprocess.Popen(
             [sys.executable, "-m", "mfswarm_cli", "onboard", "--sim", str(n), "--port-base",
-             str(sim.base), "--speed", "4", "--repertoire", str(PUBLISHED)], cwd=ROOT,
+             str(sim.base), "--lockstep", "--repertoire", str(PUBLISHED)], cwd=ROOT,
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
             env={**os.environ, "PYTHONUNBUFFERED": "1"})
         app = make_app(rep, port, sim.base, tmp_path)

@@ -62,6 +62,9 @@ def test_every_tour_key_is_in_the_help() -> None:
 
 
 def test_the_tour_in_the_demo(tmp_path: Path) -> None:
+    """The README's tour, keys and all, in ``mfswarm demo --speed 4``. This is the one flight
+    test kept free-running (simulator and nodes on their own clocks, not lockstep), as the
+    README's demo runs by default; every other flight test runs in lockstep."""
     n = 4
     base = random.randrange(20000, 60000, 256)
     port = free_udp_port()
