@@ -859,7 +859,8 @@ class Participant(Link):
 
 @pytest.mark.timeout(90)
 def test_lockstep_waits_for_its_participant_drops_it_and_takes_it_back(tmp_path: Path) -> None:
-    """--lockstep with a scripted participant: time is held at 0 until it joins; each step is
+    """--lockstep with a scripted participant: time is held at 0 until it joins (the ground
+    station meanwhile gets each vehicle's telemetry of t = 0 once a second); each step is
     one physics tick, taken only after its answer, and what it sends before answering is acted
     on (and answered) before the next tick; held answers hold the simulation; a participant
     silent for --lockstep-timeout is dropped with a STATUSTEXT and the simulation goes on;
@@ -869,7 +870,10 @@ def test_lockstep_waits_for_its_participant_drops_it_and_takes_it_back(tmp_path:
     with SimProcess("--lockstep", "--lockstep-participants", "1", "--speed", "10",
                     "--lockstep-timeout", "2", "--rate", "ATTITUDE=0", vehicles=2,
                     gcs_port=gcs.port, stats=tmp_path / "s.json") as sim:
-        assert not [m for m in gcs.pump(0.5) if m.get_type() == "GLOBAL_POSITION_INT"]
+        # held at 0 until it joins: the ground station sees the vehicles (t = 0, once a second)
+        waiting = [m for m in gcs.pump(1.2) if m.get_type() == "GLOBAL_POSITION_INT"]
+        assert {m.get_srcSystem() for m in waiting} == {1, 2}, waiting
+        assert {m.time_boot_ms for m in waiting} == {0}
         p = Participant(1, sim.port(1))
         tick = p.join()
         assert tick.time_boot_ms == 0 and tick.get_srcSystem() == 1

@@ -269,8 +269,12 @@ class Lockstep:
             w.log(f"lockstep: waiting for {self.expected} participant"
                   f"{'s' * (self.expected != 1)} (join timeout {self.join_timeout:g} s)")
         next_note = t0 + 10.0
+        next_shown = t0
         while len(self.active) < self.expected and not stop.is_set():
             now = time.monotonic()
+            if now >= next_shown:
+                next_shown = now + 1.0
+                self._show_waiting()
             if now - t0 >= self.join_timeout:
                 missing = sorted({v.sysid for v in w.vehicles}
                                  - {w.vehicles[p.vehicle].sysid for p in self.active})
@@ -297,6 +301,29 @@ class Lockstep:
         if self.expected > 0:
             w.log(f"lockstep: started with {len(self.active)} participant"
                   f"{'s' * (len(self.active) != 1)} after {time.monotonic() - t0:.1f} s")
+
+    def _show_waiting(self) -> None:
+        """While time is held at 0: each vehicle's telemetry of t = 0 (every stream that is on)
+        to the ground stations (the --gcs endpoints), once a wall second, so that they see the
+        vehicles at once rather than after the last participant joins; not to the
+        participants, whose inputs must not depend on how long the wait was."""
+        from .vehicle import STREAMS
+
+        w = self.w
+        if not w.gcs:
+            return
+        for v in w.vehicles:
+            if v.transport is None:
+                continue
+            for msgid, build in STREAMS.items():
+                if v.intervals.get(msgid, w.default_interval(msgid)) <= 0:
+                    continue
+                msg = build(v, 0.0)
+                if msg is None:
+                    continue
+                buf = v.enc.pack(msg)
+                for addr in w.gcs:
+                    v.send_raw(buf, addr)
 
     def stats(self) -> dict:
         run = time.monotonic() - self.start_wall if self.start_wall is not None else 0.0
