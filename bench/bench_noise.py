@@ -148,6 +148,26 @@ def fresh_simulations(rep: Any, d: Path, refile: int, pred_seed: int,
     return per_eval, meta
 
 
+def split_half(rep: Any, per_eval: np.ndarray, seed: int) -> dict[str, Any]:
+    """Table 1's ratio for a repertoire whose means were as good as half the fresh simulations:
+    the elites re-filed by the mean of the first half of their fresh simulations, then those
+    survivors re-filed by the (independent) second half. No simulation: a yardstick for what
+    reproducibility the re-filing's own noise allows once the elites' means are no longer
+    lucky draws (the issue's 70 % goal is judged against it in docs/results.md section 9)."""
+    from repertoires.reevaluate import refile_by_simulations
+
+    h = per_eval.shape[1] // 2
+    if h < 1 or not len(rep):
+        return {}
+    first, _ = refile_by_simulations(rep, per_eval[:, :h], seed)
+    row = {g.tobytes(): i for i, g in enumerate(np.asarray(rep.elites.genome))}
+    rows = np.array([row[g.tobytes()] for g in np.asarray(first.elites.genome)], dtype=np.int64)
+    second, _ = refile_by_simulations(first, per_eval[rows, h:], seed)
+    return {"half_simulations": h, "elites_first_half": len(first),
+            "elites_second_half": len(second),
+            "reproducibility_pct": round(100 * len(second) / len(first), 2)}
+
+
 def run_one(spec: str, *, scenario: str, budget: tuple[int, int, int, int], seed: int,
             refile: int, refile_seed: int, work: Path, progress: bool) -> dict[str, Any]:
     """Evolve (or reuse / resume) one strategy's run and re-file it; the result entry."""
@@ -206,6 +226,7 @@ def run_one(spec: str, *, scenario: str, budget: tuple[int, int, int, int], seed
         "qd_after": round(r["qd_after"], 3),
         "coverage_after_pct": round(100 * new_rep.coverage, 3),
         "mean_shift": [round(x, 4) for x in r["mean_shift"]],
+        "split_half": split_half(rep, per_eval, simulation_seed(refile_seed)),
         "refile_wall_s": rf["wall_s"], "refile_load_average_1min": rf["load_average_1min"],
         "repertoire_id": rep.repertoire_id, "run_dir": str(run_dir),
     }

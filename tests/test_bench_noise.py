@@ -47,6 +47,9 @@ def test_entry_is_the_prediction_seed_reevaluation(work: Path, spec: str) -> Non
     assert row["qd_after"] == round(new.qd_score, 3)
     assert row["coverage_after_pct"] == round(100 * new.coverage, 3)
     assert row["simulations"] == row["budget_simulations"] == (20 + 20 * 2) * 5
+    sh = row["split_half"]
+    assert sh["half_simulations"] == 2
+    assert 1 <= sh["elites_second_half"] <= sh["elites_first_half"] <= len(rep)
     assert row["commit"] and row["evolve_load_average_1min"]["samples"] >= 1
     # a second call reuses the run and its fresh simulations (nothing simulated again)
     sims = Path(row["run_dir"]).parent / "refile4_pred0.npz"
