@@ -37,6 +37,13 @@ ribs' occupancy order; CMA-ME emitter state is a version-tagged pickle inside th
 genome with its simulation sums, :meth:`repertoires.noise.DeepArchive.state`) and their RNG
 states in ``state["strategy"]``. Checkpoints written before ``--noise`` existed resume as
 ``plain`` runs.
+
+Layout: :class:`EvolveOptions` (what a call asks for), :class:`EvolveConfig` (the run's
+checkpointed configuration), the checkpoint and log files, and :func:`evolve` in named steps
+(:func:`_open_run`, :func:`_start_dir`, :func:`_run_generations`, :func:`_one_generation`,
+:func:`_finish`). They stay in one module (about 1000 lines, most of it docstrings) because the
+resume guarantee above is a property of all of them together: the checkpoint's content, the
+order of its writes and the configuration checks on resume.
 """
 
 from __future__ import annotations
