@@ -81,6 +81,15 @@ def flight(seed: int, emitter: int, primitive: str) -> dict:
     }
 
 
+def cpu_s(pid: int) -> float:
+    """User + system CPU seconds of process ``pid`` so far (Linux /proc), nan if unknown."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return float("nan")
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def rate(n: int, duration_s: float, seed: int) -> dict:
     """Simulated seconds per wall second of a scripted lockstep flight of ``n`` vehicles."""
     from sim.flighttest import HHH_CELL, free_port_block, mfswarm, stop
@@ -97,14 +106,32 @@ def rate(n: int, duration_s: float, seed: int) -> dict:
                         "--repertoire", REP, "--primitive", HHH_CELL, "--engage", "--seed",
                         str(seed))
         try:
-            sim.wait(1800)
+            # the CPU each process has used when the lockstep run starts (start-up: imports,
+            # numba, binding) and at its end: the difference is the flight's
+            start = None
+            while sim.poll() is None:
+                if start is None and stats.exists():
+                    try:
+                        st0 = json.loads(stats.read_text())
+                    except ValueError:
+                        st0 = {}
+                    if st0.get("lockstep") and st0["lockstep"]["running_wall_s"] > 0:
+                        start = (st0["sim_time_s"], st0["cpu_time_s"], cpu_s(nodes.pid))
+                time.sleep(0.2)
+            end_nodes = cpu_s(nodes.pid)
         finally:
             stop(nodes)
             stop(sim)
         st = json.loads(stats.read_text())
     ls = st["lockstep"]
+    flown = st["sim_time_s"] - start[0] if start else float("nan")
+    sim_cpu = st["cpu_time_s"] - start[1] if start else float("nan")
+    node_cpu = end_nodes - start[2] if start else float("nan")
     return {"vehicles": n, "sim_time_s": st["sim_time_s"],
             "running_wall_s": ls["running_wall_s"], "sim_s_per_wall_s": ls["sim_s_per_wall_s"],
+            "sim_cpu_ms_per_sim_s": round(1000 * sim_cpu / flown, 2),
+            "nodes_cpu_ms_per_sim_s": round(1000 * node_cpu / flown, 2),
+            "ticks_per_sim_s": round(ls["ticks_sent"] / st["sim_time_s"], 1),
             "sim_cpu_s": st["cpu_time_s"], "sim_waiting_for_nodes_s": ls["waiting_wall_s"],
             "participants": ls["participants"], "left": ls["left"],
             "loadavg_before": [round(x, 2) for x in load0],
@@ -137,8 +164,9 @@ def main() -> int:
         r = rate(n, duration, a.seed)
         res.setdefault("rates", {})[str(n)] = r
         print(f"rate: {n} vehicles: {r['sim_s_per_wall_s']:.2f} simulated s per wall s "
-              f"({r['sim_time_s']:.0f} s in {r['running_wall_s']:.1f} s, sim CPU "
-              f"{r['sim_cpu_s']:.1f} s, load {r['loadavg_before'][0]:.1f})", flush=True)
+              f"({r['sim_time_s']:.0f} s in {r['running_wall_s']:.1f} s; CPU per simulated s: "
+              f"sim {r['sim_cpu_ms_per_sim_s']:.1f} ms, nodes {r['nodes_cpu_ms_per_sim_s']:.1f}"
+              f" ms; load {r['loadavg_before'][0]:.1f})", flush=True)
         write_json_atomic(a.out, res)
     return 0
 

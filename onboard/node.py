@@ -92,6 +92,13 @@ FORWARD_HZ: dict[str, float] = {
 #: lockstep ticks, and commands a ground station sends through the autopilot's forwarding.
 AUTOPILOT_READS = ("HEARTBEAT", "GLOBAL_POSITION_INT", "GPS_RAW_INT", "EXTENDED_SYS_STATE",
                    "DEBUG_VECT", "SYSTEM_TIME", "COMMAND_LONG", "COMMAND_INT")
+#: Swarm messages without a target that the node does not read: the other vehicles'
+#: routed telemetry and the other nodes' reports (the node reads GLOBAL_POSITION_INT,
+#: DEBUG_VECT, a ground station's HEARTBEAT and commands, and relays what targets its vehicle).
+SWARM_IGNORED = ("SYS_STATUS", "BATTERY_STATUS", "GPS_RAW_INT", "EXTENDED_SYS_STATE",
+                 "HOME_POSITION", "MISSION_CURRENT", "NAMED_VALUE_INT", "STATUSTEXT",
+                 "ATTITUDE", "ALTITUDE", "LOCAL_POSITION_NED", "VFR_HUD", "PARAM_VALUE",
+                 "AUTOPILOT_VERSION", "SYSTEM_TIME")
 
 
 @dataclass
@@ -179,6 +186,10 @@ class OnboardNode:
         ids = (getattr(M, f"MAVLINK_MSG_ID_{name}", None) for name in
                {*AUTOPILOT_READS, *(k for k, hz in self.cfg.forward_hz.items() if hz > 0)})
         self.autopilot.decoder.decode_ids = frozenset(i for i in ids if i is not None)
+        # the swarm's telemetry the node neither reads nor relays (no target) is not decoded
+        # either: with N nodes on the radio each frame reaches N - 1 of them
+        self.swarm.decoder.decode_ids = frozenset(M.mavlink_map) - frozenset(
+            getattr(M, f"MAVLINK_MSG_ID_{name}") for name in SWARM_IGNORED)
         if self.cfg.lockstep:
             # what one autopilot datagram (a step's telemetry and tick) makes the node send
             # goes out coalesced: the swarm's first, then the autopilot's ending with the echo

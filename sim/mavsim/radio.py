@@ -93,8 +93,33 @@ class SwarmRadio:
             return
         inbox = sorted(self._inbox, key=lambda e: (e[0], e[1]))
         self._inbox = []
+        if self.range_m > 0 or not (ideal or (self.loss == 0 and self.latency == 0
+                                              and self.jitter == 0)):
+            for sysid, _n, frame, addr in inbox:
+                self.deliver(frame, sysid, addr, t, ideal)
+            return
+        # an ideal radio (no range, loss or delay): every member gets every frame but its own,
+        # member by member (the same datagrams as deliver() frame by frame, at a fraction of
+        # the Python work: with N nodes this is N x N frames a step)
+        if not self.members or self.transport is None:
+            return
+        c = self.counters
+        members = self._members()
+        good = [addr for addr, (sysid, *_r) in members if self._vehicle_ok(sysid)]
+        bad = {addr for addr, _m in members} - set(good)
+        frames = []
         for sysid, _n, frame, addr in inbox:
-            self.deliver(frame, sysid, addr, t, ideal)
+            if not self._vehicle_ok(sysid):
+                c["dropped_link"] += len(self.members) - (addr in self.members)
+                continue
+            frames.append((frame, addr))
+            c["dropped_link"] += len(bad) - (addr in bad)
+        send = self.transport.sendto
+        for to in good:
+            parts = [f for f, a in frames if a != to]
+            c["delivered"] += len(parts)
+            for f in parts:
+                send(f, to)
 
     def send_due(self, t: float) -> None:
         """Lockstep: send the delayed deliveries due at ``t`` [sim s]."""
