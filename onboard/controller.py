@@ -20,7 +20,8 @@ import math
 import numpy as np
 from numba import njit
 
-from onboard.fastmath import fast_exp, fdiv
+from onboard.fastmath import fast_exp_bounded, fdiv
+from onboard.scenario import MAX_EXPONENT_CLIP
 
 N_INPUTS = 8
 #: Genome length (k, t, c, sigma for the 8 inputs): the one definition, for every package.
@@ -41,6 +42,9 @@ def controller_constants(setpoint_gain_mps: float = 10.0, input_divisor: float =
     at 1e-5 m, the least-visited input skipped when k7 < 0.01, six neighbour inputs. The last two
     slots cache the saturated sigmoid 2 / (1 + e^-clip) - 1 and the well tail e^-clip.
     """
+    if not 0.0 < exponent_clip <= MAX_EXPONENT_CLIP:
+        raise ValueError(f"exponent_clip must be in (0, {MAX_EXPONENT_CLIP:g}], got "
+                         f"{exponent_clip}")
     sat = 2.0 / (1.0 + math.exp(-exponent_clip)) - 1.0
     return np.array([setpoint_gain_mps, input_divisor, exponent_clip, min_spread_m,
                      least_visited_min_weight, float(neighbours), sat, math.exp(-exponent_clip)],
@@ -115,14 +119,19 @@ def _sigmoid_well(r: float, k: float, t: float, c: float, inv_s: float, clip: fl
     """:func:`sigmoid_well` with the constants as scalars, the spread as its inverse
     (:func:`inverse_spread`) and without data-dependent branches (the saturated cases are
     selects of the cached sat = 2 / (1 + e^-clip) - 1 and tail = e^-clip), so that loops over
-    inputs vectorise; exp is :func:`onboard.fastmath.fast_exp`."""
+    inputs vectorise; exp is :func:`onboard.fastmath.fast_exp_bounded` on the clamped
+    exponents (clip <= MAX_EXPONENT_CLIP)."""
     d = r - c
     z = d * inv_s
-    sig = fdiv(2.0, 1.0 + fast_exp(-z)) - 1.0
+    # the exponents are clamped to [-clip, clip] before the exp: outside, the saturated value
+    # is selected and the exp unused, inside nothing changes (fast_exp_bounded has fast_exp's
+    # bits there); so nothing but the range handling is saved
+    zc = min(max(z, -clip), clip)
+    sig = fdiv(2.0, 1.0 + fast_exp_bounded(-zc)) - 1.0
     sig = sat if z >= clip else sig
     sig = -sat if z <= -clip else sig
     z2 = z * z
-    well = tail if z2 >= clip else fast_exp(-z2)
+    well = tail if z2 >= clip else fast_exp_bounded(-min(z2, clip))
     return k * sig - 2.0 * d * t * well
 
 

@@ -199,6 +199,24 @@ def fast_exp(x: float) -> float:
     return 0.0 if x < _EXP_LO else y
 
 
+@njit(cache=True, inline="always")
+def fast_exp_bounded(x: float) -> float:
+    """:func:`fast_exp` for |x| <= 708 (the caller guarantees it, e.g. by clamping), with the
+    same bits: the same reduction and polynomial, but 2^k applied in one factor (exact for
+    |k| <= 1021, as fast_exp's two factors are) and none of the range handling. About a third
+    fewer operations; the controller's clipped exponents ([-8, 8]) use it."""
+    kr = x * _INVLN2 + _ROUND
+    kd = kr - _ROUND
+    k = f64_bits(kr) - _ROUND_BITS
+    hi = x - kd * _LN2_HI
+    lo = kd * _LN2_LO
+    r = hi - lo
+    t = r * r
+    c = r - t * (_P1 + t * (_P2 + t * (_P3 + t * (_P4 + t * _P5))))
+    y = 1.0 - ((lo - fdiv(r * c, 2.0 - c)) - hi)
+    return y * bits_f64((k + np.int64(1023)) << 52)
+
+
 # ---------------------------------------------------------------- float32 (8 AVX2 lanes)
 @intrinsic
 def _logf_split(typingctx, x):
@@ -226,8 +244,9 @@ def _logf_split(typingctx, x):
 
 
 #: Largest error of :func:`fast_logf` in float32 ulps of the exact logarithm, measured over every
-#: positive finite float32 (0.829); tests/test_fastmath.py asserts it on a dense subset.
-FAST_LOGF_MAX_ULP = 0.83
+#: positive finite float32 (0.842, at x = 0.70623, with Estrin's evaluation of the polynomial;
+#: Horner's gave 0.829); tests/test_fastmath.py asserts it on a dense subset.
+FAST_LOGF_MAX_ULP = 0.85
 
 _F32 = np.float32
 _LOGF_P = tuple(_F32(v) for v in (7.0376836292e-2, -1.1514610310e-1, 1.1676998740e-1,
@@ -251,23 +270,26 @@ def fast_logf(x: np.float32) -> np.float32:
     (Cephes ``logf.c``, S. L. Moshier, without branches; Cephes is freely usable).
 
     x = 2^k (1 + f), sqrt(2)/2 <= 1 + f < sqrt(2); log(1 + f) = f - f^2 / 2 + f^3 P(f) with
-    Cephes' degree-8 minimax P, and k ln 2 added in two parts. No division. Error bound
-    (measured over every positive finite float32): :data:`FAST_LOGF_MAX_ULP` = 0.83 float32
-    ulp of the exact logarithm. log(0) = -inf, negative or nan -> nan, inf -> inf.
+    Cephes' degree-8 minimax P (evaluated by Estrin's scheme), and k ln 2 added in two parts.
+    No division. Error bound (measured over every positive finite float32):
+    :data:`FAST_LOGF_MAX_ULP` = 0.85 float32 ulp of the exact logarithm. log(0) = -inf,
+    negative or nan -> nan, inf -> inf.
     """
     sub = x < _F32_MIN_NORMAL
     xs = x * _F32_TWO25 if sub else x
     f, k = _logf_split(xs)
     k = k - _F32_25 if sub else k
     z = f * f
-    y = _LOGF_C0 * f + _LOGF_C1
-    y = y * f + _LOGF_C2
-    y = y * f + _LOGF_C3
-    y = y * f + _LOGF_C4
-    y = y * f + _LOGF_C5
-    y = y * f + _LOGF_C6
-    y = y * f + _LOGF_C7
-    y = y * f + _LOGF_C8
+    # P(f) = C8 + C7 f + ... + C0 f^8 by Estrin's scheme: pairs, then f^2 and f^4 (a chain of 7
+    # operations instead of Horner's 16; the search is latency-bound)
+    z2 = z * z
+    q0 = _LOGF_C7 * f + _LOGF_C8
+    q1 = _LOGF_C5 * f + _LOGF_C6
+    q2 = _LOGF_C3 * f + _LOGF_C4
+    q3 = _LOGF_C1 * f + _LOGF_C2
+    r0 = q1 * z + q0
+    r1 = q3 * z + q2
+    y = (_LOGF_C0 * (z2 * z2) + r1 * z2) + r0
     y = y * f * z
     y = y + k * _LOGF_LN2_LO
     y = y - _F32_HALF * z

@@ -19,7 +19,10 @@ import numpy as np
 from numba import njit
 
 from onboard.fastmath import f32_bits, fast_log, fast_logf, fdivf
-from onboard.rng import integer_from_word, rng_advance, rng_word_at, unit_pair_f32_from_word
+from onboard.rng import hash_pair_f32, integer_from_word, rng_advance, rng_word_at
+
+#: Generator words one search draws: the key of its candidates (:func:`pdoa_candidate32`).
+SEARCH_WORDS = 1
 
 
 @njit(cache=True)
@@ -43,21 +46,23 @@ def pdoa_error(x: float, y: float, sx: np.ndarray, sy: np.ndarray, p: np.ndarray
 
 
 @njit(cache=True, inline="always")
-def pdoa_candidate32(s: np.uint64, i: int, width: np.float32,
+def pdoa_candidate32(key: np.uint64, i: int, width: np.float32,
                      height: np.float32) -> tuple[np.float32, np.float32]:
-    """Candidate i [m] of a search that starts with the generator in state ``s``, as float32:
-    the 24-bit halves of word i (:func:`onboard.rng.unit_pair_f32_from_word`) times the area's
-    width and height (one float32 rounding each). One word per candidate; the search then
-    advances the generator by n_candidates words."""
-    u, v = unit_pair_f32_from_word(rng_word_at(s, np.uint64(i)))
+    """Candidate i [m] of a search whose key is ``key`` (the generator's next word when the
+    search starts), as float32: the two 24-bit uniforms of counter i
+    (:func:`onboard.rng.hash_pair_f32`) times the area's width and height (one float32 rounding
+    each). The search draws :data:`SEARCH_WORDS` = 1 word however many candidates it has."""
+    u, v = hash_pair_f32(key, i)
     return u * width, v * height
 
 
 @njit(cache=True)
 def pdoa_candidate(s: np.uint64, i: int, width: float, height: float) -> tuple[float, float]:
-    """:func:`pdoa_candidate32` as float64 (exactly the float32 point the search evaluates and
-    returns)."""
-    x, y = pdoa_candidate32(s, i, np.float32(width), np.float32(height))
+    """Candidate i [m] of a search that starts with the generator in state ``s``:
+    :func:`pdoa_candidate32` of its key as float64 (exactly the float32 point the search
+    evaluates and returns)."""
+    x, y = pdoa_candidate32(rng_word_at(s, np.uint64(0)), i, np.float32(width),
+                            np.float32(height))
     return float(x), float(y)
 
 
@@ -123,16 +128,15 @@ def pdoa_search_into(ux: np.ndarray, uy: np.ndarray, up: np.ndarray, n_candidate
     """:func:`pdoa_search` with a caller-owned scratch array (the kernel's hot path: no
     allocation). scratch: (>= :func:`search_scratch_len`,) float32, overwritten.
 
-    Candidate i is :func:`pdoa_candidate32` of the generator's next word i; the generator moves
-    on by n_candidates words. **Q is evaluated in float32** (8 AVX2 lanes, the logarithm
-    :func:`onboard.fastmath.fast_logf`): the search only ranks 60 random points, and the float32
-    ranking picks the float64 one's candidate except at near-ties of Q (measured on the model's
-    inputs in docs/kernel.md; the fidelity check bench/kernel_fidelity.py finds the model
+    Candidate i is :func:`pdoa_candidate32` i of the key (the generator's next word); the
+    generator moves on by :data:`SEARCH_WORDS` = 1 word. **Q is evaluated in float32** (8 AVX2
+    lanes, the logarithm :func:`onboard.fastmath.fast_logf`): the search only ranks 60 random
+    points, and the float32 ranking picks the float64 one's candidate except at near-ties of Q
+    (tests/test_coverage_pdoa.py; the fidelity check bench/kernel_fidelity.py finds the model
     unchanged). Q is formed through differences to sample 0,
     A_j - A_0 = (P_j - P_0) + 5 alpha log10(d_j^2 / d_0^2), which needs m - 1 logarithms per
-    candidate instead of m. A candidate that
-    coincides exactly with a sample (Q undefined) is skipped; if every one does, the first
-    candidate is returned.
+    candidate instead of m. A candidate that coincides exactly with a sample (Q undefined) is
+    skipped; if every one does, the first candidate is returned.
     """
     m = ux.shape[0]
     c = np.float32(5.0 * alpha / math.log(10.0))  # log10(v) = log(v) / log(10)
@@ -142,8 +146,8 @@ def pdoa_search_into(ux: np.ndarray, uy: np.ndarray, up: np.ndarray, n_candidate
         return _search3(ux, uy, up, n_candidates, w32, h32, c, rng, scratch)
     diff = scratch[:m]
     best_q = _F32_INF
-    s = rng[0]
-    rng_advance(rng, n_candidates)
+    s = rng_word_at(rng[0], np.uint64(0))
+    rng_advance(rng, SEARCH_WORDS)
     bx, by = pdoa_candidate32(s, 0, w32, h32)
     x0 = np.float32(ux[0])
     y0 = np.float32(uy[0])
@@ -198,10 +202,10 @@ def _search3(ux: np.ndarray, uy: np.ndarray, up: np.ndarray, n_candidates: int,
     x2, y2 = np.float32(ux[2]), np.float32(uy[2])
     p1 = np.float32(up[1] - up[0])
     p2 = np.float32(up[2] - up[0])
-    s = rng[0]
+    s = rng_word_at(rng[0], np.uint64(0))  # the candidates' key
     n_pad = _padded(n_candidates)
-    # lanes n_candidates.. of the last vector are evaluated (from words the generator has not
-    # yet given out: they draw nothing) and never read
+    # lanes n_candidates.. of the last vector are evaluated (counters past the search's: they
+    # draw nothing) and never read
     for i in range(n_pad):
         x, y = pdoa_candidate32(s, i, width, height)
         d0 = (x - x0) * (x - x0) + (y - y0) * (y - y0)
@@ -214,7 +218,7 @@ def _search3(ux: np.ndarray, uy: np.ndarray, up: np.ndarray, n_candidates: int,
         q = a1 * a1 + (a2 * a2 + (a1 - a2) * (a1 - a2))
         skip = (d0 == 0.0) | (d1 == 0.0) | (d2 == 0.0)
         qs[i] = _F32_INF if skip else q
-    rng_advance(rng, n_candidates)
+    rng_advance(rng, SEARCH_WORDS)
     # the first minimum, as the minimum of the keys bits(Q) 2^32 + i: the bit patterns of
     # non-negative float32 (+inf included) order as their values, so the smallest key is the
     # smallest Q and, among equal Q, the smallest i; integer minima vectorise, a float argmin

@@ -92,25 +92,48 @@ def unit_from_word(z: np.uint64) -> float:
     return ((h - _TWO84_PLUS_TWO52) + lo) * _TWO53_INV
 
 
+#: Multipliers of Wellons' "triple32" integer hash (hash-prospector; public domain): three
+#: xorshift-multiply rounds, a bijection of the 32-bit words with a near-ideal avalanche.
+_TRIPLE32 = ((17, 0xED5AD4BB), (11, 0xAC4C1B51), (15, 0x31848BAB), (14, None))
+
+
+def _triple32_ir(builder, x):
+    """LLVM IR of triple32(x) on an i32 value (wraps modulo 2^32)."""
+    i32 = ir.IntType(32)
+    for shift, mul in _TRIPLE32:
+        x = builder.xor(x, builder.lshr(x, ir.Constant(i32, shift)))
+        if mul is not None:
+            x = builder.mul(x, ir.Constant(i32, mul))
+    return x
+
+
 @intrinsic
-def unit_pair_f32_from_word(typingctx, z):
-    """Two uniform float32 in [0, 1) with 24 random bits each from one word: (z >> 40) 2^-24
-    and ((z >> 8) mod 2^24) 2^-24, exactly (every 24-bit integer is a float32), on 32-bit lanes
-    so that loops of float32 work stay 8 lanes wide. For the float32 PDOA search's candidates
-    (a 2^-24 grid: 60 um on a 1 km map)."""
-    if not isinstance(z, types.Integer) or z.bitwidth != 64:
+def hash_pair_f32(typingctx, key, i):
+    """Two uniform float32 in [0, 1) with 24 random bits each for counter ``i`` of a 64-bit
+    ``key``: the top 24 bits of triple32(lo32(key) + i) and of triple32(hi32(key) + i), times
+    2^-24, exactly. A counter-based generator on 32-bit lanes (8 per AVX2 vector, native 32-bit
+    multiplies; SplitMix64's 64-bit multiplies have to be emulated there), for the PDOA search's
+    candidates: one generator word (the key) per search, counters 0, 1, ... for its points.
+    triple32 is a bijection, so a search's counters give distinct 32-bit outputs per axis."""
+    if not (isinstance(key, types.Integer) and key.bitwidth == 64
+            and isinstance(i, types.Integer)):
         return None
-    sig = types.UniTuple(types.float32, 2)(z)
+    sig = types.UniTuple(types.float32, 2)(key, i)
 
     def codegen(context, builder, signature, args):
         i64, i32, f32 = ir.IntType(64), ir.IntType(32), ir.FloatType()
-        hi = builder.trunc(builder.lshr(args[0], ir.Constant(i64, 40)), i32)
-        lo = builder.and_(builder.trunc(builder.lshr(args[0], ir.Constant(i64, 8)), i32),
-                          ir.Constant(i32, 0xFFFFFF))
+        k, c = args
+        c32 = builder.trunc(c, i32) if c.type.width > 32 else builder.zext(c, i32) \
+            if c.type.width < 32 else c
+        lo = builder.trunc(k, i32)
+        hi = builder.trunc(builder.lshr(k, ir.Constant(i64, 32)), i32)
         scale = ir.Constant(f32, 2.0**-24)
-        u = builder.fmul(builder.sitofp(hi, f32), scale)  # < 2^24: signed conversion is exact
-        v = builder.fmul(builder.sitofp(lo, f32), scale)
-        return context.make_tuple(builder, signature.return_type, [u, v])
+        out = []
+        for half in (lo, hi):
+            h = _triple32_ir(builder, builder.add(half, c32))
+            top = builder.lshr(h, ir.Constant(i32, 8))  # < 2^24: the signed conversion is exact
+            out.append(builder.fmul(builder.sitofp(top, f32), scale))
+        return context.make_tuple(builder, signature.return_type, out)
 
     return sig, codegen
 

@@ -188,6 +188,17 @@ def _pos(v: float) -> str | None:
     return None if v > 0 else f"must be > 0, got {v}"
 
 
+#: Largest controller exponent clip: the Sigmoid-Well's exps run on [-clip, clip] through
+#: :func:`onboard.fastmath.fast_exp_bounded`, which needs |x| <= 708.
+MAX_EXPONENT_CLIP = 700.0
+
+
+def _exponent_clip(v: float) -> str | None:
+    return None if 0 < v <= MAX_EXPONENT_CLIP else (
+        f"must be in (0, {MAX_EXPONENT_CLIP:g}] (e^-clip must stay a normal float64; the model "
+        f"uses 8), got {v}")
+
+
 def _nonneg(v: float) -> str | None:
     return None if v >= 0 else f"must be >= 0, got {v}"
 
@@ -385,7 +396,7 @@ class Controller:
     neighbours: int = _key(int, _int_range(0, 6))
     setpoint_gain_mps: float = _key(_NUM, _pos)
     input_divisor: float = _key(_NUM, _pos)
-    exponent_clip: float = _key(_NUM, _pos)
+    exponent_clip: float = _key(_NUM, _exponent_clip)
     min_spread_m: float = _key(_NUM, _pos)
     least_visited_min_weight: float = _key(_NUM)
 

@@ -27,7 +27,7 @@ from onboard.controller import (
 )
 from onboard.coverage import enter_cell, least_visited_direction
 from onboard.fastmath import fdiv
-from onboard.pdoa import pdoa_choose_at, pdoa_search_into, search_scratch_len
+from onboard.pdoa import SEARCH_WORDS, pdoa_choose_at, pdoa_search_into, search_scratch_len
 from onboard.rng import normal_pair_from_words, rng_advance, rng_new, rng_uniform, rng_word_at
 from sim.descriptors import exploration_value, localization_value, network_percent
 from sim.dynamics import step_agent
@@ -92,8 +92,8 @@ def predict_all(pos: np.ndarray, ex: float, ey: float, P: np.ndarray, rng: np.nd
     unused, so each prediction's distribution is the model's. The step's draws are one block
     of the generator's words, addressed by position (the generator is counter-based): n n_use
     choices (agent a's at a n_use + j), then the Box-Muller pairs of the n n_use noise values
-    (both outputs of a pair used, drawn in one vectorised loop), then n_candidates words per
-    agent; the generator moves on past the block.
+    (both outputs of a pair used, drawn in one vectorised loop), then one word per agent (its
+    search's candidate key, :data:`onboard.pdoa.SEARCH_WORDS`); the generator moves on past the block.
 
     Args:
         pos: (n, 2) positions [m]; ex, ey: emitter [m]; P: scenario vector; rng: (1,) state.
@@ -127,12 +127,12 @@ def predict_all(pos: np.ndarray, ex: float, ey: float, P: np.ndarray, rng: np.nd
             ux_y[j] = pos[b, 1]
             up[j] = rss[b] + noise * z[a * n_use + j]
         cs[0] = s
-        rng_advance(cs, w_cand + a * n_cand)
+        rng_advance(cs, w_cand + a * SEARCH_WORDS)
         px, py = pdoa_search_into(ux, ux_y, up, n_cand, P[P_WIDTH], P[P_HEIGHT], alpha, cs,
                                   scratch)
         out[a, 0] = px
         out[a, 1] = py
-    rng_advance(rng, w_cand + n * n_cand)
+    rng_advance(rng, w_cand + n * SEARCH_WORDS)
 
 
 @njit(cache=True)

@@ -53,6 +53,13 @@ def test_sigmoid_saturates_at_clip():
     assert sw(0.0, 2.0, 0.0, 600.0, 10.0) == pytest.approx(-2 * 0.99932924, rel=1e-7)
 
 
+def test_exponent_clip_beyond_the_bounded_exp_is_refused():
+    assert controller_constants(exponent_clip=700.0)[2] == 700.0
+    for bad in (0.0, -1.0, 700.5, math.inf, math.nan):
+        with pytest.raises(ValueError, match="exponent_clip must be in"):
+            controller_constants(exponent_clip=bad)
+
+
 def test_well_tail_is_linear_far_away():
     # Delta = 1000 m, t = 0.5: |W| = 2 * 1000 * 0.5 * e^-8 = 0.3355 (MODEL 5.3)
     w = sw(1000.0, 0.0, 0.5, 0.0, 10.0)

@@ -120,8 +120,8 @@ def test_search_returns_the_full_float64_evaluations_argmin():
     three) returns exactly the candidate a plain full float64 evaluation of Q over the same
     candidates picks (docs/kernel.md: 0 differences in 96,000 searches on the model's inputs),
     also when two samples coincide; when all do, Q is constant and the first candidate is
-    returned; and the search leaves the generator
-    one word per candidate further on."""
+    returned; and the search leaves the generator one word further on (its candidates' key),
+    however many candidates it has."""
     from onboard.pdoa import pdoa_candidate
 
     rs = np.random.default_rng(9)
@@ -148,7 +148,7 @@ def test_search_returns_the_full_float64_evaluations_argmin():
             assert got == cands[int(np.argmin(qs))]
         r = rng_from_seed(seed)
         pdoa_search(sx, sy, p, 60, 1000.0, 1000.0, 2.0, r)
-        assert int(r[0]) == (int(s0) + 60 * 0x9E3779B97F4A7C15) % 2**64  # 60 Weyl steps
+        assert int(r[0]) == (int(s0) + 0x9E3779B97F4A7C15) % 2**64  # one Weyl step
 
 
 def test_candidates_are_float32_points_of_the_area():

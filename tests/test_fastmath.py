@@ -13,11 +13,13 @@ from onboard.fastmath import (
     FAST_LOGF_MAX_ULP,
     SINCOS_2PI_MAX_ERR,
     fast_exp,
+    fast_exp_bounded,
     fast_log,
     fast_logf,
     sincos_2pi,
 )
 from onboard.rng import (
+    hash_pair_f32,
     normal_pair_from_words,
     rng_advance,
     rng_from_seed,
@@ -25,7 +27,6 @@ from onboard.rng import (
     rng_uniform,
     rng_word_at,
     unit_from_word,
-    unit_pair_f32_from_word,
 )
 
 TINY = 2.2250738585072014e-308  # smallest normal
@@ -41,6 +42,12 @@ def _vlog(x, out):  # vectorised by LLVM (the kernel's form)
 def _vexp(x, out):
     for i in range(x.shape[0]):
         out[i] = fast_exp(x[i])
+
+
+@njit(cache=True)
+def _vexpb(x, out):
+    for i in range(x.shape[0]):
+        out[i] = fast_exp_bounded(x[i])
 
 
 @njit(cache=True)
@@ -134,6 +141,21 @@ def test_exp_within_one_ulp_in_the_normal_range():
 def test_exp_dense_controller_range():
     x = np.linspace(-8.0, 8.0, 2_000_001)
     assert _ulps(_apply(_vexp, x), _apply(_libm_exp, x)).max() <= 1.0
+
+
+def test_exp_bounded_has_the_bits_of_exp_on_its_range():
+    """fast_exp_bounded (the controller's, on exponents clamped to [-clip, clip], clip <= 700)
+    returns fast_exp's bits for |x| <= 708: a dense grid, the controller's [-8, 8] densely,
+    the ends, and values next to the rounding points of k = round(x / ln 2)."""
+    rs = np.random.default_rng(21)
+    k = np.arange(-1021, 1022)
+    x = np.concatenate([rs.uniform(-708, 708, 2_000_000), np.linspace(-8, 8, 2_000_001),
+                        [-708.0, 708.0, 0.0, -0.0, 1e-300, -1e-300],
+                        np.nextafter((k + 0.5) * math.log(2), 0),
+                        np.nextafter((k + 0.5) * math.log(2), np.inf)])
+    x = x[np.abs(x) <= 708]
+    a, b = _apply(_vexp, x), _apply(_vexpb, x)
+    assert a.tobytes() == b.tobytes()
 
 
 def test_exp_subnormal_results_and_edges():
@@ -305,14 +327,58 @@ def test_box_muller_pairs_are_independent_standard_normals():
 
 
 @njit(cache=True)
-def _pair32(z):
-    return unit_pair_f32_from_word(z)
+def _pair32(key, i):
+    return hash_pair_f32(key, i)
 
 
-def test_unit_pair_f32_from_word_is_the_two_exact_24_bit_fractions():
+def _triple32(x):
+    """Wellons' triple32 in Python integers (the reference)."""
+    m = 0xFFFFFFFF
+    x ^= x >> 17
+    x = (x * 0xED5AD4BB) & m
+    x ^= x >> 11
+    x = (x * 0xAC4C1B51) & m
+    x ^= x >> 15
+    x = (x * 0x31848BAB) & m
+    return x ^ (x >> 14)
+
+
+def test_hash_pair_f32_is_triple32_of_both_key_halves_plus_the_counter():
     rs = np.random.default_rng(12)
-    for w in [0, 2**64 - 1, 2**40 - 1, 2**40, 0xFF, 0x100, *rs.integers(0, 2**63, 2000)]:
-        u, v = _pair32(np.uint64(w))
-        assert u == (int(w) >> 40) * 2.0**-24
-        assert v == ((int(w) >> 8) & 0xFFFFFF) * 2.0**-24
-        assert 0.0 <= u < 1.0 and 0.0 <= v < 1.0
+    keys = [0, 2**64 - 1, 2**32 - 1, 2**32, *rs.integers(0, 2**63, 300)]
+    for k in keys:
+        for i in (0, 1, 59, 63, 2**31 + 5):
+            u, v = _pair32(np.uint64(k), i)
+            lo, hi = int(k) & 0xFFFFFFFF, int(k) >> 32
+            assert u == (_triple32((lo + i) & 0xFFFFFFFF) >> 8) * 2.0**-24
+            assert v == (_triple32((hi + i) & 0xFFFFFFFF) >> 8) * 2.0**-24
+            assert 0.0 <= u < 1.0 and 0.0 <= v < 1.0
+
+
+@njit(cache=True)
+def _hash_points(keys, n, out):
+    for a in range(keys.shape[0]):
+        for i in range(n):
+            out[a, i, 0], out[a, i, 1] = hash_pair_f32(keys[a], i)
+
+
+def test_hash_pair_f32_points_are_uniform_and_independent():
+    """The PDOA search's candidates: 20,000 searches' keys from the generator x 64 counters.
+    Each axis uniform (KS), the axes and consecutive counters uncorrelated, and the cells of a
+    16 x 16 grid filled as a uniform point set does (chi-square)."""
+    from scipy import stats
+
+    st = rng_from_seed(13)
+    keys = np.array([rng_u64(st) for _ in range(20_000)], dtype=np.uint64)
+    pts = np.empty((keys.size, 64, 2), dtype=np.float32)
+    _hash_points(keys, 64, pts)
+    x, y = pts[..., 0].ravel().astype(np.float64), pts[..., 1].ravel().astype(np.float64)
+    n = x.size
+    assert stats.kstest(x, "uniform").pvalue > 1e-3 and stats.kstest(y, "uniform").pvalue > 1e-3
+    assert abs(np.corrcoef(x, y)[0, 1]) < 5 / math.sqrt(n)
+    a = pts[:, :-1, 0].ravel().astype(np.float64)
+    b = pts[:, 1:, 0].ravel().astype(np.float64)
+    assert abs(np.corrcoef(a, b)[0, 1]) < 5 / math.sqrt(a.size)
+    cells = np.bincount((np.floor(x * 16) * 16 + np.floor(y * 16)).astype(np.int64),
+                        minlength=256)
+    assert stats.chisquare(cells).pvalue > 1e-3

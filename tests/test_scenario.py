@@ -70,6 +70,8 @@ def test_paper_text_bounds_option():
     ("emitters: [[200, 200]", "emitters: [[2000, 200]", r"emitters\[0\]: .* outside the area"),
     ("  controller_period_s: 0.5", "  controller_period_s: 0.3",
      r"controller_period_s: must divide"),
+    ("  exponent_clip: 8", "  exponent_clip: 800",
+     r"controller.exponent_clip: must be in \(0, 700\]"),
 ])
 def test_bad_scenarios_name_the_key(old, new, message):
     assert old in DEFAULT_TEXT
