@@ -13,15 +13,19 @@ import math
 import numpy as np
 from numba import njit
 
+from onboard.fastmath import fdiv
+
 
 @njit(cache=True, inline="always")
 def clip_norm(x: float, y: float, limit: float) -> tuple[float, float]:
-    """Scale (x, y) down to length ``limit`` if it is longer; unchanged otherwise."""
+    """Scale (x, y) down to length ``limit`` if it is longer; unchanged otherwise.
+
+    Without a branch (a select of the factor; x * 1.0 is x, so the bits are those of the
+    branching form): the batch kernel's agents clip about half the time at random, and the
+    mispredicted branch cost more than the multiplications."""
     n = math.sqrt(x * x + y * y)
-    if n > limit:
-        s = limit / n
-        return x * s, y * s
-    return x, y
+    s = fdiv(limit, n) if n > limit else 1.0
+    return x * s, y * s
 
 
 @njit(cache=True, inline="always")
