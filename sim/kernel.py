@@ -93,7 +93,8 @@ def predict_all(pos: np.ndarray, ex: float, ey: float, P: np.ndarray, rng: np.nd
     of the generator's words, addressed by position (the generator is counter-based): n n_use
     choices (agent a's at a n_use + j), then the Box-Muller pairs of the n n_use noise values
     (both outputs of a pair used, drawn in one vectorised loop), then one word per agent (its
-    search's candidate key, :data:`onboard.pdoa.SEARCH_WORDS`); the generator moves on past the block.
+    search's candidate key, :data:`onboard.pdoa.SEARCH_WORDS`); the generator moves on past the
+    block.
 
     Args:
         pos: (n, 2) positions [m]; ex, ey: emitter [m]; P: scenario vector; rng: (1,) state.
