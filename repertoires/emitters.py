@@ -37,6 +37,7 @@ import numpy as np
 from ribs.emitters import EmitterBase, EvolutionStrategyEmitter, IsoLineEmitter
 from ribs.emitters.opt import CMAEvolutionStrategy, EvolutionStrategyBase
 
+from onboard.controller import GENOME_LENGTH
 from sim.scenario import Scenario
 
 EMITTERS = ("paper", "iso_line", "cma_me")
@@ -46,8 +47,8 @@ _BLOCKS = ("k", "t", "c", "sigma")  # genome layout: k[0:8], t[8:16], c[16:24], 
 
 def _ffi2020_gene_map() -> np.ndarray:
     """(32,) int64: our genome index mutated when the original draws ``g`` (MODEL 7)."""
-    out = np.empty(32, dtype=np.int64)
-    for g in range(32):
+    out = np.empty(GENOME_LENGTH, dtype=np.int64)
+    for g in range(GENOME_LENGTH):
         i = g % 8
         if g <= 7:
             out[g] = i  # k_i
@@ -63,7 +64,7 @@ def _ffi2020_gene_map() -> np.ndarray:
 #: ``FFI2020_GENE_MAP[g]``: genome index mutated for the original's draw ``g`` in 0..31.
 FFI2020_GENE_MAP = _ffi2020_gene_map()
 #: (32,) probability that the ``ffi2020`` operator mutates each genome index.
-FFI2020_GENE_PROBABILITY = np.bincount(FFI2020_GENE_MAP, minlength=32) / 32.0
+FFI2020_GENE_PROBABILITY = np.bincount(FFI2020_GENE_MAP, minlength=GENOME_LENGTH) / GENOME_LENGTH
 
 
 def gene_sigmas(sigma: dict[str, float]) -> np.ndarray:
@@ -90,7 +91,7 @@ def mutate(parents: np.ndarray, rng: np.random.Generator, mutation: str, sigmas:
         (offspring (B, 32) float64, mutated gene index (B,) int64).
     """
     b = parents.shape[0]
-    g = rng.integers(0, 32, size=b)
+    g = rng.integers(0, GENOME_LENGTH, size=b)
     if mutation == "ffi2020":
         gene = FFI2020_GENE_MAP[g]
     elif mutation == "uniform":
