@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import asyncio
 import socket
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 
 #: Largest datagram :meth:`DatagramSocket.flush` makes of coalesced packets [bytes]: under the
 #: 1472-byte UDP payload of a 1500-byte Ethernet MTU, so a coalesced datagram is never fragmented.
@@ -40,6 +40,7 @@ class DatagramSocket:
         self.on_error = on_error
         self._closed = False
         self._held: dict[tuple, list[bytes]] | None = None
+        self._carry: dict[tuple, list[bytes]] = {}  # kept back by flush(keep=...)
         self._loop = asyncio.get_running_loop() if serve else None
         if self._loop is not None:
             self._loop.add_reader(sock.fileno(), self._readable)
@@ -87,6 +88,8 @@ class DatagramSocket:
         an unreachable address): UDP gives no delivery promise, so the caller only counts it.
         While :meth:`hold` is on, the packet is queued (True) and goes out with :meth:`flush`."""
         held = self._held
+        if held is None and self._carry and addr in self._carry:
+            held = self._carry  # held back by the last flush: keep the order
         if held is not None:
             q = held.get(addr)
             if q is None:
@@ -107,13 +110,18 @@ class DatagramSocket:
         destination and step instead of one per message, and so far fewer system calls and
         wake-ups. Nested holds are one."""
         if self._held is None:
-            self._held = {}
+            self._held, self._carry = self._carry, {}
 
-    def flush(self) -> None:
-        """End :meth:`hold`: send what it queued, destinations in the order first used."""
+    def flush(self, keep: Collection[tuple] = ()) -> None:
+        """End :meth:`hold`: send what it queued, destinations in the order first used; what is
+        queued for an address in ``keep`` stays queued (later packets to it join it) and goes
+        out with a later flush. Lockstep keeps a sleeping participant's datagrams until its
+        next tick: one wake-up of the participant instead of one a step."""
         held, self._held = self._held, None
         if not held:
             return
+        if keep:
+            self._carry = {a: held.pop(a) for a in keep if a in held}
         send = self.sock.sendto
         for addr, packets in held.items():
             chunk: list[bytes] = []

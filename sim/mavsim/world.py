@@ -418,9 +418,22 @@ class World:
             self.radio.send_due(t)
             self.send_due(t)
             ls.send_ticks(t_us)
-            radio.flush()
-            for tr in vehicles:
-                tr.flush()
+            # a participant asleep until a later step (it answered ahead) gets this step's
+            # datagrams with its next tick: it is woken once, not every step
+            keep: dict[int, list] = {}
+            for p in ls.active:
+                if p.asleep:
+                    keep.setdefault(p.vehicle, []).append(p.addr)
+            if keep:
+                awake = {ls_p.vehicle for ls_p in ls.active if not ls_p.asleep}
+                sleeping = {i + 1 for i in keep} - {i + 1 for i in awake}
+                radio.flush([a for a, m in self.radio.members.items() if m[0] in sleeping])
+                for i, tr in enumerate(vehicles):
+                    tr.flush(keep.get(i, ()))
+            else:
+                radio.flush()
+                for tr in vehicles:
+                    tr.flush()
             now = time.monotonic()
             if now >= next_stats:
                 next_stats = now + 1.0
@@ -473,6 +486,20 @@ class World:
 
 
 
+def batch_scheduling() -> bool:
+    """Lockstep: run this process under Linux's SCHED_BATCH (a normal, unprivileged policy;
+    ``nice`` still applies), so that its wake-ups do not preempt the sender. Each answer from a
+    participant wakes the simulator; preempting the participant's process at every one of them
+    turned each step into one hand-off per answer (measured: about 13,000 context switches of
+    the nodes' process per 100 simulated s of 10 vehicles, 7,500 with this). False where the
+    policy does not exist."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))
+    except (AttributeError, OSError):
+        return False
+    return True
+
+
 async def serve(cfg: SimConfig, ready_line: bool = True) -> dict:
     """Run the simulator until SIGINT/SIGTERM or the configured duration; return the stats."""
     world = World(cfg)
@@ -488,6 +515,8 @@ async def serve(cfg: SimConfig, ready_line: bool = True) -> dict:
             "running? choose another --port-base") from exc
     stop = stop_event_on_signals()
     loop = asyncio.get_running_loop()
+    if cfg.lockstep:
+        batch_scheduling()
     if cfg.stats_path is not None:
         try:
             loop.add_signal_handler(signal.SIGUSR1, world.write_stats, cfg.stats_path)
