@@ -23,11 +23,19 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from mfbase.autopilots import Autopilot, of_heartbeat
+from mfbase.mavlink import (
+    VEHICLE_SYSIDS,
+    DatagramSocket,
+    Encoder,
+    FrameDecoder,
+    multicast_socket,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 M = mavlink
-ONBOARD = M.MAV_COMP_ID_ONBOARD_COMPUTER
-SELECT, ENGAGE = M.MAV_CMD_USER_1, M.MAV_CMD_USER_2
+GCS_SYSID, GCS_COMPID = 255, M.MAV_COMP_ID_MISSIONPLANNER  # DESIGN "MAVLink contract"
+AUTOPILOT, ONBOARD = M.MAV_COMP_ID_AUTOPILOT1, M.MAV_COMP_ID_ONBOARD_COMPUTER
+SELECT, ENGAGE = M.MAV_CMD_USER_1, M.MAV_CMD_USER_2  # select a primitive, engage / disengage
 
 
 # Pass/fail thresholds of the closed-loop flight tests (tests/test_closed_loop.py). A flight is
@@ -116,34 +124,29 @@ def stop(p: subprocess.Popen, timeout: float = 5.0) -> tuple[str, str]:
 class Gcs:
     """A minimal MAVLink ground station on the swarm radio (a member socket), as in the field:
     vehicles are known from their swarm telemetry, autopilot commands reach them through their
-    onboard nodes. A second socket can listen on the simulator's direct GCS link."""
+    onboard nodes. A second socket can listen on the simulator's direct GCS link.
+
+    Synchronous (the test's own thread, no event loop): :meth:`poll` drains both sockets. It
+    packs, splits and sets up multicast with :mod:`mfbase.mavlink`, as the real ground station
+    does."""
 
     def __init__(self, gcs_port: int, swarm_port: int, mcast_group: str | None = None) -> None:
-        self.mav = M.MAVLink(None, 255, 190)
-        self.mav.robust_parsing = True
-        self.direct = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.enc = Encoder(GCS_SYSID, GCS_COMPID)
+        self.decoder = FrameDecoder()
         # a simulator far faster than real time: room for what arrives while this process waits
-        self.direct.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
-        self.direct.bind(("127.0.0.1", gcs_port))
-        self.direct.setblocking(False)
-        self.radio = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        direct = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        direct.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
+        direct.bind(("127.0.0.1", gcs_port))
+        self.direct = DatagramSocket(direct, self._receiver("direct"), serve=False)
         if mcast_group is None:
-            self.radio.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
-            self.radio.bind(("127.0.0.1", 0))
+            radio = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            radio.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
+            radio.bind(("127.0.0.1", 0))
             self.swarm_addr = ("127.0.0.1", swarm_port)
         else:  # a member of a multicast swarm segment on loopback
-            import struct
-
-            self.radio.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-            self.radio.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 1)
-            self.radio.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8 << 20)
-            self.radio.bind(("", swarm_port))
-            lo = socket.inet_aton("127.0.0.1")
-            self.radio.setsockopt(socket.IPPROTO_IP, socket.IP_ADD_MEMBERSHIP,
-                                  struct.pack("4s4s", socket.inet_aton(mcast_group), lo))
-            self.radio.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_IF, lo)
+            radio = multicast_socket(mcast_group, swarm_port, "127.0.0.1", rcvbuf=8 << 20)
             self.swarm_addr = (mcast_group, swarm_port)
-        self.radio.setblocking(False)
+        self.radio = DatagramSocket(radio, self._receiver("radio"), serve=False)
         self.vehicle_addr: dict[int, tuple[str, int]] = {}
         self.processes: dict[str, subprocess.Popen] = {}  # set by swarm()
         self.log: list[tuple[float, str, object]] = []  # (wall time, source, message)
@@ -153,39 +156,30 @@ class Gcs:
         self.direct.close()
         self.radio.close()
 
-    def _pack(self, msg) -> bytes:  # noqa: ANN001
-        buf = msg.pack(self.mav)
-        self.mav.seq = (self.mav.seq + 1) & 0xFF
-        return buf
+    def send_swarm(self, msg) -> None:  # noqa: ANN001
+        """Send ``msg`` (sequence-numbered, as the GCS) on the swarm radio."""
+        self.radio.sendto(self.enc.pack(msg), self.swarm_addr)
 
     def heartbeat(self) -> None:
-        hb = M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0,
-                                         M.MAV_STATE_ACTIVE, 3)
-        self.radio.sendto(self._pack(hb), self.swarm_addr)
+        self.send_swarm(M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0,
+                                                    0, M.MAV_STATE_ACTIVE, 3))
+
+    def _receiver(self, src: str):  # noqa: ANN202
+        def received(data: bytes, addr: tuple[str, int]) -> None:
+            now = time.time()
+            for m, _frame in self.decoder.decode(data):
+                sysid, compid = m.get_srcSystem(), m.get_srcComponent()
+                self.latest[(sysid, compid, m.get_type())] = m
+                self.log.append((now, src, m))
+                if compid == AUTOPILOT and sysid in VEHICLE_SYSIDS:
+                    self.vehicle_addr.setdefault(sysid, addr)
+        return received
 
     def poll(self, duration: float = 0.0) -> None:
+        """Handle what both sockets hold, for ``duration`` wall seconds (0: once)."""
         end = time.time() + duration
         while True:
-            got = False
-            for sock, src in ((self.direct, "direct"), (self.radio, "radio")):
-                while True:
-                    try:
-                        data, addr = sock.recvfrom(65536)
-                    except BlockingIOError:
-                        break
-                    got = True
-                    try:
-                        msgs = self.mav.parse_buffer(data) or []
-                    except Exception:  # noqa: BLE001
-                        continue
-                    for m in msgs:
-                        if m.get_type() == "BAD_DATA":
-                            continue
-                        key = (m.get_srcSystem(), m.get_srcComponent(), m.get_type())
-                        self.latest[key] = m
-                        self.log.append((time.time(), src, m))
-                        if m.get_srcComponent() == 1 and 1 <= m.get_srcSystem() <= 250:
-                            self.vehicle_addr.setdefault(m.get_srcSystem(), addr)
+            got = self.direct.drain() + self.radio.drain()
             if time.time() >= end:
                 return
             if not got:
@@ -205,12 +199,11 @@ class Gcs:
 
     def command_vehicle(self, sysid: int, command: int, *params: float) -> None:
         """A command to vehicle ``sysid``'s autopilot, over the swarm radio (its node relays)."""
-        self.command_swarm(sysid, 1, command, *params)
+        self.command_swarm(sysid, AUTOPILOT, command, *params)
 
     def command_swarm(self, sysid: int, compid: int, command: int, *params: float) -> None:
         p = list(params) + [0.0] * (7 - len(params))
-        msg = M.MAVLink_command_long_message(sysid, compid, command, 0, *p)
-        self.radio.sendto(self._pack(msg), self.swarm_addr)
+        self.send_swarm(M.MAVLink_command_long_message(sysid, compid, command, 0, *p))
 
     def acks(self, command: int, compid: int, result: int | None = None) -> set[int]:
         """sysids that acknowledged ``command`` from ``compid`` (with ``result`` if given)."""
@@ -266,13 +259,13 @@ def _pos_of(msg, scn) -> tuple[float, float]:  # noqa: ANN001
 
 def autopilot_of(gcs: Gcs, sysid: int) -> Autopilot | None:
     """Vehicle ``sysid``'s autopilot personality, from its latest HEARTBEAT (None: unheard)."""
-    return of_heartbeat(gcs.latest.get((sysid, 1, "HEARTBEAT")))
+    return of_heartbeat(gcs.latest.get((sysid, AUTOPILOT, "HEARTBEAT")))
 
 
 def in_companion_mode(gcs: Gcs, sysid: int) -> bool:
     """Vehicle ``sysid`` is in its autopilot's companion mode (PX4 OFFBOARD, ArduPilot
     GUIDED)."""
-    hb = gcs.latest.get((sysid, 1, "HEARTBEAT"))
+    hb = gcs.latest.get((sysid, AUTOPILOT, "HEARTBEAT"))
     ap = of_heartbeat(hb)
     return ap is not None and ap.is_mode(hb.custom_mode, ap.companion_mode)
 
@@ -303,7 +296,7 @@ def takeoff_all(gcs: Gcs, n: int, altitude: float = 20.0, timeout: float = 60.0)
         while True:
             done = {m.get_srcSystem() for _, _, m in gcs.log[since:]
                     if m.get_type() == "COMMAND_ACK" and m.command == command
-                    and m.get_srcComponent() == 1 and m.result == 0}
+                    and m.get_srcComponent() == AUTOPILOT and m.result == M.MAV_RESULT_ACCEPTED}
             missing = targets - done
             if not missing:
                 break
@@ -315,7 +308,7 @@ def takeoff_all(gcs: Gcs, n: int, altitude: float = 20.0, timeout: float = 60.0)
             gcs.poll(0.5)
 
     def up() -> bool:
-        return all(getattr(gcs.latest.get((s, 1, "GLOBAL_POSITION_INT")), "relative_alt", 0)
+        return all(getattr(gcs.latest.get((s, AUTOPILOT, "GLOBAL_POSITION_INT")), "relative_alt", 0)
                    > (altitude - 1.0) * 1000 for s in range(1, n + 1))
 
     gcs.wait(up, timeout, "all vehicles at altitude")
@@ -340,9 +333,8 @@ def set_param_all(gcs: Gcs, n: int, name: str, value: float, timeout: float = 60
         if time.time() > end:
             raise AssertionError(f"vehicles {sorted(missing)} did not set {name}")
         for s in missing:
-            msg = M.MAVLink_param_set_message(s, 1, name.encode(), value,
-                                              M.MAV_PARAM_TYPE_REAL32)
-            gcs.radio.sendto(gcs._pack(msg), gcs.swarm_addr)
+            gcs.send_swarm(M.MAVLink_param_set_message(s, AUTOPILOT, name.encode(), value,
+                                                       M.MAV_PARAM_TYPE_REAL32))
         gcs.poll(0.5)
 
 
@@ -358,7 +350,7 @@ def sweep(gcs: Gcs, n: int, command: int, *params: float, timeout: float = 60.0,
     def accepted() -> set[int]:
         return {m.get_srcSystem() for _, _, m in gcs.log[since:]
                 if m.get_type() == "COMMAND_ACK" and m.command == command
-                and m.get_srcComponent() == ONBOARD and m.result == 0}
+                and m.get_srcComponent() == ONBOARD and m.result == M.MAV_RESULT_ACCEPTED}
 
     while True:
         gcs.poll(0.5)
@@ -384,7 +376,7 @@ def sim_time_s(log: list) -> float:
     """The simulator's clock [s]: ``time_boot_ms`` of the newest vehicle position in ``log``
     (a :attr:`Gcs.log`); 0 before any. One simulator process stamps every vehicle."""
     for _wall, _src, m in reversed(log):
-        if m.get_type() == "GLOBAL_POSITION_INT" and m.get_srcComponent() == 1:
+        if m.get_type() == "GLOBAL_POSITION_INT" and m.get_srcComponent() == AUTOPILOT:
             return m.time_boot_ms / 1000.0
     return 0.0
 
@@ -454,7 +446,7 @@ def fly(n: int, speed: float | str, repertoire: str, primitive: str, *, seed: in
         t = t0
         for _wall, _src, m in gcs.log[start:]:
             kind = m.get_type()
-            if kind == "GLOBAL_POSITION_INT" and m.get_srcComponent() == 1:
+            if kind == "GLOBAL_POSITION_INT" and m.get_srcComponent() == AUTOPILOT:
                 t = m.time_boot_ms / 1000.0
                 log.add_position(m.get_srcSystem(), t - t0, *_pos_of(m, scn))
             elif (kind == "DEBUG_VECT" and m.get_srcComponent() == ONBOARD
