@@ -5,7 +5,8 @@ swarm, ``mfswarm demo [--vehicles 10] [--speed X] [--headless]``. Press ``?`` fo
 
 Modules:
 
-* :mod:`gcs.link` — URL parsing, the asyncio MAVLink link (sysid 255, compid 190), the ``.tlog``;
+* :mod:`gcs.link` — the ground station's MAVLink link (sysid 255, compid 190) on
+  :mod:`mfbase.mavlink` (URL parsing, UDP or serial, the ``.tlog`` writer);
 * :mod:`gcs.fleet` — the fleet model built from MAVLink (health buckets, link quality, acks);
 * :mod:`gcs.commands` — commands, acknowledgement sweeps (broadcast, then targeted retries) and
   the JSON-lines audit log;
