@@ -188,8 +188,8 @@ def test_demo_headless_without_onboard_stops_its_children_on_ctrl_c(tmp_path: Pa
 def test_demo_headless_lockstep_nodes_are_the_participants(tmp_path: Path) -> None:
     """``--headless --lockstep --speed max``: the simulator runs in lockstep with the onboard
     nodes as its participants (one per vehicle; the ground station is not one), the status
-    lines see every vehicle and its node, and on Ctrl-C the simulator's exit summary says no
-    participant left before the stop."""
+    lines see every vehicle and its node, and the simulator's exit summary after Ctrl-C shows
+    no participant dropped for silence."""
     import json
     import signal
 
@@ -226,6 +226,7 @@ def test_demo_headless_lockstep_nodes_are_the_participants(tmp_path: Path) -> No
     sim_log = next(tmp_path.glob("demo-*.sim.log")).read_text()
     assert f"lockstep: started with {n} participants" in sim_log, sim_log
     summary = json.loads(sim_log.split("mfswarm sim: stopped: ")[1].splitlines()[0])
+    # the demo stops both at once: a node's leave may or may not reach the simulator before
+    # it exits, but none was dropped for silence
     left = summary["lockstep"]["left"]
-    assert sorted(x["vehicle"] for x in left) == list(range(1, n + 1)), summary
-    assert {x["reason"] for x in left} == {"left"} and summary["sim_time_s"] > 0, summary
+    assert all(x["reason"] == "left" for x in left) and summary["sim_time_s"] > 0, summary
