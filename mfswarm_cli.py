@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from onboard.cliutil import register_modules, run_command
+from mfbase.cliutil import register_modules, run_command
 
 # Order is the order of --help. A module that is not there yet is skipped.
 _COMMAND_MODULES = ("gcs.cli", "sim.cli", "onboard.cli", "repertoires.cli")

@@ -38,7 +38,7 @@ sys.path.insert(0, str(ROOT))
 from gcs.app import GcsApp  # noqa: E402
 from gcs.cli import PUBLISHED_REPERTOIRE  # noqa: E402
 from gcs.link import parse_url  # noqa: E402
-from onboard.atomic import write_json_atomic  # noqa: E402
+from mfbase.atomic import write_json_atomic  # noqa: E402
 from repertoires.repertoire import Repertoire  # noqa: E402
 from sim.flighttest import free_port as free_udp_port  # noqa: E402
 

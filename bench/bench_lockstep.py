@@ -33,7 +33,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from onboard.atomic import write_json_atomic  # noqa: E402
+from mfbase.atomic import write_json_atomic  # noqa: E402
 
 REP = str(ROOT / "repertoires" / "frontiers2020-published.npz")
 PROBLEMS = ("LOST", "left OFFBOARD", "Failsafe", "Lockstep:")

@@ -32,7 +32,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from onboard.atomic import write_json_atomic  # noqa: E402
+from mfbase.atomic import write_json_atomic  # noqa: E402
 from sim.mavsim.config import DEFAULT_RATES_HZ  # noqa: E402
 
 # messages/s per vehicle promised by the default rates (POSITION_TARGET only in OFFBOARD)

@@ -63,7 +63,7 @@ def main() -> int:
             print(f"{label} flight {i}: {np.round(d, 3)} ({time.time() - t:.0f} s)", flush=True)
         if "batch" not in res or label not in res["batch"]:
             flat = rep.resolve(label)
-            from onboard.scenario import Scenario
+            from mfbase.scenario import Scenario
 
             scn = Scenario.from_yaml(rep.scenario_yaml)
             ev = evaluate(rep.genome_of(flat), scn, evals=a.batch_runs, seed=12345)

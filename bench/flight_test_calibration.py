@@ -40,8 +40,8 @@ def main() -> int:
     ap.add_argument("--out", type=Path, default=ROOT / "bench/results/flight_test_calibration.json")
     a = ap.parse_args()
 
+    from mfbase.scenario import Scenario
     from onboard.repfile import read_flight_repertoire
-    from onboard.scenario import Scenario
     from sim import evaluate
     from sim.flighttest import (
         BROKEN_MAX,

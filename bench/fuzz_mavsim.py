@@ -39,7 +39,7 @@ sys.path.insert(0, str(ROOT))
 
 from pymavlink.dialects.v20 import common as M  # noqa: E402
 
-from onboard.atomic import write_json_atomic  # noqa: E402
+from mfbase.atomic import write_json_atomic  # noqa: E402
 from sim.mavsim.fuzz import HostileTraffic  # noqa: E402
 
 

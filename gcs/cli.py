@@ -16,8 +16,8 @@ import time
 from collections import Counter
 from pathlib import Path
 
+from mfbase.cliutil import parse_speed, speed_text, stop_event_on_signals
 from mfbase.errors import MfswarmError
-from onboard.cliutil import parse_speed, speed_text, stop_event_on_signals
 from onboard.repfile import (  # noqa: F401  (PUBLISHED_REPERTOIRE: re-exported)
     PUBLISHED_REPERTOIRE,
     default_repertoire,

@@ -18,7 +18,7 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink
 
 from mfbase.autopilots import PX4, Autopilot, of_heartbeat
-from onboard.geo import latlon_to_area
+from mfbase.geo import latlon_to_area
 
 M = mavlink
 ONBOARD_COMPID = M.MAV_COMP_ID_ONBOARD_COMPUTER

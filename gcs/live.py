@@ -33,8 +33,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from mfbase.scenario import Scenario
 from sim.flightlog import FlightDescriptors
-from sim.scenario import Scenario
 
 if TYPE_CHECKING:
     from repertoires.repertoire import Elite

@@ -6,8 +6,8 @@ import argparse
 import asyncio
 from pathlib import Path
 
+from mfbase.cliutil import parse_speed, stop_event_on_signals
 from mfbase.errors import MfswarmError
-from onboard.cliutil import parse_speed, stop_event_on_signals
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -64,10 +64,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def build_nodes(args: argparse.Namespace) -> list:
+    from mfbase.ports import DEFAULT_PORT_BASE, autopilot_port, swarm_port
+    from mfbase.scenario import Scenario
     from onboard.node import NodeConfig, OnboardNode
-    from onboard.ports import DEFAULT_PORT_BASE, autopilot_port, swarm_port
     from onboard.repfile import default_repertoire, read_flight_repertoire
-    from onboard.scenario import Scenario
 
     rep = read_flight_repertoire(args.repertoire or default_repertoire()[0])
     scn = (Scenario.load(args.scenario) if args.scenario

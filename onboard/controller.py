@@ -20,8 +20,8 @@ import math
 import numpy as np
 from numba import njit
 
+from mfbase.scenario import MAX_EXPONENT_CLIP, Scenario
 from onboard.fastmath import fast_exp_bounded, fdiv
-from onboard.scenario import MAX_EXPONENT_CLIP
 
 N_INPUTS = 8
 #: Genome length (k, t, c, sigma for the 8 inputs): the one definition, for every package.
@@ -49,6 +49,16 @@ def controller_constants(setpoint_gain_mps: float = 10.0, input_divisor: float =
     return np.array([setpoint_gain_mps, input_divisor, exponent_clip, min_spread_m,
                      least_visited_min_weight, float(neighbours), sat, math.exp(-exponent_clip)],
                     dtype=np.float64)
+
+
+def scenario_constants(scenario: Scenario) -> np.ndarray:
+    """The scenario's ``controller`` section as the (CTRL_LEN,) vector the kernels take
+    (:func:`controller_constants` of its values): what the batch simulator and the onboard node
+    fly with. Here rather than on :class:`~mfbase.scenario.Scenario` because the vector's layout
+    is the controller's and the base layer imports no package above it."""
+    c = scenario.controller
+    return controller_constants(c.setpoint_gain_mps, c.input_divisor, c.exponent_clip,
+                                c.min_spread_m, c.least_visited_min_weight, c.neighbours)
 
 
 def enabled_mask(disabled_inputs: tuple[int, ...] | list[int] = ()) -> np.ndarray:

@@ -53,15 +53,20 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from mfbase.autopilots import Autopilot, of_heartbeat
 from mfbase.errors import MfswarmError
+from mfbase.geo import latlon_to_area
 from mfbase.mavlink import Encoder, Link, make_link
-from onboard.controller import decode_genome, enabled_mask, velocity_setpoint
+from mfbase.scenario import Scenario
+from onboard.controller import (
+    decode_genome,
+    enabled_mask,
+    scenario_constants,
+    velocity_setpoint,
+)
 from onboard.coverage import enter_cell, least_visited_direction
-from onboard.geo import latlon_to_area
 from onboard.pdoa import pdoa_predict
 from onboard.repfile import NO_PRIMITIVE, FlightRepertoire
 from onboard.rng import rng_from_seed
 from onboard.safety import safe_velocity
-from onboard.scenario import Scenario
 
 M = mavlink
 ONBOARD_COMPID = M.MAV_COMP_ID_ONBOARD_COMPUTER
@@ -177,7 +182,7 @@ class OnboardNode:
         self.scn = scenario
         self.rep = repertoire
         self.cfg = config or NodeConfig()
-        self.ctrl = scenario.controller_constants()
+        self.ctrl = scenario_constants(scenario)
         self.mask = enabled_mask(())
         self.autopilot: Link = make_link(autopilot_url, self._on_autopilot, "autopilot")
         self.swarm: Link = make_link(swarm_url, self._on_swarm, "swarm")
@@ -712,7 +717,7 @@ def warm_up(scenario: Scenario) -> None:
     """Compile (or load from numba's cache) every numba function the node calls, before any
     link opens: a first call inside the event loop would stall it for seconds, long enough for
     the node's own link timeouts and the autopilot's setpoint failsafe to trip."""
-    ctrl = scenario.controller_constants()
+    ctrl = scenario_constants(scenario)
     params = decode_genome(np.zeros(32))
     pos = np.array([[1.0, 2.0], [3.0, 4.0]])
     velocity_setpoint(pos, 0, np.zeros(2), True, np.zeros(2), True, params, enabled_mask(()),

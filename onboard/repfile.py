@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from mfbase.errors import MfswarmError
-from onboard.scenario import Scenario, ScenarioError, load_yaml
+from mfbase.scenario import Scenario, ScenarioError, load_yaml
 
 FORMAT_TAG = "mfswarm-repertoire"
 #: 1: the original layout; 2: adds the optional prediction block (readers of 2 read 1 as well).

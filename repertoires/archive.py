@@ -3,7 +3,7 @@ scenario.
 
 :class:`ScenarioArchive` is a ``GridArchive`` over (exploration, network, localization) with
 ``solution_dim`` 32 (genomes) whose cell index is computed by the scenario's own
-:meth:`sim.scenario.Archive.index_of` (``uniform`` bins, or the original's
+:meth:`mfbase.scenario.Archive.index_of` (``uniform`` bins, or the original's
 ``trunc(v / (1 / (D - 1)) + 1e-5)`` for ``ffi2020``), so the cell a genome is filed in by the
 evolution is, bit for bit, the cell the repertoire file, the ground station and re-evaluation
 compute. ribs' own ``index_of`` (``int((dims * (m - lo) + eps) / (hi - lo))``) agrees for uniform
@@ -31,8 +31,8 @@ from typing import Any
 import numpy as np
 from ribs.archives import GridArchive
 
+from mfbase.scenario import Scenario
 from onboard.controller import GENOME_LENGTH
-from sim.scenario import Scenario
 
 #: Extra per-elite fields stored next to genome, fitness and descriptors.
 EXTRA_FIELDS = {"descriptor_std": ((3,), np.float64), "n_evals": ((), np.int64)}

@@ -12,9 +12,9 @@ import json
 import sys
 from pathlib import Path
 
+from mfbase.cliutil import check_output_path
 from mfbase.errors import MfswarmError
-from onboard.cliutil import check_output_path
-from onboard.scenario import LIMITS_HELP
+from mfbase.scenario import LIMITS_HELP
 from repertoires.noise import NOISE_DEFAULTS, NOISE_STRATEGIES
 
 _SCALE_HELP = """\
@@ -252,7 +252,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """Standalone entry point (same behaviour as the ``mfswarm`` dispatcher)."""
-    from onboard.cliutil import standalone
+    from mfbase.cliutil import standalone
 
     return standalone(register, argv)
 

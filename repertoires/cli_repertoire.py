@@ -377,7 +377,7 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Standalone entry point: ``python -m repertoires.cli_repertoire SUBCOMMAND ...``."""
-    from onboard.cliutil import standalone
+    from mfbase.cliutil import standalone
 
     return standalone(register, argv, "repertoire")
 

@@ -7,10 +7,10 @@ from pathlib import Path
 
 import numpy as np
 
+from mfbase.cliutil import check_output_path
 from mfbase.errors import MfswarmError
-from onboard.cliutil import check_output_path
+from mfbase.scenario import LIMITS_HELP
 from onboard.repfile import load_error_text
-from onboard.scenario import LIMITS_HELP
 
 GENOME_HELP = ("a genome file: .npy with 32 float64, or a text/CSV file with 32 numbers "
                "(k1..k8, t1..t8, c1..c8, s1..s8; one optional header line)")

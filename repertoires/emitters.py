@@ -37,8 +37,8 @@ import numpy as np
 from ribs.emitters import EmitterBase, EvolutionStrategyEmitter, IsoLineEmitter
 from ribs.emitters.opt import CMAEvolutionStrategy, EvolutionStrategyBase
 
+from mfbase.scenario import Scenario
 from onboard.controller import GENOME_LENGTH
-from sim.scenario import Scenario
 
 EMITTERS = ("paper", "iso_line", "cma_me")
 MUTATIONS = ("ffi2020", "uniform")

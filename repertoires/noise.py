@@ -70,7 +70,7 @@ import numpy as np
 from mfbase.errors import MfswarmError
 
 if TYPE_CHECKING:  # the CLI imports this module for its choices: keep ribs and numba out
-    from onboard.scenario import Scenario
+    from mfbase.scenario import Scenario
     from repertoires.archive import ScenarioArchive
 
 #: The ``--noise`` choices.

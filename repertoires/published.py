@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+from mfbase.scenario import Scenario
 from repertoires.repertoire import (
     DESCRIPTOR_NAMES,
     GENOME_COLUMNS,
@@ -47,7 +48,6 @@ from repertoires.repertoire import (
     check_row_lengths,
 )
 from sim.descriptors import fitness
-from sim.scenario import Scenario
 
 #: Environment variable that overrides the default CSV path.
 ENV_CSV = "MFSWARM_PUBLISHED_CSV"

@@ -86,8 +86,9 @@ from typing import Any
 
 import numpy as np
 
+from mfbase.atomic import atomic_write as _atomic_write
 from mfbase.errors import MfswarmError
-from onboard.atomic import atomic_write as _atomic_write
+from mfbase.scenario import Scenario, ScenarioError
 from onboard.controller import GENOME_LENGTH
 
 # The file format's constants and the id live in onboard.repfile (the drone reads the same file
@@ -103,7 +104,6 @@ from onboard.repfile import (  # noqa: F401  (re-exported)
     load_error_text,
     repertoire_id_of,
 )
-from onboard.scenario import Scenario, ScenarioError
 
 #: Descriptor names in axis order.
 DESCRIPTOR_NAMES = ("exploration", "network", "localization")
@@ -1116,7 +1116,7 @@ def check_cells(mean: np.ndarray, index: np.ndarray, scenario: Scenario, where: 
 
 
 def atomic_write(path: Path, write: Any) -> None:
-    """Write a file atomically (:func:`onboard.atomic.atomic_write`: temp file in the same
+    """Write a file atomically (:func:`mfbase.atomic.atomic_write`: temp file in the same
     directory, fsync'ed, the mode of a normal file, renamed over ``path``, directory fsync'ed; an
     existing ``path`` is untouched on any error). A file that cannot be created is a
     :class:`RepertoireError` naming it."""

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from onboard.atomic import atomic_write
+from mfbase.atomic import atomic_write
 from sim.trace import Trace
 
 

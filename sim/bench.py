@@ -35,24 +35,25 @@ from pathlib import Path
 import numba
 import numpy as np
 
+from mfbase.atomic import write_json_atomic  # noqa: F401  (re-exported: bench scripts use it)
 from mfbase.errors import MfswarmError
-from onboard.atomic import write_json_atomic  # noqa: F401  (re-exported: bench scripts use it)
+from mfbase.scenario import Scenario
 from sim.descriptors import network_percent
 from sim.kernel import P_PRED_CAND, P_PRED_EVERY, kernel_params, simulate_batch
-from sim.scenario import Scenario
 
 #: The kernel before issue 13's speed-up: the baseline every speed-up is stated against.
 BASELINE_COMMIT = "3aeefc6"
 REPO_ROOT = Path(__file__).resolve().parents[1]
 BASELINE_DIR = REPO_ROOT / "bench" / ".baseline"
 
-# The worker runs inside either tree, so it uses only what both kernels have: Scenario.load,
-# kernel_params and simulate_batch with the signature of 3aeefc6.
+# The worker runs inside either tree, so it uses only what both kernels have: Scenario.load
+# (through the stable ``from sim import Scenario``: the schema module moved to mfbase after
+# 3aeefc6), kernel_params and simulate_batch with the signature of 3aeefc6.
 _WORKER = r"""
 import json, sys, time
 import numba, numpy as np
+from sim import Scenario
 from sim.kernel import kernel_params, simulate_batch
-from sim.scenario import Scenario
 init = json.loads(sys.stdin.readline())
 scn = Scenario.load(init["scenario"])
 P, ctrl = kernel_params(scn)

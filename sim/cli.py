@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from onboard.cliutil import register_modules
+from mfbase.cliutil import register_modules
 
 
 def register(sub: argparse._SubParsersAction) -> None:

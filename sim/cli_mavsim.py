@@ -8,10 +8,10 @@ import json
 import sys
 from pathlib import Path
 
+from mfbase.cliutil import check_output_path, parse_speed
 from mfbase.errors import MfswarmError
-from onboard.cliutil import check_output_path, parse_speed
-from onboard.ports import DEFAULT_PORT_BASE
-from onboard.scenario import LIMITS_HELP
+from mfbase.ports import DEFAULT_PORT_BASE
+from mfbase.scenario import LIMITS_HELP
 
 from .mavsim.config import DEFAULT_RATES_HZ, SimConfig, parse_endpoint, parse_fault, parse_sysids
 
@@ -113,7 +113,7 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 def config_from_args(args: argparse.Namespace) -> SimConfig:
     """Build and validate a :class:`SimConfig` from the parsed flags."""
-    from .scenario import Scenario
+    from mfbase.scenario import Scenario
 
     scn = Scenario.load(args.scenario)
     n = scn.agents if args.vehicles is None else args.vehicles

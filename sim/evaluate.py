@@ -7,10 +7,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from mfbase.errors import MfswarmError
+from mfbase.scenario import Scenario
 from onboard.controller import enabled_mask, validate_genomes
 from sim.descriptors import fitness as _fitness
 from sim.kernel import kernel_params, simulate_batch
-from sim.scenario import Scenario
 
 
 @dataclass(frozen=True)

@@ -24,8 +24,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from mfbase.scenario import Scenario
 from onboard.coverage import enter_cells
-from onboard.scenario import Scenario
 from sim.descriptors import exploration_value, localization_value, network_percent
 
 

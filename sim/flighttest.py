@@ -251,7 +251,7 @@ def swarm(n: int, speed: float | str, *onboard_args: str, sim_args: tuple[str, .
 
 
 def _pos_of(msg, scn) -> tuple[float, float]:  # noqa: ANN001
-    from onboard.geo import latlon_to_area
+    from mfbase.geo import latlon_to_area
 
     return latlon_to_area(msg.lat * 1e-7, msg.lon * 1e-7, scn.area.origin_lat_deg,
                           scn.area.origin_lon_deg)
@@ -397,8 +397,8 @@ def fly(n: int, speed: float | str, repertoire: str, primitive: str, *, seed: in
     ``switch_at_s`` is on the same clock: the switch is sent when the ground station hears
     that time, so in lockstep at a high rate it lands a little later (``switched_at_s``).
     """
+    from mfbase.scenario import Scenario
     from onboard.repfile import read_flight_repertoire
-    from onboard.scenario import Scenario
     from sim.flightlog import FlightLog
 
     rep = read_flight_repertoire(repertoire)

@@ -21,6 +21,7 @@ from numba import njit, prange
 from onboard.controller import (
     decode_genome,
     neighbour_orders,
+    scenario_constants,
     swarm_lane_params,
     swarm_lanes,
     swarm_setpoints,
@@ -75,7 +76,7 @@ def kernel_params(scn) -> tuple[np.ndarray, np.ndarray]:
     p[P_DISC_POLY] = 1.0 if d.network_disc == "polygon64" else 0.0
     p[P_NET_PI] = d.network_pi
     p[P_LOC_NORM] = d.localization_normaliser_m
-    return p, scn.controller_constants()
+    return p, scenario_constants(scn)
 
 
 @njit(cache=True)

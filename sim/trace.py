@@ -8,13 +8,13 @@ from pathlib import Path
 
 import numpy as np
 
+from mfbase.atomic import atomic_write
 from mfbase.errors import MfswarmError
-from onboard.atomic import atomic_write
+from mfbase.scenario import Scenario
 from onboard.controller import enabled_mask, validate_genomes
 from onboard.repfile import load_error_text
 from onboard.rng import rng_from_seed
 from sim.kernel import kernel_params, simulate_one
-from sim.scenario import Scenario
 
 
 @dataclass(frozen=True)

@@ -17,10 +17,10 @@ from pymavlink.dialects.v20 import common as M
 from test_hardening_mavsim import GCS, Capture, SimTime, command, feed, mark, run, sent
 
 from mfbase.autopilots import ARDUPILOT, PX4, of_heartbeat, parse_autopilots
+from mfbase.scenario import Scenario
 from sim.mavsim import SimConfig, World
 from sim.mavsim.ardupilot import PARAMS as AP_PARAMS
 from sim.mavsim.params import decode_param, encode_param
-from sim.scenario import Scenario
 
 ACM = mavutil.mode_mapping_byname(M.MAV_TYPE_QUADROTOR)
 FAILED, ACCEPTED = M.MAV_RESULT_FAILED, M.MAV_RESULT_ACCEPTED

@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from mfbase.cliutil import standalone
 from mfbase.errors import MfswarmError
-from onboard.cliutil import standalone
 from sim import cli_bench
 
 
@@ -87,8 +87,8 @@ def test_baseline_tree_is_extracted_once(tmp_path: Path) -> None:
 def test_side_by_side_alternates_two_kernels() -> None:
     """The side-by-side machinery on the current tree against itself: both workers run the same
     batches (same descriptors, bit for bit, from two processes) and every pair is timed."""
+    from mfbase.scenario import Scenario
     from sim.bench import REPO_ROOT, side_by_side
-    from sim.scenario import Scenario
 
     lo, hi = Scenario.load("default").bounds_arrays()
     g = np.random.default_rng(0).uniform(lo, hi, (4, 32))

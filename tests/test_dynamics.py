@@ -38,7 +38,7 @@ def test_clamp_keeps_velocity_and_first_move_is_slow():
 @settings(max_examples=30, deadline=None)
 @given(st.integers(0, 2**32), st.sampled_from(["default", "frontiers2020"]))
 def test_simulated_swarm_respects_limits(seed, scenario):
-    from sim.scenario import Scenario
+    from mfbase.scenario import Scenario
     from sim.trace import simulate_trace
 
     scn = Scenario.load(scenario)

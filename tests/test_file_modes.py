@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from onboard.atomic import atomic_write, write_json_atomic
+from mfbase.atomic import atomic_write, write_json_atomic
 from repertoires.repertoire import atomic_write as repertoire_atomic_write
 
 
@@ -39,7 +39,7 @@ def _plot_trace(p: Path) -> None:
 
 #: name -> a function that writes the file at the path it is given
 WRITERS: dict[str, Callable[[Path], None]] = {
-    "onboard.atomic.atomic_write": lambda p: atomic_write(p, lambda f: f.write(b"x")),
+    "mfbase.atomic.atomic_write": lambda p: atomic_write(p, lambda f: f.write(b"x")),
     "write_json_atomic": lambda p: write_json_atomic(p, {"a": 1}),
     "sim.bench.write_json_atomic": lambda p: __import__(
         "sim.bench", fromlist=["write_json_atomic"]).write_json_atomic(p, {"a": 1}),

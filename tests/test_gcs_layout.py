@@ -35,7 +35,7 @@ from gcs.widgets.fleet_table import (
 )
 from gcs.widgets.picker import PickItem, rank
 from gcs.widgets.swarm_map import SwarmMap
-from onboard.geo import area_to_latlon
+from mfbase.geo import area_to_latlon
 from repertoires.repertoire import Repertoire
 
 ARMED = M.MAV_MODE_FLAG_SAFETY_ARMED | M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED

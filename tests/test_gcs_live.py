@@ -10,7 +10,7 @@ from pymavlink.dialects.v20 import common as M
 
 from gcs.app import GcsApp
 from gcs.live import LiveDescriptors
-from onboard.geo import area_to_latlon
+from mfbase.geo import area_to_latlon
 from repertoires.repertoire import Repertoire
 from sim import Scenario
 from sim.flightlog import FlightLog, descriptor_series, flight_descriptors

@@ -13,7 +13,7 @@ from support import PUBLISHED  # tests/ on sys.path
 
 from gcs.app import GcsApp
 from gcs.fleet import AckState
-from onboard.geo import area_to_latlon
+from mfbase.geo import area_to_latlon
 from repertoires.repertoire import Repertoire
 
 NOW = 1000.0

@@ -17,7 +17,7 @@ from gcs import query as q
 from gcs.fleet import Fleet, px4_mode_name
 from gcs.link import MavLink, TlogWriter, parse_url
 from mfbase.errors import MfswarmError
-from onboard.geo import area_to_latlon
+from mfbase.geo import area_to_latlon
 
 
 @pytest.mark.parametrize("url,kind,host,port", [

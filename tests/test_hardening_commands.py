@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from onboard.cliutil import standalone
+from mfbase.cliutil import standalone
 from sim.flighttest import free_port
 
 
@@ -112,13 +112,13 @@ def test_onboard_refuses_genomes_outside_its_scenario_bounds(
     link opens. The repertoire's own scenario is accepted."""
     import yaml
 
+    from mfbase.scenario import Scenario, preset_path
     from onboard.cli import build_nodes, register
     from onboard.repfile import read_flight_repertoire
-    from onboard.scenario import PRESET_DIR, Scenario
 
     rep_path = Path(__file__).resolve().parents[1] / "repertoires" / "default.npz"
     rep = read_flight_repertoire(rep_path)
-    data = yaml.safe_load((PRESET_DIR / "default.yaml").read_text())
+    data = yaml.safe_load(preset_path("default").read_text())
     data["name"] = "paper-k"
     data["genome"] = {"bounds": "paper_text"}
     narrow = tmp_path / "paper-k.yaml"

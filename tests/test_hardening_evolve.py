@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from onboard.cliutil import standalone
+from mfbase.cliutil import standalone
 from repertoires import cli_evolve
 from repertoires.evolve import CHECKPOINT, PREVIOUS, EvolutionInterrupted, evolve, read_checkpoint
 from repertoires.repertoire import Repertoire

@@ -9,11 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from mfbase.cliutil import standalone
 from mfbase.errors import MfswarmError
-from onboard.cliutil import standalone
+from mfbase.scenario import Scenario, ScenarioError
 from repertoires import cli_evolve, cli_simulate
 from sim import cli_mavsim, evaluate
-from sim.scenario import Scenario, ScenarioError
 from sim.trace import simulate_trace
 
 BASE = Scenario.load("default").yaml_text

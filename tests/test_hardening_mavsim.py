@@ -15,14 +15,14 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import common as M
 
+from mfbase.cliutil import standalone
 from mfbase.errors import MfswarmError
 from mfbase.mavlink import FLOAT32_MAX, Encoder, clamp_fields, read_signing_key
-from onboard.cliutil import standalone
+from mfbase.scenario import Scenario
 from sim import cli_mavsim
 from sim.mavsim import SimConfig, World, px4
 from sim.mavsim.config import parse_endpoint
 from sim.mavsim.fuzz import HostileTraffic
-from sim.scenario import Scenario
 
 GCS = ("127.0.0.1", 14550)
 CLIENT = ("127.0.0.1", 40001)

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from onboard.cliutil import standalone
+from mfbase.cliutil import standalone
 from repertoires import Repertoire
 from repertoires.cli_repertoire import register
 from repertoires.published import DEFAULT_CSV, SHIPPED_NPZ

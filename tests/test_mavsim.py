@@ -23,7 +23,7 @@ from pymavlink.dialects.v20 import common as M
 from support import SimProcess  # tests/ on sys.path
 
 from mfbase.mavlink import Encoder
-from onboard.ports import autopilot_port, check_plan, swarm_port
+from mfbase.ports import autopilot_port, check_plan, swarm_port
 from sim.flighttest import free_port as free_udp_port
 from sim.mavsim import px4
 from sim.mavsim.config import parse_fault
@@ -626,8 +626,8 @@ async def test_mavsdk_discovers_flies_offboard_and_fails_safe() -> None:
 def test_world_is_seeded_and_rss_follows_model_4_3() -> None:
     import numpy as np
 
+    from mfbase.scenario import Scenario
     from sim.mavsim import SimConfig, World
-    from sim.scenario import Scenario
 
     scn = Scenario.load("default")
 
@@ -739,7 +739,7 @@ def test_fast_clock_runs_the_900_s_scenario_on_simulated_time(tmp_path: Path) ->
 
 @pytest.mark.timeout(60)
 def test_mission_upload_and_flight() -> None:
-    from onboard.geo import EARTH_RADIUS_M
+    from mfbase.geo import EARTH_RADIUS_M
 
     gcs = Link()
     with SimProcess("--speed", "8", vehicles=1, gcs_port=gcs.port):

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as M
 
-from onboard.geo import area_to_latlon
+from mfbase.geo import area_to_latlon
+from mfbase.scenario import Scenario
 from onboard.node import (
     CMD_ENGAGE,
     CMD_SELECT,
@@ -18,7 +19,6 @@ from onboard.node import (
     OnboardNode,
 )
 from onboard.repfile import NO_PRIMITIVE, read_flight_repertoire
-from onboard.scenario import Scenario
 
 REP = read_flight_repertoire(os.path.join(os.path.dirname(__file__), "..", "repertoires",
                                           "frontiers2020-published.npz"))

@@ -144,8 +144,8 @@ def test_predictions_follow_the_elites(predicted: Repertoire, small_rep: Reperto
 
 
 def test_empty_repertoire_with_predictions(tmp_path: Path) -> None:
+    from mfbase.scenario import Scenario
     from repertoires.cli_repertoire import format_info
-    from sim.scenario import Scenario
 
     empty = Repertoire(scenario=Scenario.load("default"), index=np.zeros(0, int),
                        genome=np.zeros((0, 32)), descriptor_mean=np.zeros((0, 3)),

@@ -14,10 +14,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from mfbase.scenario import Scenario
 from repertoires import Repertoire, RepertoireError
 from repertoires import repertoire as repmod
 from repertoires.repertoire import GENOME_COLUMNS, SCHEMA_VERSION, Provenance
-from sim.scenario import Scenario
 
 
 def _fitness(g: np.ndarray) -> np.ndarray:

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from onboard.cliutil import standalone
+from mfbase.cliutil import standalone
 from repertoires import Repertoire
 from repertoires.cli_repertoire import main, register
 from repertoires.published import SHIPPED_NPZ, published_csv_path

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from mfbase.scenario import Scenario
 from repertoires import Repertoire, RepertoireError, load_published
 from repertoires.labels import LEVELS, apply_auto_labels, auto_labels
 from repertoires.published import (
@@ -22,7 +23,6 @@ from repertoires.published import (
     published_csv_path,
     published_genomes,
 )
-from sim.scenario import Scenario
 
 
 @pytest.fixture(scope="module")

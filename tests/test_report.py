@@ -22,8 +22,8 @@ from support import PUBLISHED, ROOT  # tests/ on sys.path
 from gcs.link import TlogWriter
 from gcs.report import analyse, make_report
 from gcs.report.analysis import lost_vehicles
+from mfbase.geo import area_to_latlon
 from mfbase.mavlink import TlogError, read_tlog
-from onboard.geo import area_to_latlon
 from repertoires.repertoire import Repertoire
 from sim import Scenario
 from sim.flightlog import FlightLog, descriptor_series, flight_descriptors

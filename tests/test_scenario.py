@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from sim.scenario import BOUNDS_PAPER_TEXT, Scenario, ScenarioError
+from mfbase.scenario import BOUNDS_PAPER_TEXT, Scenario, ScenarioError
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_TEXT = Scenario.load("default").yaml_text

@@ -92,9 +92,9 @@ async def test_onboard_serial_link_through_a_pty() -> None:
 async def test_onboard_node_talks_to_an_autopilot_over_serial() -> None:
     """``mfswarm onboard --autopilot serial:DEVICE:BAUD``: the node learns its sysid from the
     autopilot's heartbeat on the serial line and answers with its own (compid 191)."""
+    from mfbase.scenario import Scenario
     from onboard.node import NodeConfig, OnboardNode
     from onboard.repfile import read_flight_repertoire
-    from onboard.scenario import Scenario
     from repertoires.published import SHIPPED_NPZ
 
     rep = read_flight_repertoire(SHIPPED_NPZ)

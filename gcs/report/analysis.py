@@ -22,8 +22,8 @@ import numpy as np
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as M
 
+from mfbase.geo import latlon_to_area
 from mfbase.mavlink import Tlog
-from onboard.geo import latlon_to_area
 from sim.flightlog import FlightLog, descriptor_series, flight_descriptors
 
 from ..commands import MAV_CMD_ENGAGE, MAV_CMD_SELECT_PRIMITIVE, RESULT_NAMES

@@ -4,8 +4,8 @@ See ``docs/mavsim.md``. Public pieces: :class:`SimConfig`, :class:`World`, :func
 plan (:func:`autopilot_port`, :func:`swarm_port`) and the area-frame/WGS84 conversions.
 """
 
-from onboard.geo import area_to_latlon, latlon_to_area
-from onboard.ports import DEFAULT_GCS_PORT, DEFAULT_PORT_BASE, autopilot_port, swarm_port
+from mfbase.geo import area_to_latlon, latlon_to_area
+from mfbase.ports import DEFAULT_GCS_PORT, DEFAULT_PORT_BASE, autopilot_port, swarm_port
 
 from .config import FaultSpec, SimConfig, parse_fault
 from .world import World, serve

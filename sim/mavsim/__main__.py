@@ -6,7 +6,7 @@ import sys
 
 
 def main(argv: list[str] | None = None) -> int:
-    from onboard.cliutil import standalone
+    from mfbase.cliutil import standalone
     from sim.cli_mavsim import register
 
     return standalone(register, argv, "sim")

@@ -9,8 +9,8 @@ from pathlib import Path
 
 from mfbase.autopilots import Autopilot, parse_autopilots
 from mfbase.errors import MfswarmError
-from onboard.ports import DEFAULT_PORT_BASE, check_plan
-from sim.scenario import Scenario
+from mfbase.ports import DEFAULT_PORT_BASE, check_plan
+from mfbase.scenario import Scenario
 
 FAULT_KINDS = ("kill", "gps", "battery", "link", "radio")
 

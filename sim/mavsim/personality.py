@@ -22,7 +22,7 @@ from . import ardupilot, px4
 from .params import ParamSpec, widened_range
 
 if TYPE_CHECKING:
-    from onboard.scenario import Scenario
+    from mfbase.scenario import Scenario
 
     from .vehicle import Vehicle
 

@@ -21,8 +21,8 @@ from typing import TYPE_CHECKING, Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from mfbase.geo import area_to_latlon, latlon_to_area
 from mfbase.mavlink import Encoder
-from onboard.geo import area_to_latlon, latlon_to_area
 
 from . import ardupilot
 from .params import decode_param, encode_param

@@ -35,9 +35,9 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from mfbase.cliutil import stop_event_on_signals
 from mfbase.mavlink import DatagramSocket, FrameDecoder, LinkStats
-from onboard.cliutil import stop_event_on_signals
-from onboard.ports import autopilot_port, swarm_port
+from mfbase.ports import autopilot_port, swarm_port
 from sim.dynamics import step_point_masses
 from sim.rf import rss_db_d2
 

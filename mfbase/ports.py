@@ -1,4 +1,4 @@
-"""The simulator's UDP port plan; in ``onboard`` so that the simulator, the onboard node
+"""The simulator's UDP port plan; in the base layer so that the simulator, the onboard node
 (``--sim N``) and the GCS share one rule.
 
 With the default base 14600:

@@ -1,11 +1,14 @@
 """Scenarios: every constant of the multi-function swarm model, loaded from YAML and validated.
 
-The schema lives in ``onboard`` because a drone needs the same constants the simulator uses (the
-controller's, the coverage grid, the localisation schedule, the area and its geodetic origin) and
-must validate them the same way; ``sim.scenario`` re-exports it, and the preset files stay in
-``sim/scenarios/`` as data (read, not imported).
+The schema lives in the base layer because every package needs the same constants and must
+validate them the same way: the simulator, a drone (the controller's constants, the coverage grid,
+the localisation schedule, the area and its geodetic origin), the repertoires (a file stores the
+scenario it was evolved under) and the ground station. ``sim`` re-exports :class:`Scenario` (``from
+sim import Scenario``). The preset files ship next to it as package data (``mfbase/scenarios/``,
+read, not imported), found by :func:`preset_path`; this file stays one module because the schema
+is declared once, each field next to its check, and splitting it would split that declaration.
 
-A scenario is a YAML file (see ``sim/scenarios/*.yaml``). Two presets ship:
+A scenario is a YAML file (see ``mfbase/scenarios/*.yaml``). Two presets ship:
 
 * ``frontiers2020`` reproduces the published model of Engebraaten et al. (2020) faithfully, quirks
   included (network grouping bug, 64-gon discs, 3.14, stall-check aliasing, 11 x 101 x 11 archive
@@ -33,7 +36,9 @@ import yaml
 from mfbase.errors import MfswarmError
 
 SCHEMA_VERSION = 1
-PRESET_DIR = Path(__file__).resolve().parents[1] / "sim" / "scenarios"
+#: Where the preset YAML files ship (package data); use :func:`preset_path` and
+#: :meth:`Scenario.presets` rather than this path.
+_PRESET_DIR = Path(__file__).resolve().parent / "scenarios"
 
 #: Genome bounds as the authors' code (and every published elite) uses them.
 BOUNDS_CODE = {"k": (-5.0, 5.0), "t": (-0.5, 0.5), "c": (0.0, 1000.0), "sigma": (0.0, 100.0)}
@@ -46,6 +51,21 @@ GENE_NAMES = tuple(f"{g}{i}" for g in "ktcs" for i in range(1, 9))
 
 class ScenarioError(MfswarmError, ValueError):
     """A scenario file is unreadable or invalid. The message names the offending key."""
+
+
+def preset_path(name: str) -> Path:
+    """The YAML file of the shipped preset ``name`` (``"default"``, ``"frontiers2020"``).
+
+    The one place that knows where the presets live (``mfbase/scenarios/``, package data), so
+    callers name a preset instead of building a path. Raises :class:`ScenarioError` listing the
+    presets when there is none of that name.
+    """
+    path = _PRESET_DIR / f"{name}.yaml"
+    if not path.is_file():
+        names = ", ".join(sorted(x.stem for x in _PRESET_DIR.glob("*.yaml")))
+        raise ScenarioError(f"unknown scenario {name!r}: give a preset name ({names}) or the "
+                            "path of a YAML file")
+    return path
 
 
 # --------------------------------------------------------------------------------------------
@@ -513,12 +533,7 @@ class Scenario:
         """Load a preset by name (``frontiers2020``, ``default``) or a YAML file by path."""
         p = Path(name_or_path)
         if not p.suffix and not p.exists():
-            preset = PRESET_DIR / f"{name_or_path}.yaml"
-            if not preset.exists():
-                names = ", ".join(sorted(x.stem for x in PRESET_DIR.glob("*.yaml")))
-                raise ScenarioError(f"unknown scenario {str(name_or_path)!r}: give a preset "
-                                    f"name ({names}) or the path of a YAML file")
-            p = preset
+            p = preset_path(str(name_or_path))
         try:
             size = p.stat().st_size
             if size > YAML_MAX_BYTES:
@@ -532,7 +547,7 @@ class Scenario:
     @classmethod
     def presets(cls) -> list[str]:
         """Names of the shipped presets."""
-        return sorted(x.stem for x in PRESET_DIR.glob("*.yaml"))
+        return sorted(x.stem for x in _PRESET_DIR.glob("*.yaml"))
 
     @classmethod
     def from_yaml(cls, text: str, source: str = "<string>") -> Scenario:
@@ -624,14 +639,6 @@ class Scenario:
         """Coverage grid (nx, ny) = (columns east, rows north)."""
         return (round(self.area.width_m / self.cell_size_m),
                 round(self.area.height_m / self.cell_size_m))
-
-    def controller_constants(self) -> np.ndarray:
-        """The controller section as the (CTRL_LEN,) vector of :mod:`onboard.controller`."""
-        from onboard.controller import controller_constants
-
-        c = self.controller
-        return controller_constants(c.setpoint_gain_mps, c.input_divisor, c.exponent_clip,
-                                    c.min_spread_m, c.least_visited_min_weight, c.neighbours)
 
     def check_genomes(self, genomes: np.ndarray, what: str = "genome",
                       row_name: Callable[[int], str] | None = None) -> None:
