@@ -1,5 +1,13 @@
 """``mfswarm bench``: the project's benchmarks, printing their figures and writing
-``bench/results/*.json``."""
+``bench/results/*.json``.
+
+``bench sim`` is library code (:mod:`sim.bench`). The others run ``bench/bench_NAME.py``, which
+measure a source checkout and record into its ``bench/results/``: they are not part of the
+installed package (``bench/`` is no package, the wheel has none), so the dependency goes one way,
+the scripts import the packages and the packages never import the scripts. This command only
+*finds* them, through :func:`checkout_bench_dir`: in the checkout mfswarm runs from (a clone,
+``pip install -e .``), else a one-line error saying so.
+"""
 
 from __future__ import annotations
 
@@ -10,7 +18,29 @@ from pathlib import Path
 
 from mfbase.errors import MfswarmError
 
-BENCH_DIR = Path(__file__).resolve().parents[1] / "bench"
+#: Where mfswarm's packages sit: a source checkout's root, or site-packages when installed.
+_PACKAGE_ROOT = Path(__file__).resolve().parents[1]
+#: The benchmark scripts ``mfswarm bench NAME`` runs (all but ``sim``).
+SCRIPTS = ("evolve", "mavsim", "onboard", "gcs")
+
+
+def checkout_bench_dir(name: str | None = None) -> Path:
+    """The ``bench/`` folder of the source checkout mfswarm runs from (checked: the root holds
+    mfswarm's ``pyproject.toml`` and ``bench/``, and ``bench/bench_NAME.py`` when ``name`` is
+    given). An installed mfswarm has none: :class:`MfswarmError` naming the fix."""
+    root = _PACKAGE_ROOT
+    bench = root / "bench"
+    project = root / "pyproject.toml"
+    is_checkout = (bench.is_dir() and project.is_file()
+                   and 'name = "mfswarm"' in project.read_text(encoding="utf-8", errors="replace"))
+    if not is_checkout:
+        what = f"bench/bench_{name}.py" if name else "bench/"
+        raise MfswarmError(f"mfswarm bench{' ' + name if name else ''} runs {what} of a source "
+                           f"checkout, and this mfswarm ({root}) is installed without one: clone "
+                           "the repository, `pip install -e .` in it and run it from there")
+    if name is not None and not (bench / f"bench_{name}.py").is_file():
+        raise MfswarmError(f"{bench / f'bench_{name}.py'} not found: is the checkout complete?")
+    return bench
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -20,8 +50,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                        " evolve = a MAP-Elites run at the paper budget; mavsim = MAVLink "
                        "simulator capacity; onboard = onboard nodes per core; gcs = ground "
                        "station refresh with 250 vehicles. All but sim run bench/bench_NAME.py "
-                       "(pass its flags after the name).")
-    p.add_argument("name", choices=("sim", "evolve", "mavsim", "onboard", "gcs"),
+                       "of the source checkout mfswarm runs from (pass its flags after the "
+                       "name).")
+    p.add_argument("name", choices=("sim", *SCRIPTS),
                    help="which benchmark")
     _sim_flags(p)
     p.add_argument("rest", nargs=argparse.REMAINDER,
@@ -37,7 +68,8 @@ def _sim_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", default="default", help="scenario (default: default)")
     p.add_argument("--genomes", type=int, default=200, help="sim: genomes per batch (200)")
     p.add_argument("--evals", type=int, default=5, help="sim: evaluations per genome (5)")
-    p.add_argument("--out", default=None, help="result file (default bench/results/NAME.json)")
+    p.add_argument("--out", default=None, help="result file (default: the checkout's "
+                   "bench/results/NAME.json; needed when mfswarm is installed without one)")
     p.add_argument("--baseline", default=None, metavar="COMMIT",
                    help="sim: the kernel to measure side by side with the current one "
                    "(default: 3aeefc6, the kernel before issue 13; needs git and a clone that "
@@ -70,14 +102,18 @@ def run(args: argparse.Namespace) -> int:
         if args.pairs < 1:
             raise MfswarmError(f"bench sim: --pairs must be at least 1, got {args.pairs}")
         baseline = None if args.no_baseline else (args.baseline or BASELINE_COMMIT)
-        r = run_bench(args.scenario, genomes=args.genomes, evals=args.evals,
-                      out=args.out or "bench/results/sim.json", baseline=baseline,
-                      pairs=args.pairs)
+        if args.out is None:
+            try:
+                out = checkout_bench_dir() / "results" / "sim.json"
+            except MfswarmError as exc:
+                raise MfswarmError(f"bench sim: give --out FILE ({exc})") from None
+        else:
+            out = args.out
+        r = run_bench(args.scenario, genomes=args.genomes, evals=args.evals, out=out,
+                      baseline=baseline, pairs=args.pairs)
         print(format_result(r))
         return 0
-    script = BENCH_DIR / f"bench_{args.name}.py"
-    if not script.exists():
-        raise MfswarmError(f"{script} not found: the benchmarks run from a source checkout")
+    script = checkout_bench_dir(args.name) / f"bench_{args.name}.py"
     argv = sys.argv
     sys.argv = [str(script), *(args.rest or [])]
     try:

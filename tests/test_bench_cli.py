@@ -23,7 +23,7 @@ def run(argv: list[str]) -> int:
 
 @pytest.fixture()
 def results_untouched():
-    shipped = cli_bench.BENCH_DIR / "results" / "sim.json"
+    shipped = cli_bench.checkout_bench_dir() / "results" / "sim.json"
     before = shipped.read_bytes() if shipped.exists() else None
     yield
     after = shipped.read_bytes() if shipped.exists() else None
@@ -50,6 +50,34 @@ def test_help_after_the_name_prints_help(capsys: pytest.CaptureFixture[str],
 def test_unknown_flag_is_refused(capsys: pytest.CaptureFixture[str], results_untouched) -> None:
     assert run(["bench", "sim", "--bogus"]) == 2
     assert "unrecognised arguments --bogus" in capsys.readouterr().err
+
+
+def test_the_scripts_are_found_in_the_checkout() -> None:
+    """Run from this checkout, every script the command names is there (and nowhere else is
+    looked at: the package does not import bench/)."""
+    for name in cli_bench.SCRIPTS:
+        assert (cli_bench.checkout_bench_dir(name) / f"bench_{name}.py").is_file()
+
+
+@pytest.mark.parametrize("layout", ["site-packages", "no bench", "another project"])
+def test_installed_without_a_checkout_is_a_clear_error(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str],
+        layout: str, results_untouched) -> None:
+    """Installed (the packages under site-packages, no bench/ beside them) or next to someone
+    else's bench/: one line naming the fix, exit code 2, nothing run or written."""
+    if layout != "site-packages":
+        (tmp_path / "pyproject.toml").write_text('[project]\nname = "other"\n'
+                                                 if layout == "another project"
+                                                 else '[project]\nname = "mfswarm"\n')
+    if layout == "another project":
+        (tmp_path / "bench").mkdir()
+        (tmp_path / "bench" / "bench_gcs.py").write_text("raise SystemExit(7)\n")
+    monkeypatch.setattr(cli_bench, "_PACKAGE_ROOT", tmp_path)
+    assert run(["bench", "gcs"]) == 2
+    err = capsys.readouterr().err
+    assert "source checkout" in err and "pip install -e ." in err and str(tmp_path) in err
+    assert run(["bench", "sim", "--no-baseline", "--genomes", "2"]) == 2
+    assert "give --out FILE" in capsys.readouterr().err
 
 
 def test_missing_baseline_commit_is_a_clear_error(capsys: pytest.CaptureFixture[str],
