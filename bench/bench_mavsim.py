@@ -79,7 +79,8 @@ class RadioMembers(threading.Thread):
             sk.bind(("127.0.0.1", 0))
             sk.setblocking(False)
             self.socks.append(sk)
-            mav = mavlink.MAVLink(None, sysid, 191 if sysid != 255 else 190)
+            mav = mavlink.MAVLink(None, sysid, mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
+                                  if sysid != 255 else 190)
             self.frames.append(mavlink.MAVLink_heartbeat_message(18, 8, 0, 0, 0, 3).pack(mav))
         self.count = 0
         self.sent = 0

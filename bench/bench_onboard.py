@@ -45,7 +45,19 @@ def main() -> int:
     a = ap.parse_args()
     from onboard.repfile import read_flight_repertoire
     from sim.bench import write_json_atomic
-    from sim.flighttest import Gcs, M, free_port, free_port_block, mfswarm, stop, sweep
+    from sim.flighttest import (
+        ENGAGE,
+        ONBOARD,
+        SELECT,
+        Gcs,
+        M,
+        free_port,
+        free_port_block,
+        in_companion_mode,
+        mfswarm,
+        stop,
+        sweep,
+    )
 
     n = a.nodes
     rep_path = str(ROOT / "repertoires/frontiers2020-published.npz")
@@ -60,7 +72,7 @@ def main() -> int:
     gcs = Gcs(free_port(), mport, mcast_group=group)
     result: dict = {"benchmark": "onboard", "nodes": n}
     try:
-        gcs.wait(lambda: len({s for (s, c, t) in gcs.latest if c == 191 and t == "HEARTBEAT"})
+        gcs.wait(lambda: len({s for (s, c, t) in gcs.latest if c == ONBOARD and t == "HEARTBEAT"})
                  == n and len(gcs.vehicle_addr) == n, 120, "every node and vehicle")
         nan = float("nan")
         for command, params in ((M.MAV_CMD_COMPONENT_ARM_DISARM, (1,)),
@@ -70,9 +82,9 @@ def main() -> int:
         gcs.wait(lambda: all(getattr(gcs.latest.get((s, 1, "GLOBAL_POSITION_INT")),
                                      "relative_alt", 0) > 15000 for s in range(1, n + 1)),
                  120, "all airborne")
-        sweep(gcs, n, 31010, rep.resolve("HHH"), rep.repertoire_id, timeout=120,
+        sweep(gcs, n, SELECT, rep.resolve("HHH"), rep.repertoire_id, timeout=120,
               since=len(gcs.log))
-        sweep(gcs, n, 31011, 1, timeout=120, since=len(gcs.log))
+        sweep(gcs, n, ENGAGE, 1, timeout=120, since=len(gcs.log))
         gcs.poll(3.0)
         mark = len(gcs.log)
         c0, t0 = cpu_seconds(nodes.pid), time.time()
@@ -83,11 +95,10 @@ def main() -> int:
         sim1 = cpu_seconds(sim.pid)
         window = gcs.log[mark:]
         hb = sum(1 for _, _, m in window if m.get_type() == "HEARTBEAT"
-                 and m.get_srcComponent() == 191)
+                 and m.get_srcComponent() == ONBOARD)
         problems = [m.text for _, _, m in window if m.get_type() == "STATUSTEXT"
                     and any(w in m.text for w in ("LOST", "Failsafe", "left OFFBOARD"))]
-        offboard = sum((getattr(gcs.latest.get((s, 1, "HEARTBEAT")), "custom_mode", 0) >> 16)
-                       & 0xFF == 6 for s in range(1, n + 1))
+        offboard = sum(in_companion_mode(gcs, s) for s in range(1, n + 1))
         frac = (c1 - c0) / (t1 - t0)
         result.update({
             "window_s": t1 - t0,

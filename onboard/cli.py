@@ -44,7 +44,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="this drone's system id, 1-250 (default: the autopilot's)")
     p.add_argument("--altitude", type=float, default=20.0, help="flight altitude [m] (20)")
     p.add_argument("--setpoint-hz", type=float, default=10.0,
-                   help="setpoint stream rate [Hz] (10; PX4 needs >= 2, the contract >= 4)")
+                   help="setpoint stream rate [Hz] (10; PX4 needs >= 2 for COM_OF_LOSS_T, "
+                   "ArduPilot >= 0.4 for GUID_TIMEOUT, the contract >= 4)")
     p.add_argument("--speed", type=parse_speed, default=1.0, metavar="X",
                    help="simulated seconds per wall second (match 'mfswarm sim --speed'); "
                    "ignored with --lockstep, where the simulator's ticks are the clock")

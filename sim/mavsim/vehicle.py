@@ -75,6 +75,7 @@ class Vehicle:
         self.peers: dict[Addr, float] = {}
         self.dests: list[Addr] = list(world.gcs)
         self.ap = personality
+        self.ardu = personality.key == "ardupilot"  # ArduPilot Copter (else PX4)
         self.params: dict[str, float | int] = {}
         self.param_types: dict[str, int] = {}
         self.param_ranges: dict[str, tuple[float, float]] = {}
@@ -84,6 +85,8 @@ class Vehicle:
             self.param_types[name] = ptype
             self.param_ranges[name] = rng
         self.param_names = list(self.params)
+        self._quantities: dict[str, float] = {}
+        self._refresh_quantities()
         # state: the reported mode (HEARTBEAT custom_mode) and the behaviour flown
         self.armed = False
         self.mode = personality.mode_for("hold") if personality.key == "px4" else \
@@ -177,8 +180,13 @@ class Vehicle:
         self.w.log(f"vehicle {self.sysid}: {text}")
 
     def q(self, name: str) -> float:
-        """A parameter-derived quantity in SI units (:meth:`SimAutopilot.q`)."""
-        return self.ap.q(self.params, name)
+        """A parameter-derived quantity in SI units (:meth:`SimAutopilot.q`), cached: the
+        physics reads several per vehicle and tick, the parameters change only by PARAM_SET."""
+        return self._quantities[name]
+
+    def _refresh_quantities(self) -> None:
+        self._quantities = {name: self.ap.q(self.params, name) for name in self.ap.quantities}
+        self._battery_events = self.ap.battery_events(self.params)
 
     # ------------------------------------------------------------------ geometry
     @property
@@ -220,7 +228,7 @@ class Vehicle:
             self.rtl_phase = 0
         elif kind == "mission":
             self.mission_cur = min(self.mission_cur, max(len(self.mission) - 1, 0))
-        elif kind == "companion" and self.ap.key == "ardupilot":
+        elif kind == "companion" and self.ardu:
             # GUIDED starts by holding where it is, until a setpoint comes
             self.sp_t = -INF
             self.sp_xy = None
@@ -248,7 +256,7 @@ class Vehicle:
         w.acc_dn[i] = self.q("acc_dn")
         w.acc_up[i] = self.q("acc_up")
         self._battery(t, dt)
-        if self.ap.key == "ardupilot":
+        if self.ardu:
             self._gcs_failsafe(t)
         h = float(w.alt[i])
         landed = h <= 0.0
@@ -279,7 +287,7 @@ class Vehicle:
         zup = self.q("z_up")
         zdn = self.q("z_dn")
         stale = kind == "companion" and t - self.sp_t > self.q("sp_timeout")
-        if stale and self.ap.key == "px4":
+        if stale and not self.ardu:
             self.enter("hold", t)
             self.statustext(M.MAV_SEVERITY_WARNING,
                             "Failsafe: offboard signal lost, holding position")
@@ -309,7 +317,7 @@ class Vehicle:
         elif kind == "takeoff":
             wz = min(self.q("tko_speed"), zup, max(0.3, 1.0 * (self.takeoff_h - h)))
             if h >= self.takeoff_h - 0.05:
-                if self.ap.key == "px4":
+                if not self.ardu:
                     self.enter("hold", t)
                     self.statustext(M.MAV_SEVERITY_INFO, "Takeoff complete, holding")
                 else:  # ArduCopter: the takeoff ends in GUIDED, holding
@@ -441,7 +449,7 @@ class Vehicle:
         if dt > 0 and self.armed:
             drain = 1.0 if self.w.alt[self.idx] > 0 else 0.05
             self.battery = max(0.0, self.battery - drain * dt / self.w.cfg.battery_s)
-        for level, threshold, action, severity, text in self.ap.battery_events(self.params):
+        for level, threshold, action, severity, text in self._battery_events:
             if self.battery <= threshold and self.bat_warned < level:
                 self.bat_warned = level
                 self.statustext(severity, text)
@@ -577,12 +585,12 @@ class Vehicle:
         or on a critical battery; ArduCopter also outside an armable mode (STABILIZE, GUIDED,
         LOITER ... not RTL, LAND, AUTO), with its pre-arm checks (ARMING_CHECK) and its force
         values (2989 to arm, 21196 to disarm)."""
-        ardu = self.ap.key == "ardupilot"
+        ardu = self.ardu
         if p[0] >= 0.5:
             if self.armed:
                 return M.MAV_RESULT_ACCEPTED
             force = _i(p[1]) == (ardupilot.FORCE_ARM if ardu else FORCE_MAGIC)
-            crit = next((thr for level, thr, *_ in self.ap.battery_events(self.params)
+            crit = next((thr for level, thr, *_ in self._battery_events
                          if level == 2), 0.0)
             checks = not force and (not ardu or int(self.params["ARMING_CHECK"]) != 0)
             if ardu:
@@ -624,7 +632,7 @@ class Vehicle:
         """MAV_CMD_NAV_TAKEOFF. PX4: param7 AMSL [m] (NaN: MIS_TAKEOFF_ALT), the vehicle enters
         AUTO.TAKEOFF. ArduCopter: param7 above home [m], only armed, landed and in GUIDED (the
         mode stays GUIDED)."""
-        if self.ap.key == "ardupilot":
+        if self.ardu:
             if (not self.armed or self.airborne() or not self.gps_ok
                     or self.ap.kind_of(self.mode) != "companion" or not _finite(p[6])):
                 return M.MAV_RESULT_FAILED
@@ -710,7 +718,7 @@ class Vehicle:
         if _finite(p[0]) and p[0] > 0:
             self.cruise = min(p[0], self.q("xy_vel_max"))
         h = p[6] - a.origin_alt_m if _finite(p[6]) else self.h
-        if self.ap.key == "ardupilot":
+        if self.ardu:
             self.enter("companion", t)
             self.sp_xy, self.sp_vxy, self.sp_h, self.sp_vz, self.sp_yaw = (x, y), (0.0, 0.0), \
                 h, 0.0, None
@@ -757,7 +765,7 @@ class Vehicle:
     def _switch(self, mode: int, t: float) -> int:
         """Mode change by command or SET_MODE, with the autopilot's preconditions."""
         kind = self.ap.kind_of(mode)
-        if self.ap.key == "ardupilot":
+        if self.ardu:
             name = self.ap.ap.mode_name(mode)
             if ((name in ardupilot.NEEDS_POSITION and not self.gps_ok)
                     or (kind == "mission" and not self.mission)):
@@ -788,7 +796,7 @@ class Vehicle:
                     t: float) -> int | None:
         """MAV_CMD_INJECT_FAILURE (PX4's failure injection, SYS_FAILURE_EN; ArduPilot has
         none: UNSUPPORTED, use --fault)."""
-        if self.ap.key != "px4":
+        if self.ardu:
             return M.MAV_RESULT_UNSUPPORTED
         if int(self.params["SYS_FAILURE_EN"]) != 1:
             return M.MAV_RESULT_DENIED
@@ -907,7 +915,7 @@ class Vehicle:
         self.sp_t = t
 
     def _takes_setpoints(self) -> bool:
-        if self.ap.key == "px4":
+        if not self.ardu:
             return True
         if self.kind not in ("companion", "takeoff") or not self.airborne():
             self.w.counters["setpoints_ignored_not_guided"] += 1
@@ -925,7 +933,7 @@ class Vehicle:
 
     def on_heartbeat(self, msg: Any, addr: Addr, t: float) -> None:
         """A ground station's HEARTBEAT (sysid SYSID_MYGCS): ArduPilot's FS_GCS watches it."""
-        if self.ap.key == "ardupilot" and msg.get_srcSystem() == int(self.params["SYSID_MYGCS"]):
+        if self.ardu and msg.get_srcSystem() == int(self.params["SYSID_MYGCS"]):
             self.gcs_heard = t
             self.gcs_heard_wall = time.monotonic()
 
@@ -971,6 +979,7 @@ class Vehicle:
                               f"Param {name}: {value:.6g} outside {lo:g}..{hi:g}")
         else:
             self.params[name] = value
+            self._refresh_quantities()
             if name in ("MPC_XY_CRUISE", "WPNAV_SPEED", "RTL_SPEED"):
                 self.cruise = self.q("cruise")
         self._param_value(name, None)  # PX4 broadcasts the (new or kept) value on all links
