@@ -174,8 +174,10 @@ def test_guided_velocity_lapses_after_guid_timeout_and_wpnav_speed_limits() -> N
         velocity(w, 0.0, 3.0)
         run(w, 0.1)
     assert w.vel[0, 0] == pytest.approx(1.5, abs=0.05)
-    # leaving GUIDED: LOITER holds, setpoints are ignored there
-    assert set_mode(w, "LOITER") == ACCEPTED
+    # leaving GUIDED (by SET_MODE, as older ground stations do): LOITER holds, setpoints are
+    # ignored there
+    feed(w, M.MAVLink_set_mode_message(1, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, ACM["LOITER"]))
+    assert mavutil.mode_string_v10(heartbeat(w)) == "LOITER"
     n = w.counters["setpoints_ignored_not_guided"]
     velocity(w, 0.0, 3.0)
     assert w.counters["setpoints_ignored_not_guided"] == n + 1

@@ -253,8 +253,9 @@ class Vehicle:
             w.wsp[i] = -50.0  # free fall (motors off)
             w.acc_dn[i] = 9.81
             return
-        w.acc_dn[i] = self.q("acc_dn")
-        w.acc_up[i] = self.q("acc_up")
+        qs = self._quantities
+        w.acc_dn[i] = qs["acc_dn"]
+        w.acc_up[i] = qs["acc_up"]
         self._battery(t, dt)
         if self.ardu:
             self._gcs_failsafe(t)
@@ -272,7 +273,7 @@ class Vehicle:
                 self.touchdown = True
                 self.statustext(M.MAV_SEVERITY_INFO, "Landing detected")
             self.landed_state = "ground"
-            disarm_s = self.q("disarm_land_s")  # <= 0: no auto-disarm
+            disarm_s = qs["disarm_land_s"]  # <= 0: no auto-disarm
             if self.touchdown and disarm_s > 0 and t - self.landed_since >= disarm_s:
                 self.touchdown = False
                 self.armed = False
@@ -284,9 +285,9 @@ class Vehicle:
         kind = self.kind
         vx = vy = 0.0
         wz = 0.0
-        zup = self.q("z_up")
-        zdn = self.q("z_dn")
-        stale = kind == "companion" and t - self.sp_t > self.q("sp_timeout")
+        zup = qs["z_up"]
+        zdn = qs["z_dn"]
+        stale = kind == "companion" and t - self.sp_t > qs["sp_timeout"]
         if stale and not self.ardu:
             self.enter("hold", t)
             self.statustext(M.MAV_SEVERITY_WARNING,
@@ -302,7 +303,7 @@ class Vehicle:
             self.sp_lapsed = False
         if kind == "companion" and not stale:
             if self.sp_xy is not None:
-                vx, vy = self._goto(self.sp_xy, self.q("xy_vel_max"))
+                vx, vy = self._goto(self.sp_xy, qs["xy_vel_max"])
                 vx += self.sp_vxy[0] if not self.sp_mask & _IGN_VX else 0.0
                 vy += self.sp_vxy[1] if not self.sp_mask & _IGN_VY else 0.0
             else:
@@ -315,7 +316,7 @@ class Vehicle:
             if self.sp_yaw is not None:
                 self.yaw_target = self.sp_yaw
         elif kind == "takeoff":
-            wz = min(self.q("tko_speed"), zup, max(0.3, 1.0 * (self.takeoff_h - h)))
+            wz = min(qs["tko_speed"], zup, max(0.3, 1.0 * (self.takeoff_h - h)))
             if h >= self.takeoff_h - 0.05:
                 if not self.ardu:
                     self.enter("hold", t)
@@ -326,7 +327,7 @@ class Vehicle:
                 self.hold_h = self.takeoff_h
         elif kind == "land":
             vx, vy = self._brake_and_hold()
-            wz = -self.q("land_speed") if h > 0 else 0.0
+            wz = -qs["land_speed"] if h > 0 else 0.0
         elif kind == "rtl":
             vx, vy, wz = self._rtl(t, h, zup, zdn)
         elif kind == "mission":
