@@ -1,7 +1,7 @@
 """Helpers for the ground-station tests: a fake onboard responder (the simulator subprocess is
 :class:`support.SimProcess`).
 
-:class:`FakeOnboard` honours exactly the DESIGN.md onboard contract (compid 191, HEARTBEAT
+:class:`FakeOnboard` honours exactly the docs/design.md onboard contract (compid 191, HEARTBEAT
 MAV_TYPE_ONBOARD_CONTROLLER with custom_mode = active flat cell or 0xFFFFFFFF, MAV_CMD_USER_1
 select -> ACCEPTED / DENIED for an unknown cell or another repertoire id, MAV_CMD_USER_2 engage ->
 ACCEPTED / DENIED without a primitive, DEBUG_VECT "EMIT" predictions), plus knobs to misbehave:
