@@ -8,6 +8,10 @@ The app owns the model (:class:`gcs.fleet.Fleet`, :class:`gcs.live.LiveDescripto
 (:class:`gcs.link.MavLink`) and the command dispatcher; widgets get data pushed to them on a
 refresh timer ("attributes down") and report operator intent by messages ("messages up").
 Time is injectable (``clock``, monotonic seconds) for deterministic tests.
+
+One module (about 1000 lines): the widgets, the model, the link and the commands are already in
+their own modules; what stays is :class:`GcsApp`'s key bindings, actions and message handlers,
+which Textual finds by name on the App (mixins would only spread one class over files).
 """
 
 from __future__ import annotations

@@ -55,6 +55,10 @@ Randomness: each strategy draws parents and mutations from one ``numpy`` Generat
 the run's seed, and is checkpointed with it (:meth:`NoiseStrategy.state` /
 :meth:`NoiseStrategy.restore`); every decision is made in a canonical order (batch order, then
 storage order), so a resumed run, any backend and any thread count give the same result.
+
+One module (about 700 lines, half of them docstrings) because the four strategies are one
+interface (:class:`NoiseStrategy`) over one shared store (:class:`DeepArchive`) and one budget
+rule: comparing them, which is the module's purpose, is reading them side by side.
 """
 
 from __future__ import annotations

@@ -66,6 +66,11 @@ prediction means, bands), so the ground station and ``mfswarm repertoire info`` 
 file has predictions and with which seed and number of simulations. The id does not depend on
 file timestamps or zip metadata: re-saving gives the same id. It is < 2**24, hence exact in a
 float32 MAVLink parameter.
+
+One module (about 1200 lines, a third of them docstrings) because the file format is one
+contract: the ``.npz`` members, the CSV columns, the validation both readers share (the helpers
+at the end) and the id's content must change together, and a reader split from its writer is how
+they drift apart.
 """
 
 from __future__ import annotations

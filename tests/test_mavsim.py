@@ -1,7 +1,9 @@
 """mfswarm sim (issue 4): the MAVLink vehicle simulator driven by MAVSDK and pymavlink.
 
 Every test starts the simulator as a separate process (`python -m sim.mavsim`) on loopback UDP
-with a random port base, and bounds its time. Helpers first, then the tests.
+with a random port base, and bounds its time. Helpers first, then the tests. One file (about 960
+lines) because the tests share those helpers (the pymavlink client Link, the setpoint Streamer, the
+PX4 mode checks), which exist for this simulator's protocol only.
 """
 
 from __future__ import annotations

@@ -7,6 +7,9 @@ No plotting here (:mod:`gcs.report.figures` draws, :mod:`gcs.report.page` writes
 Times are seconds since the log's first packet ("log time"); descriptors use the vehicles' own
 clock (``time_boot_ms``), which runs ``clock_rate`` times the log's (1 on real vehicles, the
 ``--speed`` of a simulator).
+
+One module (about 560 lines) because every part reads the same single pass over the tlog
+(:func:`analyse`) and the result types it fills; the figures and the page are already apart.
 """
 
 from __future__ import annotations
