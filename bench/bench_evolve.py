@@ -1,12 +1,14 @@
-"""MAP-Elites benchmark at the paper's budget: ``python bench/bench_evolve.py [--ship]``.
+"""MAP-Elites benchmark at the paper's budget: ``python bench/bench_evolve.py``.
 
 Runs ``mfswarm evolve`` in-process under ``default`` with the full budget of Engebraaten et al.
 (2020) — 200 initial genomes + 200 generations x 200 offspring, 5 evaluations each = 201,000
 simulations — and prints and writes (atomically) ``bench/results/evolve.json``: wall time,
 simulations/s, archive + emitter overhead (wall time outside ``evaluate``, % of total), peak RSS,
 filled cells, coverage and QD-score, next to the paper's figures (about 2031 elites, 20.3 %
-coverage per 5-evaluation run). ``--ship`` copies the resulting repertoire to
-``repertoires/default.npz``. Goals: <= 12 min on 2 cores, overhead <= 5 %, peak RSS < 2 GiB.
+coverage per 5-evaluation run). Goals: <= 12 min on 2 cores, overhead <= 5 %, peak RSS < 2 GiB.
+
+The shipped ``repertoires/default.npz`` is no longer this plain run: it is the best noise-robust
+strategy's run at the same budget, with its prediction block (``bench/bench_noise.py --ship``).
 
 The machine may be shared: the 1-minute load average before and after and this process's CPU
 time are recorded so the figures can be judged.
@@ -38,7 +40,7 @@ GOALS = {"wall_min": 12.0, "overhead_pct": 5.0, "peak_rss_gib": 2.0}
 def run(scenario: str = "default", *, init: int | None = None, batch: int | None = None,
         generations: int | None = None, evals: int | None = None, seed: int = 2020,
         emitter: str = "paper", out_dir: str | None = None, resume: bool = False,
-        result: str | None = None, ship: bool = False, progress: bool | None = None) -> dict:
+        result: str | None = None, progress: bool | None = None) -> dict:
     """Run the benchmark and return (and write) the result dict."""
     import numba
 
@@ -115,10 +117,6 @@ def run(scenario: str = "default", *, init: int | None = None, batch: int | None
     png = Path(out_dir) / "repertoire.png"
     if png.exists():
         shutil.copyfile(png, results.with_name("evolve_repertoire.png"))
-    if ship:
-        dst = ROOT / "repertoires" / "default.npz"
-        rep.save(dst)
-        out["shipped"] = str(dst)
     if tmp:
         shutil.rmtree(tmp, ignore_errors=True)
     return out
@@ -160,12 +158,10 @@ def main(argv: list[str] | None = None) -> int:
                     help="run directory (default: a temporary one, removed afterwards)")
     ap.add_argument("--resume", action="store_true", help="continue the run in --out-dir")
     ap.add_argument("--result", default=None, help="default bench/results/evolve.json")
-    ap.add_argument("--ship", action="store_true",
-                    help="also write the repertoire to repertoires/default.npz")
     a = ap.parse_args(argv)
     r = run(a.scenario, init=a.init, batch=a.batch, generations=a.generations, evals=a.evals,
             seed=a.seed, emitter=a.emitter, out_dir=a.out_dir, resume=a.resume,
-            result=a.result, ship=a.ship)
+            result=a.result)
     print(format_result(r))
     return 0
 
