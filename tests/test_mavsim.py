@@ -665,24 +665,19 @@ def flight_state(link: Link, sysid: int = 1) -> str:
 @pytest.mark.timeout(60)
 def test_offboard_position_setpoint_local_ned() -> None:
     """Position setpoints in LOCAL_NED, then GLOBAL_INT (relative altitude), flown to within
-    0.5 m. COM_OF_LOSS_T is raised to 5 s here (625 ms of wall time at --speed 8): this test is
-    about position control; the offboard-loss failsafe at its default 1 s is tested by
-    test_pymavlink_flight_offboard_failsafe_params_mission, and a loaded machine must not turn
-    this one into a test of its scheduler."""
+    0.5 m. The setpoints stream from a lockstep participant (one setpoint per tick, --speed 8
+    a cap), so PX4's offboard-loss failsafe keeps its default 1 s however loaded the machine
+    is: this test is about position control (the failsafe itself is tested by
+    test_pymavlink_flight_offboard_failsafe_params_mission)."""
     gcs = Link()
-    with SimProcess("--speed", "8", vehicles=1, gcs_port=gcs.port), Streamer(gcs) as streamer:
+    with SimProcess("--lockstep", "--lockstep-participants", "1", "--speed", "8", vehicles=1,
+                    gcs_port=gcs.port) as sim, LockstepStreamer(1, sim.port(1)) as streamer:
         gcs.wait(lambda m: m.get_type() == "HEARTBEAT")
-        gcs.send(M.MAVLink_param_set_message(1, 1, b"COM_OF_LOSS_T", 5.0,
-                                             M.MAV_PARAM_TYPE_REAL32), gcs.addr[1])
-        pv = gcs.wait(lambda m: m.get_type() == "PARAM_VALUE"
-                      and m.param_id.rstrip("\x00") == "COM_OF_LOSS_T")
-        assert pv.param_value == pytest.approx(5.0)
         assert gcs.command(1, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
         # offboard take-off by setpoint: 12 m north, 5 m west, 6 m up, from home
         streamer.set(M.MAVLink_set_position_target_local_ned_message(
-            0, 1, 1, M.MAV_FRAME_LOCAL_NED, 0b110111111000, 12.0, -5.0, -6.0, *[0.0] * 8),
-            gcs.addr[1])
-        gcs.pump(0.05)
+            0, 1, 1, M.MAV_FRAME_LOCAL_NED, 0b110111111000, 12.0, -5.0, -6.0, *[0.0] * 8))
+        gcs.pump(0.2)
         assert gcs.command(1, M.MAV_CMD_DO_SET_MODE, 1, px4.MAIN_OFFBOARD, 0) == 0
         try:
             lp = gcs.wait(lambda m: m.get_type() == "LOCAL_POSITION_NED"
@@ -857,6 +852,46 @@ class Participant(Link):
     def done(self, tick: M.MAVLink_message) -> None:
         self.send(M.MAVLink_system_time_message(tick.time_unix_usec, tick.time_boot_ms),
                   self.vehicle)
+
+
+class LockstepStreamer:
+    """An offboard client as a lockstep participant: from its own thread, on each tick of
+    vehicle ``sysid`` it sends the current setpoint (if any) and then answers, so the stream
+    runs on simulated time and can never lapse because the host is slow."""
+
+    def __init__(self, sysid: int, port: int) -> None:
+        self.p = Participant(sysid, port)
+        self._msg: M.MAVLink_message | None = None
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def set(self, msg: M.MAVLink_message | None) -> None:
+        """Send ``msg`` on every tick from now on (None: nothing)."""
+        with self._lock:
+            self._msg = msg
+
+    def _run(self) -> None:
+        self.p.join(30)
+        while not self._stop.is_set():
+            try:
+                tick = self.p.tick(1.0)
+            except AssertionError:  # no tick within a second: look at the stop flag again
+                continue
+            self.p.log.clear()
+            with self._lock:
+                if self._msg is not None:
+                    self.p.send(self._msg, self.p.vehicle)
+            self.p.done(tick)
+
+    def __enter__(self) -> LockstepStreamer:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join()
+        self.p.close()
 
 
 @pytest.mark.timeout(90)
