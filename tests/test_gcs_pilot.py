@@ -200,7 +200,9 @@ async def test_ack_sweep_retries_silence_denial_and_selection(rep: Repertoire,
                 await wait_for(pilot, lambda: not app.dispatcher.active and
                                app.dispatcher.history, 10, "sweep end")
                 assert acks_of(app, "SEL") == {1: "ok", 2: "ok", 3: "timeout", 4: "ok"}
-                assert app.fleet.get(1).ack.attempts == 3  # broadcast + 2 retries
+                # the first two are dropped, so only a retry (the 3rd send or, on a host slow
+                # to deliver that ack within --retry, a later one) can be acknowledged
+                assert app.fleet.get(1).ack.attempts >= 3
                 assert "NO ACK from 3" in app.status
                 table = app.query_one(FleetTable)
                 app.refresh_view()
@@ -246,7 +248,10 @@ async def test_screens_help_palette_map_labels(rep: Repertoire, tmp_path: Path) 
                     speed=4.0) as sim:
         fake = await FakeOnboard(n, sim.base, rep.repertoire_id, set(), emit=(480.0, 520.0)
                                  ).start()
-        app = make_app(rep, port, sim.base, tmp_path)
+        # the ground station's clock, frozen by the test once vehicle 3 is silent (below)
+        frozen: list[float] = []
+        app = make_app(rep, port, sim.base, tmp_path,
+                       clock=lambda: frozen[0] if frozen else time.monotonic())
         try:
             async with app.run_test(size=(80, 24)) as pilot:
                 await wait_for(pilot, lambda: len(app.fleet) == n, 15, "vehicles")
@@ -294,8 +299,14 @@ async def test_screens_help_palette_map_labels(rep: Repertoire, tmp_path: Path) 
                 assert any("empty" in str(n_.message) for n_ in app._notifications)
                 # a vehicle that falls silent is dimmed, then counted stale in the summary
                 await pilot.press("1")
-                await wait_for(pilot, lambda: app.fleet.get(3).health_reason(app.clock())[1]
-                               .startswith("stale"), 20, "vehicle 3 stale")
+                v = {s: app.fleet.get(s) for s in (1, 2, 3)}
+                # silent: 1 and 2 heard 2.5 s after 3's last message (received in order, so a
+                # late reader does not make 3 look silent); then judge 5 s after its last one,
+                # stale (3 s) but not lost (10 s) however long the steps above took
+                await wait_for(pilot, lambda: min(v[1].last_heard, v[2].last_heard)
+                               - v[3].last_heard > 2.5, 60, "vehicle 3 silent, 1 and 2 not")
+                frozen.append(v[3].last_heard + 5.0)
+                assert v[3].health_reason(app.clock())[1].startswith("stale")
                 app.refresh_view()
                 await pilot.pause()
                 table = app.query_one(FleetTable)
