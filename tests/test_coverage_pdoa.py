@@ -118,7 +118,7 @@ def test_estimator_recovers_known_emitter_from_noise_free_rss():
 def test_search_returns_the_full_float64_evaluations_argmin():
     """The fast search (float32 Q, early exit for four samples, the vectorised two-pass path for
     three) returns exactly the candidate a plain full float64 evaluation of Q over the same
-    candidates picks (docs/kernel.md: 0 differences in 96,000 searches on the model's inputs),
+    candidates picks (on these 1500 searches; float32 can differ only at near-ties of Q),
     also when two samples coincide; when all do, Q is constant and the first candidate is
     returned; and the search leaves the generator one word further on (its candidates' key),
     however many candidates it has."""
