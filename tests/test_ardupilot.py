@@ -14,11 +14,11 @@ import math
 import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as M
-from test_hardening_mavsim import GCS, Capture, SimTime, command, feed, mark, run, sent
+from test_hardening_mavsim import command, feed, mark, run, sent
+from test_hardening_mavsim import make_world as hardening_world
 
 from mfbase.autopilots import ARDUPILOT, PX4, of_heartbeat, parse_autopilots
-from mfbase.scenario import Scenario
-from sim.mavsim import SimConfig, World
+from sim.mavsim import World
 from sim.mavsim.ardupilot import PARAMS as AP_PARAMS
 from sim.mavsim.params import decode_param, encode_param
 
@@ -28,14 +28,7 @@ VEL_ONLY = 3527
 
 
 def make_world(autopilot: str = "ardupilot", vehicles: int = 2) -> World:
-    w = World(SimConfig(vehicles=vehicles, scenario=Scenario.load("default"), gcs=[GCS],
-                        quiet=True, autopilot=autopilot))
-    w.clock = SimTime(w)
-    for v in w.vehicles:
-        v.transport = Capture()
-    w.radio.transport = Capture()
-    w._schedule_initial()
-    return w
+    return hardening_world(vehicles, autopilot=autopilot)
 
 
 def heartbeat(w: World, sysid: int = 1) -> M.MAVLink_message:

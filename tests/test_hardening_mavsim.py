@@ -60,9 +60,10 @@ class SimTime:
         return int((self.w.sim_t if t is None else t) * 1e6)
 
 
-def make_world(vehicles: int = 2, seed: int = 0) -> World:
+def make_world(vehicles: int = 2, seed: int = 0, autopilot: str = "px4") -> World:
+    """An in-process world on its own simulated clock, its sockets replaced by captures."""
     w = World(SimConfig(vehicles=vehicles, scenario=Scenario.load("default"), gcs=[GCS],
-                        seed=seed, quiet=True))
+                        seed=seed, quiet=True, autopilot=autopilot))
     w.clock = SimTime(w)
     for v in w.vehicles:
         v.transport = Capture()

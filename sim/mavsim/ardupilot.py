@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from .params import INT8, INT16, INT32, REAL32, ParamSpec
+from .params import BASE_CAPABILITIES, INT8, INT16, INT32, REAL32, ParamSpec
 
 #: Mode names (pymavlink's mode_mapping_acm) from which ArduCopter allows arming.
 ARMABLE = frozenset({"STABILIZE", "ACRO", "ALT_HOLD", "LOITER", "POSHOLD", "GUIDED", "SPORT",
@@ -78,14 +78,9 @@ PARAMS: dict[str, ParamSpec] = {
 }
 
 CAPABILITIES = (
-    mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
-    | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
-    | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
-    | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-    | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+    BASE_CAPABILITIES
     | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
     | mavlink.MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION
-    | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
     | getattr(mavlink, "MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST", 0)
 )
 #: AUTOPILOT_VERSION flight_sw_version: ArduCopter 4.5.7, official release.

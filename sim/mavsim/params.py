@@ -27,6 +27,17 @@ class ParamSpec(NamedTuple):
     read_only: bool = False
 
 
+#: AUTOPILOT_VERSION capabilities both simulated autopilots have (each adds its own).
+BASE_CAPABILITIES = (
+    mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
+    | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+    | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+    | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+    | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+    | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+)
+
+
 def widened_range(spec: ParamSpec, default: float | int) -> tuple[float, float]:
     """Accepted range of a parameter whose default is ``default``: the documented range,
     widened to include the default (a scenario may define a vehicle the autopilot would not)."""

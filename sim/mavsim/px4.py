@@ -7,7 +7,15 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from mfbase.autopilots import px4_pair
 
-from .params import INT32, REAL32, ParamSpec, decode_param, encode_param, widened_range
+from .params import (
+    BASE_CAPABILITIES,
+    INT32,
+    REAL32,
+    ParamSpec,
+    decode_param,
+    encode_param,
+    widened_range,
+)
 
 __all__ = ["INT32", "REAL32", "ParamSpec", "decode_param", "encode_param", "PARAMS", "param_range"]
 
@@ -89,15 +97,8 @@ def param_range(name: str, default: float | int) -> tuple[float, float]:
     return widened_range(PARAMS[name], default)
 
 
-CAPABILITIES = (
-    mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
-    | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
-    | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
-    | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-    | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
-    | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
-    | getattr(mavlink, "MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE", 0)
-)
+CAPABILITIES = BASE_CAPABILITIES | getattr(mavlink, "MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE",
+                                           0)
 
 #: SYS_STATUS sensors the simulated vehicles report (present, enabled, healthy unless faulted).
 SENSORS = (
