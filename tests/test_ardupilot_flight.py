@@ -2,10 +2,11 @@
 
 Real processes (``mfswarm sim --autopilot ardupilot`` + ``mfswarm onboard --sim N``): the node
 tells the autopilot from its HEARTBEAT and flies GUIDED (not OFFBOARD) with the same primitive and
-safety rules; the closed-loop descriptors stay inside the batch simulator's spread, as the PX4
-flight in tests/test_closed_loop.py; a mixed PX4 + ArduPilot fleet flies one primitive; a pilot
-taking over (LOITER) disengages the node; lockstep works the same. The flights run in lockstep
-(``--lockstep``, at most the given speed) so that they do not depend on the machine's load.
+safety rules: a mixed PX4 + ArduPilot fleet flies one primitive, a pilot taking over (LOITER)
+disengages the node, and a lockstep autostart flies GUIDED. The closed-loop flight on both
+autopilots (descriptors inside the batch simulator's spread, 10/10 acknowledgements) is
+tests/test_closed_loop.py::test_primitive_flies_as_the_batch_simulator_predicts. The flights
+run in lockstep (sim.flighttest's default) so that they do not depend on the machine's load.
 """
 
 from __future__ import annotations
@@ -13,26 +14,19 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as M
 
 from mfbase.autopilots import ARDUPILOT, PX4
 from onboard.repfile import read_flight_repertoire
-from sim import evaluate
-from sim.flightlog import flight_descriptors
 from sim.flighttest import (
-    ENGAGE,
-    FLIES_OFF_MPS,
     HHH_CELL,
     ONBOARD,
     SELECT,
     autopilot_of,
     engage_all,
-    fly,
     in_companion_mode,
-    mean_speed_mps,
     mfswarm,
     stop,
     swarm,
@@ -47,57 +41,14 @@ PROBLEMS = ("LOST", "vehicle left", "Failsafe", "refuses")
 pytestmark = pytest.mark.timeout(400)
 
 
-def problems(gcs) -> list[str]:  # noqa: ANN001
-    return [m.text for _, _, m in gcs.log if m.get_type() == "STATUSTEXT"
-            and any(w in m.text for w in PROBLEMS)]
-
-
-#: Lockstep at most 12x: what the vehicles and nodes do does not depend on how busy the machine
-#: is (free-running at 12x, GUID_TIMEOUT's 3 s are 0.25 wall s); the ground station (this test)
-#: stays in wall time.
-LOCKSTEP = {"sim_args": ("--lockstep",), "onboard_args": ("--lockstep",)}
-
-
-@pytest.mark.parametrize("autopilot,mode", [("ardupilot", "GUIDED"), ("px4", "OFFBOARD")])
-def test_primitive_flies_as_the_batch_simulator_predicts_on_both_autopilots(
-        autopilot: str, mode: str) -> None:
-    """HHH on ten vehicles of each autopilot for the scenario's 800 s (lockstep): 10/10 nodes
-    acknowledge the selection and the engagement, each knows its autopilot and every vehicle
-    flies its companion mode (GUIDED, OFFBOARD); the descriptors lie within the batch
-    simulator's spread of the same genome (tests/test_closed_loop.py's band and seeds), the
-    swarm flies off and nothing fails safe."""
-    r = fly(10, 12.0, REP_PATH, HHH_CELL, seed=3, emitter=3,
-            sim_args=("--autopilot", autopilot, *LOCKSTEP["sim_args"]),
-            onboard_args=LOCKSTEP["onboard_args"])
-    gcs = r["gcs"]
-    ap = ARDUPILOT if autopilot == "ardupilot" else PX4
-    assert r["select_acks"] == set(range(1, 11))
-    assert gcs.acks(ENGAGE, ONBOARD, M.MAV_RESULT_ACCEPTED) == set(range(1, 11))
-    assert {autopilot_of(gcs, s) for s in range(1, 11)} == {ap}
-    assert all(mavutil.mode_string_v10(gcs.latest[(s, 1, "HEARTBEAT")]) == mode
-               for s in range(1, 11))
-    said = {m.get_srcSystem() for _, _, m in gcs.log if m.get_type() == "STATUSTEXT"
-            and m.get_srcComponent() == ONBOARD and m.text == f"autopilot: {ap.label}, flies "
-            f"{mode}"}
-    assert said == set(range(1, 11))
-    d = flight_descriptors(r["log"], r["scenario"])
-    ev = evaluate(REP.genome_of(r["flat"]), r["scenario"], evals=60, seed=1)
-    mean, std = ev.descriptors[0], ev.descriptor_std[0]
-    assert np.all(np.abs(d - mean) <= 3.0 * std + 0.03), (d, mean, std)
-    v = mean_speed_mps(r["log"].sampled_positions(np.arange(0, 200, 1.0), interpolate=True))
-    assert v > FLIES_OFF_MPS, f"the swarm did not fly off: mean speed {v:.2f} m/s in 0-200 s"
-    assert not problems(gcs), problems(gcs)
-
-
 def test_mixed_fleet_flies_and_a_pilot_takes_over_an_arducopter() -> None:
     """Four vehicles, PX4 and ArduPilot alternating: the same sweeps arm, take off, select and
     engage all four (4/4 acknowledgements), PX4 flies OFFBOARD and ArduPilot GUIDED; a pilot
     switching ArduPilot vehicle 2 to LOITER disengages its node ('vehicle left GUIDED') and
     the vehicle holds, while the others fly on."""
     n = 4
-    with swarm(n, 8.0, "--repertoire", REP_PATH, "--lockstep",
-               sim_args=("--autopilot", "px4,ardupilot", "--seed", "1", "--lockstep")
-               ) as (gcs, _):
+    with swarm(n, 8.0, "--repertoire", REP_PATH,
+               sim_args=("--autopilot", "px4,ardupilot", "--seed", "1")) as (gcs, _):
         takeoff_all(gcs, n)
         assert [autopilot_of(gcs, s) for s in range(1, n + 1)] == [PX4, ARDUPILOT] * 2
         sweep(gcs, n, SELECT, REP.resolve(HHH_CELL), REP.repertoire_id, since=len(gcs.log))

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as M
 
 from onboard.repfile import read_flight_repertoire
@@ -24,6 +25,7 @@ from sim.flighttest import (
     SWITCH_FROM,
     SWITCH_TO,
     WEB_MIN,
+    autopilot_of,
     engage_all,
     fly,
     mean_speed_mps,
@@ -49,16 +51,24 @@ def network(log, scn, t0: float, t1: float) -> np.ndarray:
     return network_series(log.sampled_positions(np.arange(t0, t1, 5.0)), scn)
 
 
-def test_primitive_flies_as_the_batch_simulator_predicts():
+@pytest.mark.parametrize("autopilot,mode", [("px4", "OFFBOARD"), ("ardupilot", "GUIDED")])
+def test_primitive_flies_as_the_batch_simulator_predicts(autopilot: str, mode: str):
     """HHH (exploring, high network, high localization spread) flown for the scenario's 800 s
-    of evaluation: the flight's descriptors lie within the batch simulator's run-to-run spread
-    of the same genome, and the swarm flies off (hovering vehicles would pass the band on
+    of evaluation, on PX4 and on ArduPilot Copter vehicles (``sim --autopilot``): every node
+    acknowledges the selection (10/10) and every vehicle flies its autopilot's companion mode
+    (OFFBOARD, GUIDED); the flight's descriptors lie within the batch simulator's run-to-run
+    spread of the same genome, and the swarm flies off (hovering vehicles would pass the band on
     exploration, whose lower edge is below 0).
 
     A flight is one random draw, so the thresholds come from the batch simulator's single runs
     (bench/flight_test_calibration.py; figures in docs/closed_loop.md). An earlier check,
     exploration >= 0.1, failed 1 % of correct runs: HHH genuinely stalls that often."""
-    r = fly(10, "max", REP_PATH, HHH_CELL, seed=3, emitter=3)
+    r = fly(10, "max", REP_PATH, HHH_CELL, seed=3, emitter=3, sim_args=("--autopilot", autopilot))
+    gcs = r["gcs"]
+    assert r["select_acks"] == set(range(1, 11))
+    assert {autopilot_of(gcs, s).key for s in range(1, 11)} == {autopilot}
+    assert all(mavutil.mode_string_v10(gcs.latest[(s, 1, "HEARTBEAT")]) == mode
+               for s in range(1, 11))
     d = flight_descriptors(r["log"], r["scenario"])
     ev = evaluate(REP.genome_of(r["flat"]), r["scenario"], evals=60, seed=1)
     mean, std = ev.descriptors[0], ev.descriptor_std[0]
@@ -66,7 +76,7 @@ def test_primitive_flies_as_the_batch_simulator_predicts():
     v = speed(r["log"], 0, 200)
     assert v > FLIES_OFF_MPS, f"the swarm did not fly off: mean speed {v:.2f} m/s in 0-200 s"
     problems = [m.text for _, _, m in r["gcs"].log if m.get_type() == "STATUSTEXT"
-                and any(w in m.text for w in ("LOST", "left OFFBOARD", "Failsafe"))]
+                and any(w in m.text for w in ("LOST", "vehicle left", "Failsafe"))]
     assert not problems, problems
 
 
