@@ -97,7 +97,7 @@ def main() -> int:
         hb = sum(1 for _, _, m in window if m.get_type() == "HEARTBEAT"
                  and m.get_srcComponent() == ONBOARD)
         problems = [m.text for _, _, m in window if m.get_type() == "STATUSTEXT"
-                    and any(w in m.text for w in ("LOST", "Failsafe", "left OFFBOARD"))]
+                    and any(w in m.text for w in ("LOST", "Failsafe", "vehicle left"))]
         offboard = sum(in_companion_mode(gcs, s) for s in range(1, n + 1))
         frac = (c1 - c0) / (t1 - t0)
         result.update({

@@ -56,7 +56,7 @@ def main() -> int:
                 r = fly(10, a.speed, a.repertoire, label, seed=i, emitter=i % 5)
             d = flight_descriptors(r["log"], r["scenario"])
             problems = [m.text for _, _, m in r["gcs"].log if m.get_type() == "STATUSTEXT"
-                        and any(w in m.text for w in ("LOST", "left OFFBOARD", "Failsafe"))]
+                        and any(w in m.text for w in ("LOST", "vehicle left", "Failsafe"))]
             flights.append({"seed": i, "emitter": i % 5, "descriptors": d.tolist(),
                             "wall_s": time.time() - t, "problems": problems})
             write_json_atomic(a.out, res)

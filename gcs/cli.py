@@ -16,6 +16,7 @@ import time
 from collections import Counter
 from pathlib import Path
 
+from mfbase.autopilots import parse_autopilots
 from mfbase.cliutil import parse_speed, speed_text, stop_event_on_signals
 from mfbase.errors import MfswarmError
 from onboard.repfile import (  # noqa: F401  (PUBLISHED_REPERTOIRE: re-exported)
@@ -84,6 +85,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "handled the last step, so a busy host slows the flight down instead of "
                    "tripping timeouts; the ground station is not a participant "
                    "(docs/mavsim.md, Lockstep)")
+    d.add_argument("--autopilot", default="px4", metavar="px4|ardupilot|LIST",
+                   help="the simulated vehicles' autopilot: px4 (default), ardupilot, or a "
+                   "list repeated over the fleet, e.g. px4,ardupilot (sim --autopilot); the "
+                   "nodes and the ground station handle both")
     d.add_argument("--gcs", default="udp:127.0.0.1:14550", metavar="udp:HOST:PORT",
                    help="where the simulator sends telemetry and the GCS listens "
                    "(default: udp:127.0.0.1:14550)")
@@ -355,6 +360,10 @@ def run_demo(args: argparse.Namespace) -> int:
         raise MfswarmError(f"--speed must be > 0, got {args.speed}")
     if args.speed == float("inf") and not args.lockstep:
         raise MfswarmError("--speed max needs --lockstep (free-running time needs a rate)")
+    try:
+        parse_autopilots(args.autopilot, args.vehicles)
+    except ValueError as exc:
+        raise MfswarmError(f"--autopilot {args.autopilot!r}: {exc}") from None
     gcs_ep = parse_url(args.gcs, "--gcs")
     if gcs_ep.kind != "udpin":
         raise MfswarmError(f"--gcs {args.gcs!r}: expected udp:HOST:PORT (where the simulator "
@@ -387,7 +396,8 @@ def run_demo(args: argparse.Namespace) -> int:
     sim_cmd = [py, "-m", "mfswarm_cli", "sim", "--vehicles", str(args.vehicles), "--speed",
                speed, "--gcs", f"udp:{host}:{gcs_ep.port}", "--port-base",
                str(args.port_base), "--seed", str(args.seed),
-               "--scenario", str(scenario_file), *also, *lockstep]
+               "--scenario", str(scenario_file), "--autopilot", args.autopilot, *also,
+               *lockstep]
     onboard_cmd = [py, "-m", "mfswarm_cli", "onboard", "--sim", str(args.vehicles),
                    "--port-base", str(args.port_base), "--speed", speed,
                    "--repertoire", str(Path(rep_path).resolve()),

@@ -252,3 +252,22 @@ def test_rtl_climbs_to_rtl_alt_returns_lands_and_disarms() -> None:
     assert w.alt[0] == 0.0 and math.hypot(v.x - v.home[0], v.y - v.home[1]) < 1.0
     run(w, 11.0)  # DISARM_DELAY 10 s after touchdown
     assert not v.armed
+
+
+@pytest.mark.parametrize("command", ["sim", "demo"])
+def test_bad_autopilot_is_refused_in_one_line(command: str,
+                                              capsys: pytest.CaptureFixture[str]) -> None:
+    """``--autopilot`` of ``mfswarm sim`` and ``mfswarm demo``: an unknown name exits 2 with
+    one line naming it and the accepted values, before anything starts."""
+    from test_hardening_commands import one_line
+
+    from gcs.cli import register as gcs_register
+    from mfbase.cliutil import standalone
+    from sim.cli_mavsim import register as sim_register
+
+    register = sim_register if command == "sim" else gcs_register
+    argv = [command, "--vehicles", "2", "--autopilot", "px4,apm"]
+    if command == "demo":
+        argv.append("--headless")
+    assert standalone(register, argv) == 2
+    one_line(capsys, "--autopilot 'px4,apm'", "unknown autopilot 'apm'", "px4 or ardupilot")
