@@ -138,7 +138,17 @@ def test_mavproxy_flies_an_arducopter_vehicle(tmp_path: Path) -> None:
                 proc.kill()
                 proc.wait()
     obs.close()
-    assert (tmp_path / "mavproxy.tlog").stat().st_size > 0  # MAVProxy logged the flight
+    # MAVProxy's own tlog of the flight reads back in 'mfswarm report', ArduPilot's modes named
+    from gcs.report import make_report
+
+    page, flight = make_report(tmp_path / "mavproxy.tlog", tmp_path / "report")
+    track = flight.tracks[1]
+    assert track.autopilot == "ArduPilot"
+    names = [name for _t, name in track.modes]
+    for name in ("STABILIZE", "GUIDED", "LAND"):
+        assert name in names, names
+    assert names.index("GUIDED") < names.index("LAND")
+    assert page.exists() and "mavproxy.tlog" in page.read_text()
 
 
 @pytest.mark.timeout(150)
