@@ -32,6 +32,8 @@ from typing import TYPE_CHECKING, Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from mfbase.mavlink import Encoder
+
 if TYPE_CHECKING:
     from .vehicle import Vehicle
     from .world import World
@@ -89,6 +91,7 @@ class Lockstep:
         self.counters = {"ticks_sent": 0, "resends": 0, "answers": 0, "stale_answers": 0,
                          "ahead_answers": 0, "ignored_system_time": 0, "invitations": 0}
         self.wait_wall_s = 0.0
+        self._enc: dict[int, Encoder] = {}  # per vehicle: the ticks' own sequence numbers
         self.start_wall: float | None = None
 
     # ------------------------------------------------------------------ receiving
@@ -189,7 +192,13 @@ class Lockstep:
     # ------------------------------------------------------------------ stepping
     def _send_tick(self, p: Participant, now: float) -> None:
         v = self.w.vehicles[p.vehicle]
-        v.send_raw(v.enc.pack(v.msg_system_time_us(self.tick_us)), p.addr)
+        enc = self._enc.get(v.idx)
+        if enc is None:
+            # the clock has its own sequence numbers: ticks go to the participants only, and
+            # on the telemetry's sequence they would look like lost packets to a ground station
+            enc = self._enc[v.idx] = Encoder(v.sysid, mavlink.MAV_COMP_ID_AUTOPILOT1,
+                                             self.w.cfg.signing_key)
+        v.send_raw(enc.pack(v.msg_system_time_us(self.tick_us)), p.addr)
         p.sent_wall = now
         self.counters["ticks_sent"] += 1
 
