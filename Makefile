@@ -6,7 +6,15 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo demo-trace test lint bench clean venv
+.PHONY: demo demo-trace test lint bench clean venv numba-cache
+
+# numba's cache checks each compiled function against its own file only, not the files whose
+# functions it inlined (onboard/fastmath.py into pdoa, the controller and the kernel): after a
+# pull that changes fastmath.py alone, the old inlined code would still run. So the cache is
+# kept per state of the numerical sources; an edit anywhere compiles afresh (once), and the
+# directories of earlier states are removed.
+NUMBA_KEY   := $(shell find onboard sim mfbase repertoires -name '*.py' 2>/dev/null | LC_ALL=C sort | xargs cat 2>/dev/null | cksum | cut -d' ' -f1)
+NUMBA_CACHE := $(CURDIR)/.numba_cache/$(NUMBA_KEY)
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -c 'import sys; assert sys.version_info >= (3, 11), "mfswarm needs Python 3.11+"'
@@ -19,21 +27,25 @@ venv: $(STAMP)
 
 # The main job: the MAVLink simulator (10 vehicles), their onboard nodes and the terminal ground
 # station, on the built-in defaults (repertoires/default.npz). Quitting stops every process.
-demo: $(STAMP)
-	NUMBA_CACHE_DIR=$(CURDIR)/.numba_cache $(BIN)/mfswarm demo
+demo: $(STAMP) numba-cache
+	NUMBA_CACHE_DIR=$(NUMBA_CACHE) $(BIN)/mfswarm demo
 
 # Batch-simulate a published primitive and draw its trace figure (no terminal UI needed).
-demo-trace: $(STAMP)
+demo-trace: $(STAMP) numba-cache
 	mkdir -p out
-	NUMBA_CACHE_DIR=$(CURDIR)/.numba_cache $(BIN)/mfswarm simulate --published 4,7,60 --runs 10 \
+	NUMBA_CACHE_DIR=$(NUMBA_CACHE) $(BIN)/mfswarm simulate --published 4,7,60 --runs 10 \
 		--trace out/demo-trace.npz --plot out/demo-trace.png
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
 
-test: $(STAMP)
+test: $(STAMP) numba-cache
 	$(BIN)/ruff check .
-	NUMBA_CACHE_DIR=$(CURDIR)/.numba_cache $(BIN)/python -m pytest -q
+	NUMBA_CACHE_DIR=$(NUMBA_CACHE) $(BIN)/python -m pytest -q
+
+numba-cache:
+	mkdir -p $(NUMBA_CACHE)
+	find $(CURDIR)/.numba_cache -mindepth 1 -maxdepth 1 ! -name '$(NUMBA_KEY)' -exec rm -rf {} +
 
 bench: $(STAMP)
 	$(BIN)/mfswarm bench sim

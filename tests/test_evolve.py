@@ -256,7 +256,8 @@ def test_extend_run(reference: dict[str, Repertoire], scn: Scenario, tmp_path: P
 
 
 def _cli(*args: str, **kw: object) -> subprocess.Popen:
-    env = dict(os.environ, NUMBA_CACHE_DIR=str(ROOT / ".numba_cache"), PYTHONPATH=str(ROOT))
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    env.setdefault("NUMBA_CACHE_DIR", str(ROOT / ".numba_cache"))  # make test's, if set
     return subprocess.Popen([sys.executable, "-m", "repertoires.cli_evolve", *args], cwd=ROOT,
                             env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             **kw)
