@@ -68,26 +68,38 @@ def test_demo_in_tmux_take_off_pick_engage(tmp_path: Path) -> None:
     tmux("new-session", "-d", "-s", session, "-x", "120", "-y", "40", cmd)
     try:
         wait_screen(session, lambda t: len(rows(t)) == n and "OK 4" in t, 40, "4 vehicles")
+        # the onboard nodes are up (prim 'none', not '-'): in lockstep simulated time starts
+        # only once they have joined, and a take-off before that waits for them
+        wait_screen(session, lambda t: sum(" none " in r for r in rows(t)) == n, 60,
+                    "every onboard node")
         tmux("send-keys", "-t", session, "T")
         text = wait_screen(session, lambda t: sum("TKO ok" in r for r in rows(t)) == n, 30,
                            "take-off acks")
         # pick a primitive with the intent query, then fly it
+        # each key waits for the screen it is meant for (a key sent while the previous one's
+        # screen is still being built goes to the old screen and is lost on a busy host)
         tmux("send-keys", "-t", session, "3")
-        time.sleep(0.5)
+        wait_screen(session, lambda t: re.search(r"cell \d+,\d+,\d+", t) is not None, 15,
+                    "the repertoire view")
         tmux("send-keys", "-t", session, "/")
-        time.sleep(0.5)
+        wait_screen(session, lambda t: "Query, e.g." in t, 15, "the query screen")
         tmux("send-keys", "-t", session, "-l", "network >= 0.7, most exploration")
         tmux("send-keys", "-t", session, "Enter")
-        wait_screen(session, lambda t: "best match" in t, 10, "query results")
+        text = wait_screen(session, lambda t: re.search(r" 1\. \d+,\d+,\d+", t) is not None,
+                           10, "query results")
+        best = re.search(r" 1\. (\d+,\d+,\d+)", text).group(1)
         tmux("send-keys", "-t", session, "Enter")  # choose the best match
-        text = wait_screen(session, lambda t: "best match" not in t and
-                           re.search(r"flat (\d+)", t) is not None, 10, "the chosen cell")
+        # the cursor's details once they show that cell (a capture between the query screen
+        # closing and the cursor moving still shows the previous cell's)
+        text = wait_screen(session, lambda t: "best match" not in t and f"cell {best}" in t
+                           and re.search(r"flat (\d+)", t) is not None, 10, "the chosen cell")
         m = re.search(r"flat (\d+)", text)
         assert m, text
         flat = m.group(1)
         lab = re.search(r"label (\S+)", text)
         shown = lab.group(1) if lab and lab.group(1) != "-" else flat  # the table's prim column
         tmux("send-keys", "-t", session, "Enter")  # fly it
+        wait_screen(session, lambda t: "select primitive" in t, 15, "the select sweep")
         tmux("send-keys", "-t", session, "1")
         text = wait_screen(session, lambda t: sum("SEL ok" in r for r in rows(t)) == n, 30,
                            "select acks")
