@@ -111,15 +111,8 @@ def cmd_analyze(args: argparse.Namespace) -> int:
             print(f"analyze {args.analysis} ({budget.name}): {time.perf_counter() - t0:.1f} s, "
                   f"files in {out}: {', '.join(summary.get('files', []))}")
             return 0
-        from repertoires.analysis.evolution import supports_disabled_inputs
-
         overall: dict[str, Any] = {"budget": budget.as_dict(), "analyses": {}}
         for name in SUBCOMMANDS:
-            if name == "ablation" and not supports_disabled_inputs():
-                print("analyze all: skipping ablation (evolve() has no disabled_inputs yet)",
-                      file=sys.stderr)
-                overall["analyses"][name] = {"skipped": "evolve() lacks disabled_inputs"}
-                continue
             t0 = time.perf_counter()
             s = run_one(name, args, out / name, budget)
             dt = time.perf_counter() - t0

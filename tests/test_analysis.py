@@ -216,8 +216,6 @@ def test_noise_table1(default_scn: Scenario, tmp_path: Path) -> None:
 
 
 # ----------------------------------------------------------------------------- ablation
-@pytest.mark.skipif(not evolution.supports_disabled_inputs(),
-                    reason="repertoires.evolve.evolve has no disabled_inputs")
 def test_ablation(default_scn: Scenario, tmp_path: Path) -> None:
     s = ablation.run_ablation(default_scn, tmp_path, QUICK, seed=0, inputs=(0, 6, 7))
     counts = rows(tmp_path / "counts.csv")

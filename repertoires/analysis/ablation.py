@@ -27,7 +27,7 @@ import numpy as np
 from mfbase.errors import MfswarmError
 from onboard.controller import CTRL_K7_MIN, INPUT_NAMES, decode_genome, sigmoid_well
 from repertoires.analysis.budgets import Budget
-from repertoires.analysis.evolution import run_evolution, supports_disabled_inputs
+from repertoires.analysis.evolution import run_evolution
 from repertoires.analysis.io import new_figure, save_figure, write_csv, write_json
 from repertoires.repertoire import Repertoire
 from sim import Scenario
@@ -98,9 +98,6 @@ def run_ablation(scn: Scenario, out: Path, budget: Budget, *, seed: int = 0,
                  inputs: tuple[int, ...] = tuple(range(8)),
                  runs: int | None = None) -> dict[str, Any]:
     """Evolve every condition, test and plot (module docstring)."""
-    if inputs and not supports_disabled_inputs():
-        raise MfswarmError("analyze ablation needs repertoires.evolve.evolve(..., "
-                           "disabled_inputs=...), which this mfswarm does not have yet")
     for i in inputs:
         if not 0 <= int(i) < 8:
             raise MfswarmError(f"--inputs: {i} is not an input index 0..7")

@@ -3,7 +3,6 @@ progression figure), the ablation's ``disabled_inputs`` and combining repertoire
 
 from __future__ import annotations
 
-import inspect
 import json
 from pathlib import Path
 
@@ -17,11 +16,6 @@ from repertoires.repertoire import Repertoire, canonical_scenario
 from sim import Scenario
 
 
-def supports_disabled_inputs() -> bool:
-    """Whether :func:`repertoires.evolve.evolve` takes ``disabled_inputs`` (for the ablation)."""
-    return "disabled_inputs" in inspect.signature(evolve).parameters
-
-
 def run_evolution(out: Path, scn: Scenario, eb: EvolutionBudget, *, seed: int,
                   evals: int | None = None, disabled_inputs: tuple[int, ...] = (),
                   stages: tuple[int, ...] = ()) -> tuple[Repertoire, dict[int, Repertoire]]:
@@ -30,7 +24,7 @@ def run_evolution(out: Path, scn: Scenario, eb: EvolutionBudget, *, seed: int,
 
     Args:
         eb: sizes; ``evals`` overrides ``eb.evals``.
-        disabled_inputs: controller inputs switched off (needs evolve's ``disabled_inputs``).
+        disabled_inputs: controller inputs switched off (evolve's ``disabled_inputs``).
         stages: generations after which the repertoire is also kept (the run is evolved to
             each in turn and resumed; MAP-Elites resumes are exact, so the final repertoire is
             the uninterrupted run's). Generation 0 = the initial batch.
@@ -39,10 +33,6 @@ def run_evolution(out: Path, scn: Scenario, eb: EvolutionBudget, *, seed: int,
     """
     kw: dict[str, object] = {}
     if disabled_inputs:
-        if not supports_disabled_inputs():
-            raise MfswarmError("the ablation needs repertoires.evolve.evolve(..., "
-                               "disabled_inputs=...), which this mfswarm does not have yet; "
-                               "update mfswarm (or run the other analyses)")
         kw["disabled_inputs"] = tuple(int(i) for i in disabled_inputs)
     ev = int(evals if evals is not None else eb.evals)
     G = eb.generations
