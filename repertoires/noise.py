@@ -232,8 +232,10 @@ class PlainStrategy(NoiseStrategy):
         return self.archive.state()
 
     def restore(self, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> None:
-        raise NotImplementedError("plain runs are restored by evolve() (ribs archive + "
-                                  "emitters)")
+        # evolve() rebuilds a plain run from the ribs archive and emitters it checkpoints and
+        # returns before restoring a strategy; reaching this is a bug in evolve(), not input
+        raise RuntimeError("internal error: a plain run is restored by evolve() from its ribs "
+                           "archive and emitters, not by PlainStrategy.restore")
 
 
 # ------------------------------------------------------------------------------ deep archive
