@@ -51,6 +51,44 @@ def rows(text: str) -> list[str]:
     return [line for line in text.splitlines() if re.match(r"^[ *] {0,2}\d{1,3} [A-Z]", line)]
 
 
+def _hovering(row: str) -> bool:
+    """A fleet-table row of a vehicle that has finished its 10 m take-off and holds."""
+    m = re.search(r" HOLD\s+ARM\s+\d+%\s+(-?\d+\.\d)", row)
+    return m is not None and float(m.group(1)) >= 9.5
+
+
+def engage_until_acked(session: str, n: int) -> str:
+    """Press E until all ``n`` vehicles acknowledge, as an operator would: the node learns that
+    the take-off is over from EXTENDED_SYS_STATE (1 Hz of simulated time, sent in the same step
+    as the HEARTBEAT that shows HOLD), so a refusal ("not airborne") is rare; one that persists
+    over 4 presses fails the test."""
+    def acked(t: str) -> bool:
+        return sum("ENG ok" in r for r in rows(t)) == n
+
+    def denied(t: str) -> bool:  # a sweep that is over with a refusal (nothing pending)
+        rs = rows(t)
+        return any("ENG DENY" in r for r in rs) and not any("ENG .." in r for r in rs)
+
+    text = ""
+    for _attempt in range(4):
+        tmux("send-keys", "-t", session, "E")
+        # the new sweep replaces the previous one's DENY cells (pending, then ok or DENY)
+        deadline = time.monotonic() + 5
+        while time.monotonic() < deadline and denied(text := screen(session)) \
+                and not acked(text):
+            time.sleep(0.2)
+        deadline = time.monotonic() + 15
+        while time.monotonic() < deadline:
+            text = screen(session)
+            if acked(text):
+                return text
+            if denied(text):
+                break
+            time.sleep(0.3)
+        time.sleep(1.0)
+    raise AssertionError(f"timed out waiting for engage acks; screen:\n{text}")
+
+
 def children_alive(base: int) -> list[str]:
     out = subprocess.run(["ps", "-eww", "-o", "pid,args"], capture_output=True, text=True).stdout
     return [line for line in out.splitlines()
@@ -105,9 +143,11 @@ def test_demo_in_tmux_take_off_pick_engage(tmp_path: Path) -> None:
                            "select acks")
         wait_screen(session, lambda t: sum(f" {shown[:6]} " in r for r in rows(t)) == n, 15,
                     "onboard heartbeats with the primitive")
-        tmux("send-keys", "-t", session, "E")
-        text = wait_screen(session, lambda t: sum("ENG ok" in r for r in rows(t)) == n, 30,
-                           "engage acks")
+        # engage once every take-off has finished: a node refuses to engage a vehicle that is
+        # still climbing ("engage refused: not airborne", ENG DENY), as it should
+        wait_screen(session, lambda t: sum(_hovering(r) for r in rows(t)) == n, 60,
+                    "every take-off finished (HOLD at 10 m)")
+        text = engage_until_acked(session, n)
         text = wait_screen(session, lambda t: sum(" OFFBRD " in r for r in rows(t)) == n, 20,
                            "every vehicle flying OFFBOARD")
         assert children_alive(base), "the demo's children should be running"
