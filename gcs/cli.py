@@ -12,6 +12,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from collections import Counter
 from pathlib import Path
@@ -230,7 +231,9 @@ def run_report(args: argparse.Namespace) -> int:
 
 
 def _run_app(args: argparse.Namespace, endpoint, swarm, rep, notice: str, tlog: Path,  # noqa: ANN001
-             audit: Path, demo_notice: str) -> int:
+             audit: Path, demo_notice: str, on_app=None) -> int:  # noqa: ANN001
+    """Run the terminal UI until it exits; ``on_app(app)`` is called with the app before it
+    runs (the demo keeps it so that a SIGHUP/SIGTERM can ask it to exit)."""
     from .app import GcsApp
     from .link import preflight
 
@@ -241,6 +244,8 @@ def _run_app(args: argparse.Namespace, endpoint, swarm, rep, notice: str, tlog: 
                  repertoire_notice=notice, tlog_path=tlog, audit_path=audit,
                  retry_s=args.retry, timeout_s=args.ack_timeout,
                  takeoff_alt_m=args.takeoff_alt, notice=demo_notice)
+    if on_app is not None:
+        on_app(app)
     try:
         app.run()
     finally:
@@ -301,6 +306,17 @@ class Children:
                 p.stdout.close()
             p._mfswarm_log.close()  # type: ignore[attr-defined]
         self.procs.clear()
+
+
+def _last_resort(app, code: int) -> None:  # noqa: ANN001
+    """End the process now (a demo whose UI did not exit after SIGHUP/SIGTERM): write out what
+    the telemetry log holds, then ``os._exit(code)``."""
+    try:
+        if app.tlog is not None:
+            app.tlog.flush()
+    except Exception:  # noqa: BLE001 - best effort: the process ends either way
+        pass
+    os._exit(code)
 
 
 def _wait_ready(proc: subprocess.Popen, what: str, log: Path, timeout_s: float = 60.0) -> None:
@@ -406,9 +422,22 @@ def run_demo(args: argparse.Namespace) -> int:
     sim_log = tlog.with_suffix(".sim.log")
     onboard_log = tlog.with_suffix(".onboard.log")
     old_term = signal.getsignal(signal.SIGTERM)
+    ui: list = []  # the terminal UI once it runs
 
     def on_term(signum, frame) -> None:  # noqa: ANN001
-        raise KeyboardInterrupt
+        """SIGTERM, or SIGHUP (the terminal went away): stop the children first, whatever the UI
+        does next, then end. Without a UI: KeyboardInterrupt, caught below. With one, raising
+        inside Textual's loop is not a reliable way out (its teardown writes to and reads from
+        a terminal that may be gone), so the app is asked to exit, and a watchdog ends the
+        process if that has not happened 10 s later (after writing out the telemetry log's
+        last second; the audit log is written line by line)."""
+        children.stop()
+        if not ui:
+            raise KeyboardInterrupt
+        ui[0].exit(return_code=128 + signum)
+        watchdog = threading.Timer(10.0, _last_resort, args=(ui[0], 128 + signum))
+        watchdog.daemon = True  # a clean exit before it fires is not held up by it
+        watchdog.start()
 
     old_hup = signal.getsignal(signal.SIGHUP)
     signal.signal(signal.SIGTERM, on_term)
@@ -432,7 +461,8 @@ def run_demo(args: argparse.Namespace) -> int:
             if demo_notice:
                 print(f"mfswarm demo: {demo_notice}", flush=True)
             return asyncio.run(_headless(endpoint, swarm, rep, tlog, audit, children))
-        return _run_app(args, endpoint, swarm, rep, notice, tlog, audit, demo_notice)
+        return _run_app(args, endpoint, swarm, rep, notice, tlog, audit, demo_notice,
+                        on_app=ui.append)
     except KeyboardInterrupt:
         return 130
     finally:

@@ -172,6 +172,38 @@ def test_demo_in_tmux_take_off_pick_engage(tmp_path: Path) -> None:
         assert not leftover, f"the demo left children behind: {leftover}"
 
 
+def demo_pids(base: int) -> list[int]:
+    """The TUI demo process itself (not its children) started with ``--port-base base``."""
+    out = subprocess.run(["ps", "-eww", "-o", "pid,args"], capture_output=True, text=True).stdout
+    return [int(line.split()[0]) for line in out.splitlines()
+            if f"--port-base {base}" in line and "-m mfswarm_cli demo " in line
+            and "python" in line.split()[1]]
+
+
+def test_demo_in_tmux_ends_with_its_terminal(tmp_path: Path) -> None:
+    """The terminal goes away under a running TUI demo (tmux kill-session: SIGHUP): the demo
+    stops its simulator and nodes and exits; nothing is left behind."""
+    base = random.randrange(20000, 60000, 256)
+    port = free_udp_port()
+    session = f"gcs-hup-{base}"
+    cmd = (f"cd {ROOT} && exec {sys.executable} -m mfswarm_cli demo --vehicles 2 --speed 2 "
+           f"--gcs udp:127.0.0.1:{port} --port-base {base} --log-dir {tmp_path}")
+    tmux("new-session", "-d", "-s", session, "-x", "120", "-y", "40", cmd)
+    try:
+        wait_screen(session, lambda t: len(rows(t)) == 2 and "OK 2" in t, 60, "2 vehicles")
+        assert children_alive(base) and demo_pids(base)
+    finally:
+        tmux("kill-session", "-t", session)
+    deadline = time.monotonic() + 20
+    while (children_alive(base) or demo_pids(base)) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    left = children_alive(base) + [str(p) for p in demo_pids(base)]
+    for line in left:
+        subprocess.run(["kill", "-9", line.split()[0]], check=False)
+    assert not left, f"left behind after the terminal closed: {left}"
+    assert list(tmp_path.glob("demo-*.tlog")), "the telemetry log is written"
+
+
 def _answers_another_gcs(sock: socket.socket) -> set[int]:
     """Vehicles that send ``sock`` a HEARTBEAT and answer its PARAM_REQUEST_READ there."""
     from pymavlink.dialects.v20 import common as M
