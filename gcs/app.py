@@ -9,164 +9,61 @@ The app owns the model (:class:`gcs.fleet.Fleet`, :class:`gcs.live.LiveDescripto
 refresh timer ("attributes down") and report operator intent by messages ("messages up").
 Time is injectable (``clock``, monotonic seconds) for deterministic tests.
 
-One module (about 1000 lines): the widgets, the model, the link and the commands are already in
-their own modules; what stays is :class:`GcsApp`'s key bindings, actions and message handlers,
-which Textual finds by name on the App (mixins would only spread one class over files).
+Layout: this module holds :class:`GcsApp` (key bindings, the model and link, data in, the
+selection, the refresh, views, help and palette); mixins in private modules hold its other
+parts, because Textual finds actions and message handlers by name on the App's classes:
+:mod:`gcs._app_commands` (commanding vehicles, the ack sweeps), :mod:`gcs._app_replay` (playing a
+recording back), :mod:`gcs._app_fleet_view` (the fleet view's layout, filter and descriptor
+panel). :mod:`gcs._screens` has the help and confirmation dialogs, :mod:`gcs._layout` the fleet
+view's layout rule; their names import from here. Styles are in ``app.tcss``.
 """
 
 from __future__ import annotations
 
-import asyncio
 import math
 import time
-from collections import Counter
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from rich.text import Text
 from textual.app import App, ComposeResult, SystemCommand
 from textual.binding import Binding
-from textual.containers import Horizontal, Vertical, VerticalScroll
+from textual.containers import Horizontal, Vertical
 from textual.css.query import NoMatches
-from textual.screen import ModalScreen, Screen
-from textual.widgets import ContentSwitcher, Footer, Header, Input, Label, Static
+from textual.screen import Screen
+from textual.widgets import ContentSwitcher, Footer, Header
 
-from mfbase.autopilots import Autopilot
 from mfbase.errors import MfswarmError
 from repertoires.repertoire import Repertoire
 
 from . import commands as cmd
-from .fleet import AckState, Fleet
+from ._app_commands import _COMMAND_ACTIONS, CommandActions
+from ._app_fleet_view import FleetViewControls
+from ._app_replay import _SHORT, M_ARM, ReplayControls  # noqa: F401  (re-exported)
+from ._layout import (  # noqa: F401  (re-exported)
+    CHROME_LINES,
+    LAYOUT_MODES,
+    MAP_MIN,
+    MAP_MIN_WIDE,
+    FleetLayout,
+    fleet_layout,
+)
+from ._screens import ConfirmScreen, HelpScreen, help_sections
+from .fleet import Fleet
 from .link import Endpoint, MavLink, TlogWriter
-from .live import LiveDescriptors, bands_of
+from .live import LiveDescriptors
 from .repertoire_view import LabelScreen, QueryScreen, RepertoireView
-from .replay import GROUND_SYSIDS, JumpScreen, ReplayBar, fmt_time, parse_time
-from .widgets.fleet_board import FleetBoard, board_height
-from .widgets.fleet_table import COMPACT_WIDTH, FULL_WIDTH, FleetFilter, FleetTable
+from .replay import ReplayBar
+from .widgets.fleet_board import FleetBoard
+from .widgets.fleet_table import FleetFilter, FleetTable
 from .widgets.panels import DescriptorPanel, HealthBar, StatusLine, health_text
 from .widgets.swarm_map import SwarmMap
 
 VIEWS = ("fleet", "map", "repertoire")
-M_ARM = cmd.M.MAV_CMD_COMPONENT_ARM_DISARM
-#: The actions that command vehicles (disabled while replaying).
-_COMMAND_ACTIONS = frozenset({"arm", "disarm", "takeoff", "land", "return_home", "fly_cursor",
-                              "engage", "disengage", "emergency_land"})
-#: Table ack-column names of the commands a replay shows (as the live sweeps name them).
-_SHORT = {M_ARM: "ARM", cmd.M.MAV_CMD_NAV_TAKEOFF: "TKO", cmd.M.MAV_CMD_NAV_LAND: "LND",
-          cmd.M.MAV_CMD_NAV_RETURN_TO_LAUNCH: "RTL", cmd.MAV_CMD_SELECT_PRIMITIVE: "SEL",
-          cmd.MAV_CMD_ENGAGE: "ENG", cmd.M.MAV_CMD_DO_SET_MODE: "MODE"}
-#: Lines of the fleet view that are not table rows: header, health bar, status line, footer,
-#: the descriptor panel (4) and the table's header.
-CHROME_LINES = 9
-#: Narrowest map [columns] shown beside the full table, and beside the compact one.
-MAP_MIN_WIDE = 40
-MAP_MIN = 28
-LAYOUT_MODES = ("auto", "table", "map")
 
 
-@dataclass(frozen=True)
-class FleetLayout:
-    """How the fleet view uses the screen: the map beside the table, the compact table (fewer
-    columns, so that the map fits), the board (every vehicle as one character, when the table
-    cannot show them all)."""
-
-    map: bool
-    compact: bool
-    board: bool
-
-
-def fleet_layout(width: int, height: int, n: int, mode: str = "auto",
-                 extra_lines: int = 0) -> FleetLayout:
-    """The fleet view's layout for a ``width`` x ``height`` terminal and ``n`` vehicles.
-
-    ``auto``: the full table and the map side by side when both fit (>= 80 + 40 columns); on a
-    narrower terminal the compact table and the map while every vehicle has a row, else the full
-    table under the board. ``table``: never the map. ``map``: the map whenever the compact table
-    leaves it :data:`MAP_MIN` columns. ``extra_lines``: lines taken by other bars (replay).
-    """
-    rows = height - CHROME_LINES - extra_lines
-    board = n > rows
-    if mode == "table":
-        return FleetLayout(False, False, board)
-    if width >= FULL_WIDTH + MAP_MIN_WIDE:
-        return FleetLayout(True, False, board)
-    if width >= COMPACT_WIDTH + MAP_MIN and (not board or mode == "map"):
-        return FleetLayout(True, True, board)
-    return FleetLayout(False, False, board)
-
-
-class HelpScreen(ModalScreen[None]):
-    """Every key, generated from the bindings so it cannot drift from them; typing filters the
-    list (by key or description), Esc closes."""
-
-    BINDINGS = [Binding("escape,f1", "dismiss(None)", "Close")]
-
-    def __init__(self, sections: list[tuple[str, list[tuple[str, str]]]]) -> None:
-        super().__init__()
-        self.sections = sections
-
-    def compose(self) -> ComposeResult:
-        with Vertical(id="dialog", classes="help"):
-            yield Input(placeholder="type to filter the keys (e.g. land, map, g); Esc closes",
-                        id="help-filter")
-            with VerticalScroll(id="help-scroll"):
-                yield Static(self.help_text(""), id="help-text")
-
-    def on_mount(self) -> None:
-        self.query_one("#help-filter", Input).focus()
-
-    def help_text(self, typed: str) -> Text:
-        """The sections' rows that contain ``typed`` (case-insensitive) in the key or the
-        description; every row for an empty text."""
-        t = Text()
-        needle = typed.strip().lower()
-        shown = 0
-        for title, rows in self.sections:
-            hits = [(k, d) for k, d in rows
-                    if not needle or needle in k.lower() or needle in d.lower()]
-            if not hits:
-                continue
-            t.append(f"{title}\n", style="bold underline")
-            for key, desc in hits:
-                t.append(f"  {key:<16}", style="bold")
-                t.append(f"{desc}\n")
-                shown += 1
-            t.append("\n")
-        if not shown:
-            t.append(f"no key matches {typed!r}\n\n", style="bold red")
-        t.append("Type to filter; Esc closes this screen.", style="dim")
-        return t
-
-    def on_input_changed(self, event: Input.Changed) -> None:
-        self.query_one("#help-text", Static).update(self.help_text(event.value))
-
-
-class ConfirmScreen(ModalScreen[bool]):
-    """A yes/no question; ``y`` confirms, anything in BINDINGS' no-list cancels."""
-
-    BINDINGS = [Binding("y", "dismiss(True)", "Yes"), Binding("n,escape", "dismiss(False)", "No")]
-
-    def __init__(self, question: str) -> None:
-        super().__init__()
-        self.question = question
-
-    def compose(self) -> ComposeResult:
-        with Vertical(id="dialog", classes="danger"):
-            yield Label(Text(self.question, style="bold"))
-            yield Label("y = yes      n / Esc = cancel")
-
-
-def _key_name(key: str) -> str:
-    names = {"question_mark": "?", "exclamation_mark": "!", "asterisk": "*", "slash": "/",
-             "comma": ",", "full_stop": ".", "left_square_bracket": "[",
-             "right_square_bracket": "]", "plus": "+", "equals_sign": "=", "minus": "-",
-             "space": "space", "escape": "Esc", "enter": "Enter"}
-    return "/".join(names.get(k, k) for k in key.split(","))
-
-
-class GcsApp(App[int]):
+class GcsApp(CommandActions, ReplayControls, FleetViewControls, App[int]):
     """The mfswarm ground station.
 
     Args:
@@ -523,234 +420,10 @@ class GcsApp(App[int]):
         self.refresh_cpu_ms.append((time.thread_time() - c0) * 1000.0)
         del self.refresh_ms[:-1000], self.refresh_cpu_ms[:-1000]
 
-    def _apply_layout(self) -> None:
-        """Lay the fleet view out for the terminal's size and the fleet's (:func:`fleet_layout`);
-        only when one of them (or the operator's mode) changed."""
-        w, h = self.size
-        key = (w, h, len(self.fleet), self.layout_mode)
-        if key == self._layout_key:
-            return
-        self._layout_key = key
-        lay = fleet_layout(w, h, len(self.fleet), self.layout_mode,
-                           1 if self.replay is not None else 0)
-        self.layout = lay
-        table = self._q(FleetTable)
-        left = self._q("#fleet-left")
-        self._q("#minimap", SwarmMap).display = lay.map
-        left_w = (COMPACT_WIDTH if lay.compact else FULL_WIDTH) if lay.map else w
-        left.styles.width = left_w if lay.map else "1fr"
-        board = self._q(FleetBoard)
-        board.display = lay.board
-        if lay.board:
-            board.styles.height = board_height(len(self.fleet), left_w)
-        if table.set_compact(lay.compact):
-            self._mark_all_dirty()
-
-    def action_layout(self) -> None:
-        """Cycle the fleet view's layout mode (auto, table only, map)."""
-        i = LAYOUT_MODES.index(self.layout_mode)
-        self.layout_mode = LAYOUT_MODES[(i + 1) % len(LAYOUT_MODES)]
-        self.notify(f"fleet layout: {self.layout_mode}", timeout=3)
-        self.action_view("fleet")
-
-    # ------------------------------------------------------------------ fleet filter
-    def on_fleet_table_filter_requested(self, event: FleetTable.FilterRequested) -> None:
-        f = self._q(FleetFilter)
-        f.display = True
-        f.focus()
-
-    def on_input_changed(self, event: Input.Changed) -> None:
-        if event.input.id == "fleet-filter":
-            if self._q(FleetTable).set_filter(event.value):
-                self._mark_all_dirty()
-            self.refresh_view()
-
-    def on_input_submitted(self, event: Input.Submitted) -> None:
-        if event.input.id == "fleet-filter":
-            f = self._q(FleetFilter)
-            f.display = bool(event.value.strip())
-            self._q(FleetTable).focus()
-
-    def on_fleet_filter_cleared(self, event: FleetFilter.Cleared) -> None:
-        self._q(FleetFilter).display = False
-        if self._q(FleetTable).set_filter(""):
-            self._mark_all_dirty()
-        self._q(FleetTable).focus()
-        self.refresh_view()
-
-    def on_fleet_board_picked(self, event: FleetBoard.Picked) -> None:
-        table = self._q(FleetTable)
-        try:
-            table.move_cursor(row=table.get_row_index(str(event.sysid)))
-        except Exception:  # noqa: BLE001 - filtered out of the table
-            self.notify(f"vehicle {event.sysid} is hidden by the filter", severity="warning")
-            return
-        table.focus()
-
-    def _active_cells(self) -> Counter:
-        return Counter(v.active_cell for v in self.fleet.vehicles.values()
-                       if v.active_cell is not None)
-
-    def _show_descriptors(self, active: Counter) -> None:
-        rep = self.repertoire
-        cell = active.most_common(1)[0][0] if active else self.chosen_cell
-        pred = None
-        title = "live descriptors vs the repertoire's prediction: no primitive active"
-        if cell is not None and rep is not None:
-            if rep.has_cell(int(cell)):
-                el = rep.flat(int(cell))
-                pred = bands_of(el)
-                n_on = active.get(cell, 0)
-                c = ",".join(map(str, el.cell))
-                vs = "1-flight band" if el.prediction is not None else "filed mean"
-                title = (f"{el.label + ' ' if el.label else ''}#{cell} ({c}) {n_on} flying, "
-                         f"live vs {vs}")
-            else:
-                title = (f"primitive {cell} is EMPTY in repertoire 0x{rep.repertoire_id:06x}: "
-                         "the drones fly another repertoire?")
-        lv = self.live
-        self._q(DescriptorPanel).show(
-            title, {"exploration": list(lv.exploration), "network": list(lv.network),
-                    "localization": list(lv.localization)}, pred)
-
     def _labels_by_flat(self) -> dict[int, str]:
         rep = self.repertoire
         e = rep.elites
         return {int(e.index[i]): str(e.label[i]) for i in range(len(e)) if e.label[i]}
-
-    # ------------------------------------------------------------------ replay
-    def _replay_refuses(self) -> bool:
-        if self.replay is None:
-            return False
-        self.notify("replay: commands are disabled (this is a recorded flight)",
-                    severity="warning", timeout=4)
-        return True
-
-    def _new_model(self) -> None:
-        """A fresh fleet and live descriptors (a replay seeking back rebuilds from the start)."""
-        self.fleet = Fleet(self._origin, self.clock)
-        self.fleet.on_ack = self.dispatcher.on_ack
-        self.fleet.on_statustext = self._statustext
-        self.fleet.on_emit = self._emit
-        self.live = LiveDescriptors(self._live_scenario)
-        self._alerts.clear()
-        self._replay_cmds: dict[int, tuple[int, str, float]] = {}
-        self._next_sample = 0.0
-        self._next_roll = 5.0
-        self._layout_key = None
-        try:
-            self._q(FleetTable)._reset()
-        except NoMatches:
-            pass
-
-    def replay_tick(self) -> None:
-        """Advance the replay and feed what it reached to the model."""
-        rp = self.replay
-        if not hasattr(self, "_replay_cmds"):
-            self._new_model()
-        self._replay_feed(rp.advance())
-        try:
-            self._q(ReplayBar).update(rp.status())
-        except NoMatches:
-            pass
-
-    def _replay_feed(self, msgs: list[tuple[float, Any]]) -> None:
-        for t, m in msgs:
-            while t >= self._next_sample:  # once a second of log time, as live
-                self.sample_descriptors()
-                self._next_sample += 1.0
-                self._replay_timeouts(t)
-            while t >= self._next_roll:
-                self.fleet.roll_link_window(t)
-                self._next_roll += 5.0
-            self._replay_message(t, m)
-
-    def _replay_timeouts(self, t: float) -> None:
-        """A recorded command nobody answered within the ack timeout shows 'no ack', as the
-        live ground station gave up on it."""
-        for s, (_c, short, sent) in self._replay_cmds.items():
-            v = self.fleet.get(s)
-            if v is not None and v.ack is not None and v.ack.state == "pending" and \
-                    t - sent > self.dispatcher.timeout_s:
-                v.ack = AckState(short, "timeout", v.ack.attempts)
-                self.fleet.dirty.add(s)
-
-    def _replay_message(self, t: float, m: Any) -> None:
-        """One recorded message: the ground station's commands and the vehicles' acks set the
-        table's ack column; the rest goes to the model as if heard now."""
-        typ = m.get_type()
-        src = m.get_srcSystem()
-        if src in GROUND_SYSIDS:
-            if typ == "COMMAND_LONG":
-                short = _SHORT.get(int(m.command), str(int(m.command))[:4])
-                if int(m.command) in (cmd.MAV_CMD_ENGAGE, M_ARM) and m.param1 < 0.5:
-                    short = "DIS" if int(m.command) == cmd.MAV_CMD_ENGAGE else "DSRM"
-                ids = ([v for v in self.fleet.sysids()] if m.target_system == 0
-                       else [m.target_system])
-                for s in ids:
-                    v = self.fleet.get(s)
-                    if v is None:
-                        continue
-                    first = m.confirmation == 0 and (v.ack is None or v.ack.command != short
-                                                    or v.ack.state != "pending")
-                    v.ack = AckState(short, "pending", 1 if first else
-                                         (v.ack.attempts + 1 if v.ack else 1))
-                    self._replay_cmds[s] = (int(m.command), short, t)
-                    self.fleet.dirty.add(s)
-                self.status = f"{fmt_time(t)}: the ground station sent {short} to " + (
-                    "all" if m.target_system == 0 else f"vehicle {m.target_system}")
-            return
-        if typ == "COMMAND_ACK" and 1 <= src <= 250:
-            v = self.fleet.get(src)
-            want = self._replay_cmds.get(src)
-            if v is not None and want is not None and want[0] == int(m.command) and \
-                    v.ack is not None and v.ack.state == "pending":
-                name = cmd.RESULT_NAMES.get(int(m.result), str(int(m.result)))
-                if name != "IN_PROGRESS":
-                    v.ack = AckState(want[1], "ok" if name == "ACCEPTED" else "rejected",
-                                         v.ack.attempts, name)
-                    self.fleet.dirty.add(src)
-                    if want[0] == cmd.MAV_CMD_ENGAGE and want[1] == "ENG" and name == \
-                            "ACCEPTED" and not self._engaged_reset:
-                        self.live.reset()
-                        self._engaged_reset = True
-                    if want[1] != "ENG":
-                        self._engaged_reset = False
-        self.ingest(m, t)
-
-    def replay_seek(self, t: float) -> None:
-        rp = self.replay
-        if rp.seek(t):
-            self._new_model()
-        self._replay_feed(rp.take_until(rp.position))
-        self._mark_all_dirty()
-        self._q(ReplayBar).update(rp.status())
-        self.refresh_view()
-
-    def action_replay_pause(self) -> None:
-        if self.replay is not None:
-            self.replay.toggle()
-            self._q(ReplayBar).update(self.replay.status())
-
-    def action_replay_speed(self, up: bool) -> None:
-        if self.replay is not None:
-            self.replay.faster(up)
-            self._q(ReplayBar).update(self.replay.status())
-
-    def action_replay_skip(self, seconds: float) -> None:
-        if self.replay is not None:
-            self.replay_seek(self.replay.position + seconds)
-
-    def action_replay_jump(self) -> None:
-        rp = self.replay
-        if rp is None:
-            return
-
-        def done(text: str | None) -> None:
-            if text is not None:
-                self.replay_seek(parse_time(text, rp.position, rp.duration))
-
-        self.push_screen(JumpScreen(rp.position, rp.duration), done)
 
     def check_action(self, action: str, parameters: tuple[object, ...]) -> bool | None:
         """The replay keys exist only while replaying; while replaying the command keys are
@@ -769,31 +442,8 @@ class GcsApp(App[int]):
         self.refresh_view()
 
     def help_sections(self) -> list[tuple[str, list[tuple[str, str]]]]:
-        """Every key binding, by where it applies."""
-        def rows(bindings: Iterable[Any]) -> list[tuple[str, str]]:
-            out = []
-            for b in bindings:
-                if isinstance(b, tuple):
-                    b = Binding(*b)
-                out.append((b.key_display or _key_name(b.key),
-                            b.tooltip or b.description or b.action))
-            return out
-
-        everywhere = [b for b in self.BINDINGS if not b.action.startswith("replay_")]
-        replay = [b for b in self.BINDINGS if b.action.startswith("replay_")]
-        return [
-            ("Everywhere", rows(everywhere) + self.HELP_EXTRA),
-            ("Fleet table (1)", [("up/down", "move the cursor")] + rows(FleetTable.BINDINGS)),
-            ("Map (2)", rows(SwarmMap.BINDINGS)),
-            ("Repertoire (3)", [("up/down", "exploration bin +/-"),
-                                ("left/right", "network bin -/+"),
-                                (", .", "network bin -/+ 10"),
-                                ("[ ]", "localization bin -/+")]
-             + [r for r in rows(RepertoireView.BINDINGS) if r[0] not in
-                ("left", "right", "comma", "full_stop", "up", "down", "left_square_bracket",
-                 "right_square_bracket", ",", ".", "[", "]")]),
-            ("Replay (mfswarm gcs --replay FILE.tlog)", rows(replay)),
-        ]
+        """Every key binding, by where it applies (:func:`gcs._screens.help_sections`)."""
+        return help_sections(self.BINDINGS, self.HELP_EXTRA)
 
     def action_help(self) -> None:
         self.push_screen(HelpScreen(self.help_sections()))
@@ -843,153 +493,6 @@ class GcsApp(App[int]):
                          lambda f: f is not None and view.jump(int(f)))
 
     # ------------------------------------------------------------------ commands
-    def _start(self, specs: list[cmd.CommandSpec], targets: list[int] | None = None,
-               chain: bool = False) -> bool:
-        """Run sweeps one after the other on a worker; with ``chain`` each next one goes only to
-        the vehicles that accepted the previous. False if there is no target (or replaying)."""
-        if self._replay_refuses():
-            return False
-        targets = self.targets() if targets is None else targets
-        if not targets:
-            self.notify("no vehicle selected (or none heard): nothing sent", severity="warning")
-            return False
-        self.run_worker(self._run_sweeps(specs, targets, chain), group="commands",
-                        exclusive=False)
-        return True
-
-    async def _run_sweeps(self, specs: list[cmd.CommandSpec], targets: list[int],
-                          chain: bool) -> None:
-        try:
-            await self._sweeps(specs, targets, chain)
-        except Exception as exc:  # noqa: BLE001 - a command failure must not end the UI
-            self.audit.write("error", where="command", error=repr(exc))
-            self.notify(f"command failed: {exc!r}", severity="error", timeout=10)
-
-    async def _sweeps(self, specs: list[cmd.CommandSpec], targets: list[int],
-                      chain: bool) -> None:
-        for spec in specs:
-            passing: list[int] = []
-            if spec.only is not None:
-                passing = [s for s in targets if not spec.only(s)]
-                targets = [s for s in targets if spec.only(s)]
-                if not targets:  # not for any of these: they go on to the next command
-                    targets = passing
-                    continue
-            if spec.broadcast and set(targets) != {v.sysid for v in self.fleet.alive()}:
-                spec = cmd.CommandSpec(spec.short, spec.title, spec.command, spec.compid,
-                                       spec.params, False, spec.timeout_s, spec.only)
-            sweep = self.dispatcher.new_sweep(spec, targets)
-            sweep.on_change = lambda ids, sw=sweep: self.fleet.set_ack(
-                ids, sw.states.get)
-            self.status = f"{spec.title} -> {len(targets)} vehicle(s): waiting for acks..."
-            summ = await self.dispatcher.run(sweep)
-            self.status = self._summary_text(sweep, summ)
-            bad = summ["rejected"] + summ["timeout"]
-            if spec.command == cmd.MAV_CMD_SELECT_PRIMITIVE:
-                denied = [s for s in summ["rejected"] if sweep.states[s].result == "DENIED"]
-                if denied:
-                    rid = self.repertoire.repertoire_id if self.repertoire else 0
-                    self.notify(f"{len(denied)} vehicle(s) DENIED primitive "
-                                f"{int(spec.params_for(0)[0])}: their onboard repertoire is not "
-                                f"0x{rid:06x} or lacks that cell; load the drones' repertoire "
-                                "(--repertoire) or update the drones", severity="error",
-                                timeout=15)
-            elif spec.command == cmd.MAV_CMD_ENGAGE and spec.params_for(0)[0] == 1.0:
-                if summ["ok"]:
-                    self.live.reset()
-            if bad:
-                self.notify(self.status, severity="warning", timeout=8)
-            else:
-                self.notify(self.status, timeout=4)
-            if chain:
-                targets = sorted(summ["ok"] + passing)
-                if not targets:
-                    break
-                await asyncio.sleep(0.3)
-
-    def _summary_text(self, sweep: cmd.Sweep, summ: dict[str, list[int]]) -> str:
-        def ids(xs: list[int]) -> str:
-            return ",".join(map(str, xs[:8])) + ("..." if len(xs) > 8 else "")
-
-        parts = [f"{sweep.spec.title}: {len(summ['ok'])}/{len(sweep.targets)} acknowledged"]
-        if summ["rejected"]:
-            res = Counter(sweep.states[s].result for s in summ["rejected"])
-            parts.append(f"rejected {ids(summ['rejected'])} "
-                         f"({', '.join(f'{k}' for k in res)})")
-        if summ["timeout"]:
-            parts.append(f"NO ACK from {ids(summ['timeout'])}")
-        return "; ".join(parts)
-
-    def action_arm(self) -> None:
-        self._start([cmd.arm(True)])
-
-    def action_disarm(self) -> None:
-        self._start([cmd.arm(False)])
-
-    def _takeoff_alt(self, sysid: int) -> float:
-        """MAV_CMD_NAV_TAKEOFF param7 for ``--takeoff-alt`` above vehicle ``sysid``'s home:
-        AMSL on PX4 (NaN while its home is unknown: PX4's default), above home on ArduPilot."""
-        v = self.fleet.get(sysid)
-        if v is None:
-            return math.nan
-        if v.autopilot is not None and not v.autopilot.takeoff_amsl:
-            return v.autopilot.takeoff_param7(self.takeoff_alt_m, 0.0)
-        if v.home_amsl_m is None:
-            return math.nan
-        return v.home_amsl_m + self.takeoff_alt_m
-
-    def _autopilot_of(self, sysid: int) -> Autopilot | None:
-        v = self.fleet.get(sysid)
-        return v.autopilot if v is not None else None
-
-    def action_takeoff(self) -> None:
-        """Arm and take off the selection; ArduPilot vehicles are put in GUIDED first (their
-        take-off needs it), PX4 ones go straight to arming."""
-        guided = cmd.set_mode(self._autopilot_of, lambda ap: ap.takeoff_mode, "MODE",
-                              "take-off mode")
-        self._start([guided, cmd.arm(True), cmd.takeoff(self._takeoff_alt)], chain=True)
-
-    def _take_over(self, spec: cmd.CommandSpec) -> None:
-        """An autopilot mode command that must not be undone by an engaged onboard node: first
-        disengage the selection's onboard nodes (short timeout), then send ``spec``."""
-        targets = self.targets()
-        onboard = any(self.fleet.get(s) is not None and self.fleet.get(s).onboard_last
-                      is not None for s in targets)
-        specs = [cmd.engage(False, True, timeout_s=1.5)] if onboard else []
-        self._start([*specs, spec], targets)
-
-    def action_land(self) -> None:
-        self._take_over(cmd.land())
-
-    def action_return_home(self) -> None:
-        self._take_over(cmd.return_home())
-
-    def fly(self, flat_index: int) -> bool:
-        """Select the primitive at ``flat_index`` on the selection (broadcast + sweep)."""
-        rep = self.repertoire
-        if rep is None:
-            self.notify("no repertoire loaded: cannot pick a primitive", severity="error")
-            return False
-        if not rep.has_cell(flat_index):
-            self.notify(f"cell {flat_index} is empty in this repertoire", severity="error")
-            return False
-        self.chosen_cell = flat_index
-        return self._start([cmd.select_primitive(flat_index, rep.repertoire_id, True)])
-
-    def action_fly_cursor(self) -> None:
-        self._q(RepertoireView).action_choose()
-
-    def on_repertoire_view_chosen(self, event: RepertoireView.Chosen) -> None:
-        self.fly(event.flat_index)
-
-    def on_repertoire_view_notice(self, event: RepertoireView.Notice) -> None:
-        self.notify(event.text, severity=event.severity)
-
-    def action_engage(self) -> None:
-        self._start([cmd.engage(True, True)])
-
-    def action_disengage(self) -> None:
-        self._start([cmd.engage(False, True)])
 
     async def action_quit(self) -> None:
         """Quit; while any vehicle heard is armed, ask first (one stray key must not leave a
@@ -1006,25 +509,3 @@ class GcsApp(App[int]):
         self.push_screen(ConfirmScreen(
             f"{len(armed)} vehicle(s) ARMED: quit the ground station anyway? (Real vehicles "
             "keep flying under their ground-station-loss rule.)"), answer)
-
-    def action_emergency_land(self) -> None:
-        if self._replay_refuses():
-            return
-        everyone = self.fleet.sysids()  # every vehicle ever heard: a packet may get through
-        if not everyone:
-            self.notify("no vehicle heard: nothing to land", severity="warning")
-            return
-
-        def answer(yes: bool | None) -> None:
-            if yes:
-                # land now; in parallel stop the onboard nodes (which hold when they stop), then
-                # land again so that nobody stays holding
-                self.audit.write("emergency_land", targets=everyone)
-                self._start([cmd.land()], targets=everyone)
-                self._start([cmd.engage(False, True, timeout_s=1.5), cmd.land()],
-                            targets=everyone)
-            else:
-                self.notify("emergency landing cancelled")
-
-        self.push_screen(ConfirmScreen(f"EMERGENCY: LAND ALL {len(everyone)} VEHICLES now?"),
-                         answer)
