@@ -5,8 +5,12 @@ validate them the same way: the simulator, a drone (the controller's constants, 
 the localisation schedule, the area and its geodetic origin), the repertoires (a file stores the
 scenario it was evolved under) and the ground station. ``sim`` re-exports :class:`Scenario` (``from
 sim import Scenario``). The preset files ship next to it as package data (``mfbase/scenarios/``,
-read, not imported), found by :func:`preset_path`; this file stays one module because the schema
-is declared once, each field next to its check, and splitting it would split that declaration.
+read, not imported), found by :func:`preset_path`. The typed sections and the :class:`Scenario`
+that assembles and cross-checks them stay in this module (about 540 lines), each field next to
+its check, so that the schema is declared once, in one place; :mod:`mfbase._scenario_limits`
+holds the limits, the bounded YAML reader and :class:`ScenarioError`, and
+:mod:`mfbase._scenario_keys` the check functions and the machinery that derives the validation
+and the loader from the sections' fields (every public name imports from here).
 
 A scenario is a YAML file (see ``mfbase/scenarios/*.yaml``). Two presets ship:
 
@@ -23,17 +27,46 @@ dotted name of the key, e.g. ``time.duration_s: must be > 0, got -5``.
 from __future__ import annotations
 
 import math
-import re
-import reprlib
 from collections.abc import Callable
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
-from mfbase.errors import MfswarmError
+from mfbase._scenario_keys import (  # noqa: F401  (re-exported)
+    _NUM,
+    MAX_EXPONENT_CLIP,
+    _build,
+    _check_value,
+    _choice,
+    _exponent_clip,
+    _int_range,
+    _key,
+    _nonneg,
+    _pos,
+    _schema_of,
+    _section,
+    _validate_tree,
+    _within,
+)
+from mfbase._scenario_limits import (  # noqa: F401  (re-exported)
+    LIMITS_HELP,
+    MAX_ARCHIVE_CELLS,
+    MAX_DURATION_S,
+    MAX_GRID_CELLS,
+    MAX_HISTORY,
+    MAX_SNAPSHOTS,
+    MAX_STEPS,
+    MAX_TICKS_PER_STEP,
+    YAML_MAX_BYTES,
+    YAML_MAX_DEPTH,
+    YAML_MAX_NODES,
+    ScenarioError,
+    _decode_utf8,
+    load_yaml,
+    short_repr,
+)
 
 SCHEMA_VERSION = 1
 #: Where the preset YAML files ship (package data); use :func:`preset_path` and
@@ -48,9 +81,6 @@ NAMED_BOUNDS = {"code": BOUNDS_CODE, "paper_text": BOUNDS_PAPER_TEXT}
 #: Gene names in genome order.
 GENE_NAMES = tuple(f"{g}{i}" for g in "ktcs" for i in range(1, 9))
 
-
-class ScenarioError(MfswarmError, ValueError):
-    """A scenario file is unreadable or invalid. The message names the offending key."""
 
 
 def preset_path(name: str) -> Path:
@@ -67,269 +97,6 @@ def preset_path(name: str) -> Path:
                             "path of a YAML file")
     return path
 
-
-# --------------------------------------------------------------------------------------------
-# Limits. No real scenario comes near them (the presets are 3 kB, nested 3 deep, no aliases, 900
-# physics steps); they stop a hostile or broken file before it costs unbounded memory or time.
-# Documented in docs/limits.md.
-
-#: A scenario YAML file: at most this many bytes, ...
-YAML_MAX_BYTES = 1_000_000
-#: ... collections nested at most this deep, ...
-YAML_MAX_DEPTH = 32
-#: ... and at most this many YAML nodes once every alias is expanded (an "alias bomb" of nested
-#: anchors is refused here instead of growing without bound in memory).
-YAML_MAX_NODES = 100_000
-#: Simulated time of one simulation [s] (24 h) ...
-MAX_DURATION_S = 86_400.0
-#: ... and its physics steps (duration / physics_dt) ...
-MAX_STEPS = 1_000_000
-#: ... controller updates per physics step ...
-MAX_TICKS_PER_STEP = 1_000
-#: ... and descriptor snapshots.
-MAX_SNAPSHOTS = 10_000
-#: Cells of the shared coverage grid, of the MAP-Elites archive, and the prediction history.
-MAX_GRID_CELLS = 1_000_000
-MAX_ARCHIVE_CELLS = 1_000_000
-MAX_HISTORY = 10_000
-#: One line for --help texts.
-LIMITS_HELP = (f"scenario YAML files are bounded: <= {YAML_MAX_BYTES // 1000} kB, nesting <= "
-               f"{YAML_MAX_DEPTH}, <= {YAML_MAX_NODES:,} nodes after aliases; duration <= "
-               f"{MAX_DURATION_S:g} s and <= {MAX_STEPS:,} physics steps (docs/limits.md)")
-
-_short = reprlib.Repr()
-_short.maxlevel, _short.maxlist, _short.maxdict, _short.maxstring, _short.maxother = 2, 4, 4, 40, 40
-
-
-def short_repr(value: Any) -> str:
-    """``repr`` cut to a few dozen characters: error messages quote user values, and a hostile
-    value (a huge or alias-shared structure) must not make the message itself huge."""
-    return _short.repr(value)
-
-
-class _Yaml11Loader(yaml.SafeLoader):
-    """PyYAML's safe loader (YAML 1.1 scalars) with the limits above enforced while composing,
-    before any Python object is built."""
-
-    def __init__(self, stream: str) -> None:
-        super().__init__(stream)
-        self._depth = 0
-        self._sizes: dict[int, int] = {}  # id(node) -> nodes in its full expansion
-
-    def compose_node(self, parent: Any, index: Any) -> Any:
-        alias = self.check_event(yaml.AliasEvent)
-        self._depth += 1
-        try:
-            if self._depth > YAML_MAX_DEPTH:
-                raise _YamlLimit(f"nested deeper than {YAML_MAX_DEPTH} levels")
-            node = super().compose_node(parent, index)
-        finally:
-            self._depth -= 1
-        if alias:
-            if id(node) not in self._sizes:
-                raise _YamlLimit("an alias refers to its own anchor (a recursive structure)")
-            return node
-        if isinstance(node, yaml.SequenceNode):
-            size = 1 + sum(self._sizes[id(c)] for c in node.value)
-        elif isinstance(node, yaml.MappingNode):
-            size = 1 + sum(self._sizes[id(k)] + self._sizes[id(v)] for k, v in node.value)
-        else:
-            size = 1
-        if size > YAML_MAX_NODES:
-            raise _YamlLimit(f"more than {YAML_MAX_NODES:,} values once its aliases are "
-                             "expanded (nested anchors: an alias bomb?)")
-        self._sizes[id(node)] = size
-        return node
-
-
-class _BoundedLoader(_Yaml11Loader):
-    """The bounded loader with YAML 1.2 floats: ``1e-9`` is a number, as in every other YAML
-    and JSON reader (YAML 1.1 needs ``1.0e-9``)."""
-
-
-_FLOAT_12 = re.compile(r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
-    |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
-    |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
-    |[-+]?\.(?:inf|Inf|INF)
-    |\.(?:nan|NaN|NAN))$""", re.X)
-_BoundedLoader.add_implicit_resolver("tag:yaml.org,2002:float", _FLOAT_12,
-                                     list("-+0123456789."))
-
-
-class _YamlLimit(Exception):
-    pass
-
-
-def load_yaml(text: str | bytes, source: str = "<string>", *, yaml11: bool = False) -> Any:
-    """Parse untrusted YAML with the limits above: the one YAML reader for scenario text.
-
-    Args:
-        text: the document (bytes must be UTF-8).
-        source: named in error messages (a path, or ``FILE:scenario``).
-        yaml11: PyYAML's YAML 1.1 scalars (``1e-9`` stays a string); default YAML 1.2 floats.
-    Raises:
-        ScenarioError: one line naming ``source`` and the problem (not UTF-8, too large, too
-            deep, an alias bomb, a YAML syntax error with its line and column).
-    """
-    if isinstance(text, bytes | bytearray):
-        text = _decode_utf8(bytes(text), source)
-    if len(text) > YAML_MAX_BYTES:
-        raise ScenarioError(f"{source}: {len(text):,} characters, more than a scenario's "
-                            f"{YAML_MAX_BYTES:,}; is it the right file?")
-    try:
-        return yaml.load(text, Loader=_Yaml11Loader if yaml11 else _BoundedLoader)  # noqa: S506
-    except _YamlLimit as exc:
-        raise ScenarioError(f"{source}: refused: {exc}") from None
-    except RecursionError:
-        raise ScenarioError(f"{source}: refused: nested too deeply") from None
-    except yaml.YAMLError as exc:
-        where = ""
-        mark = getattr(exc, "problem_mark", None)
-        if mark is not None:
-            where = f" at line {mark.line + 1}, column {mark.column + 1}"
-        problem = getattr(exc, "problem", None) or str(exc)
-        raise ScenarioError(f"{source}: not valid YAML{where}: {' '.join(problem.split())}"
-                            ) from None
-
-
-def _decode_utf8(raw: bytes, source: str) -> str:
-    try:
-        return raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise ScenarioError(f"{source}: not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset "
-                            f"{exc.start}); a scenario is a YAML text file") from None
-
-
-# --------------------------------------------------------------------------------------------
-# The schema: section -> key -> (type, check). A check returns an error string or None.
-
-
-def _pos(v: float) -> str | None:
-    return None if v > 0 else f"must be > 0, got {v}"
-
-
-#: Largest controller exponent clip: the Sigmoid-Well's exps run on [-clip, clip] through
-#: :func:`onboard.fastmath.fast_exp_bounded`, which needs |x| <= 708.
-MAX_EXPONENT_CLIP = 700.0
-
-
-def _exponent_clip(v: float) -> str | None:
-    return None if 0 < v <= MAX_EXPONENT_CLIP else (
-        f"must be in (0, {MAX_EXPONENT_CLIP:g}] (e^-clip must stay a normal float64; the model "
-        f"uses 8), got {v}")
-
-
-def _nonneg(v: float) -> str | None:
-    return None if v >= 0 else f"must be >= 0, got {v}"
-
-
-def _within(v: float, lo: float, hi: float) -> str | None:
-    return None if lo <= v <= hi else f"must be in [{lo}, {hi}], got {v}"
-
-
-def _choice(*options: str):
-    def check(v: str) -> str | None:
-        return None if v in options else f"must be one of {', '.join(options)}; got {v!r}"
-
-    return check
-
-
-def _int_range(lo: int, hi: int):
-    def check(v: int) -> str | None:
-        return None if lo <= v <= hi else f"must be in {lo}..{hi}, got {v}"
-
-    return check
-
-
-_NUM = (int, float)
-
-def _key(typ: Any, check: Callable[[Any], str | None] | None = None, *,
-         path: tuple[str, ...] | None = None) -> Any:
-    """A dataclass field read from the scenario key of the same name (or at ``path`` from the
-    top, for a :class:`Scenario` field): its type(s) and check, from which the validation
-    (:func:`_schema`, one message naming the key) and the loader (:func:`_build`) derive.
-    ``typ`` is a type or a tuple; ``_NUM`` loads as float, bool as bool, anything else as
-    given (fields with a tuple of types or a container are parsed by hand)."""
-    meta: dict[str, Any] = {"yaml": (typ, check)}
-    if path is not None:
-        meta["path"] = path
-    return field(metadata=meta)
-
-
-def _section(cls: type) -> Any:
-    """A :class:`Scenario` field holding the YAML section of the same name, typed ``cls``."""
-    return field(metadata={"section": cls})
-
-
-def _schema_of(cls: type) -> dict[str, Any]:
-    """{key: (type, check)} of a section dataclass, in field order."""
-    return {f.name: f.metadata["yaml"] for f in fields(cls) if "yaml" in f.metadata}
-
-
-def _build(cls: type, data: dict[str, Any], **given: Any) -> Any:
-    """An instance of section ``cls`` from its validated YAML mapping; ``given`` supplies the
-    fields parsed by hand."""
-    kw = {}
-    for f in fields(cls):
-        if "yaml" not in f.metadata or f.name in given:
-            continue
-        typ = f.metadata["yaml"][0]
-        v = data[f.name]
-        kw[f.name] = float(v) if typ is _NUM else bool(v) if typ is bool else v
-    return cls(**kw, **given)
-
-
-
-
-def _type_name(t: Any) -> str:
-    if isinstance(t, tuple):
-        names = sorted({"number" if x in (int, float) else x.__name__ for x in t})
-        return " or ".join(names)
-    return {int: "integer", float: "number", str: "string", bool: "true/false", list: "list",
-            dict: "mapping"}.get(t, t.__name__)
-
-
-def _check_value(key: str, value: Any, spec: tuple) -> None:
-    typ, check = spec
-    allowed = typ if isinstance(typ, tuple) else (typ,)
-    ok = isinstance(value, allowed) and not (isinstance(value, bool) and bool not in allowed)
-    if not ok:
-        raise ScenarioError(f"{key}: expected {_type_name(typ)}, "
-                            f"got {type(value).__name__} {short_repr(value)}")
-    if isinstance(value, float) and not math.isfinite(value):
-        raise ScenarioError(f"{key}: must be finite, got {value}")
-    if isinstance(value, int) and not isinstance(value, bool) and abs(value) > 1e300:
-        raise ScenarioError(f"{key}: must be finite, got an integer of {len(str(value))} digits")
-    if check is not None:
-        msg = check(value)
-        if msg:
-            raise ScenarioError(f"{key}: {msg}")
-
-
-def _validate_tree(data: Any, schema: dict, prefix: str = "") -> None:
-    if data is None and prefix:  # an empty section: report its first missing key
-        data = {}
-    if not isinstance(data, dict):
-        raise ScenarioError(f"{prefix.rstrip('.') or 'scenario'}: expected a mapping, got "
-                            f"{type(data).__name__}")
-    unknown = sorted(set(data) - set(schema))
-    if unknown:
-        import difflib
-
-        key = unknown[0]
-        near = difflib.get_close_matches(str(key), list(schema), n=1)
-        hint = f" (did you mean {prefix}{near[0]}?)" if near else ""
-        raise ScenarioError(f"{prefix}{key}: unknown key{hint}")
-    missing = [k for k in schema if k not in data and k != "description"]
-    if missing:
-        raise ScenarioError(f"{prefix}{missing[0]}: missing key")
-    for key, spec in schema.items():
-        if key not in data:
-            continue
-        if isinstance(spec, dict):
-            _validate_tree(data[key], spec, f"{prefix}{key}.")
-        else:
-            _check_value(f"{prefix}{key}", data[key], spec)
 
 
 # --------------------------------------------------------------------------------------------
