@@ -37,25 +37,42 @@ link health) then run on simulated time alone, except the ground station's silen
 judged on both clocks because a ground station lives in wall time.
 Emitter predictions are shared on the swarm as DEBUG_VECT ``EMIT`` (x = north, y = east [m]);
 the number of other vehicles the node hears as NAMED_VALUE_INT ``NBRS`` (1 Hz).
+
+Layout: this module holds :class:`OnboardNode`'s state, clock, lifecycle, lockstep and sending,
+and :func:`run_nodes`; the node is assembled from mixins in private modules of at most 250 lines
+(issue 14): ``_node_routing`` (what it hears and routes), ``_node_control`` (commands and the
+periodic jobs); ``_node_defs`` holds the constants, :class:`NodeConfig`, :class:`Track` and
+:class:`NodeStatus`, re-exported here.
 """
 
 from __future__ import annotations
 
 import asyncio
-import math
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from mfbase.autopilots import Autopilot, of_heartbeat
+from mfbase.autopilots import Autopilot
 from mfbase.errors import MfswarmError
-from mfbase.geo import latlon_to_area
 from mfbase.mavlink import Encoder, Link, make_link
 from mfbase.scenario import Scenario
+from onboard._node_control import ControlMixin
+from onboard._node_defs import AUTOPILOT_READS as AUTOPILOT_READS
+from onboard._node_defs import CMD_ENGAGE as CMD_ENGAGE
+from onboard._node_defs import CMD_SELECT as CMD_SELECT
+from onboard._node_defs import FORWARD_HZ as FORWARD_HZ
+from onboard._node_defs import GCS_SYSID as GCS_SYSID
+from onboard._node_defs import ONBOARD_COMPID as ONBOARD_COMPID
+from onboard._node_defs import SWARM_IGNORED as SWARM_IGNORED
+from onboard._node_defs import TYPE_MASK_VELOCITY as TYPE_MASK_VELOCITY
+from onboard._node_defs import M as M
+from onboard._node_defs import NodeConfig as NodeConfig
+from onboard._node_defs import NodeStatus as NodeStatus
+from onboard._node_defs import Track as Track
+from onboard._node_routing import RoutingMixin
 from onboard.controller import (
     decode_genome,
     enabled_mask,
@@ -66,101 +83,9 @@ from onboard.coverage import enter_cell, least_visited_direction
 from onboard.pdoa import pdoa_predict
 from onboard.repfile import NO_PRIMITIVE, FlightRepertoire
 from onboard.rng import rng_from_seed
-from onboard.safety import safe_velocity
-
-M = mavlink
-ONBOARD_COMPID = M.MAV_COMP_ID_ONBOARD_COMPUTER
-GCS_SYSID = 255
-CMD_SELECT = M.MAV_CMD_USER_1
-CMD_ENGAGE = M.MAV_CMD_USER_2
-#: ignore position, acceleration, yaw, yaw rate (3527): a velocity setpoint
-TYPE_MASK_VELOCITY = (
-    M.POSITION_TARGET_TYPEMASK_X_IGNORE | M.POSITION_TARGET_TYPEMASK_Y_IGNORE
-    | M.POSITION_TARGET_TYPEMASK_Z_IGNORE | M.POSITION_TARGET_TYPEMASK_AX_IGNORE
-    | M.POSITION_TARGET_TYPEMASK_AY_IGNORE | M.POSITION_TARGET_TYPEMASK_AZ_IGNORE
-    | M.POSITION_TARGET_TYPEMASK_YAW_IGNORE | M.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
 
 
-#: Autopilot messages forwarded to the swarm, with their rate caps [Hz of simulated time]
-#: (inf: every one). Messages not listed are not forwarded.
-FORWARD_HZ: dict[str, float] = {
-    "HEARTBEAT": 1.0, "GLOBAL_POSITION_INT": 2.0, "SYS_STATUS": 0.5, "BATTERY_STATUS": 0.2,
-    "GPS_RAW_INT": 0.5, "EXTENDED_SYS_STATE": 1.0, "HOME_POSITION": 0.2, "DEBUG_VECT": math.inf,
-    "COMMAND_ACK": math.inf, "STATUSTEXT": math.inf, "PARAM_VALUE": math.inf,
-    "AUTOPILOT_VERSION": math.inf, "MISSION_COUNT": math.inf, "MISSION_ITEM_INT": math.inf,
-    "MISSION_REQUEST_INT": math.inf, "MISSION_ACK": math.inf, "MISSION_CURRENT": 0.2,
-    "MESSAGE_INTERVAL": math.inf, "PROTOCOL_VERSION": math.inf,
-}
-
-
-#: Autopilot-link messages the node acts on (besides those it forwards): its own state, the
-#: lockstep ticks, and commands a ground station sends through the autopilot's forwarding.
-AUTOPILOT_READS = ("HEARTBEAT", "GLOBAL_POSITION_INT", "GPS_RAW_INT", "EXTENDED_SYS_STATE",
-                   "DEBUG_VECT", "SYSTEM_TIME", "COMMAND_LONG", "COMMAND_INT")
-#: Swarm messages without a target that the node does not read: the other vehicles'
-#: routed telemetry and the other nodes' reports (the node reads GLOBAL_POSITION_INT,
-#: DEBUG_VECT, a ground station's HEARTBEAT and commands, and relays what targets its vehicle).
-SWARM_IGNORED = ("SYS_STATUS", "BATTERY_STATUS", "GPS_RAW_INT", "EXTENDED_SYS_STATE",
-                 "HOME_POSITION", "MISSION_CURRENT", "NAMED_VALUE_INT", "STATUSTEXT",
-                 "ATTITUDE", "ALTITUDE", "LOCAL_POSITION_NED", "VFR_HUD", "PARAM_VALUE",
-                 "AUTOPILOT_VERSION", "SYSTEM_TIME")
-
-
-@dataclass
-class NodeConfig:
-    """Tunables of a node (units in the names; times are simulated seconds)."""
-
-    sysid: int | None = None  # None: adopt the autopilot's
-    altitude_m: float = 20.0
-    altitude_gain: float = 0.8  # vz = gain * altitude error, clipped to max_climb_mps
-    max_climb_mps: float = 2.0
-    setpoint_hz: float = 10.0
-    heartbeat_hz: float = 1.0
-    neighbour_timeout_s: float = 3.0
-    autopilot_timeout_s: float = 2.0
-    position_timeout_s: float = 2.0
-    gcs_timeout_s: float = 5.0
-    hold_on_gcs_loss: bool = False
-    fence_margin_m: float = 20.0
-    fence_lookahead_s: float = 3.0
-    rss_max_age_s: float = 3.0
-    speed: float = 1.0
-    seed: int = 0
-    forward_hz: dict[str, float] = field(default_factory=lambda: dict(FORWARD_HZ))
-    lockstep: bool = False  # the clock is the autopilot's SYSTEM_TIME ticks (module docstring)
-    auto_engage: bool = False  # engage once, as soon as armed, airborne, with a position
-
-
-@dataclass
-class Track:
-    """A vehicle as this node knows it: area position [m], altitude [m], when heard [s]."""
-
-    x: float
-    y: float
-    alt: float
-    heard: float
-    #: (1, 2) int64 its current coverage cell, (-1, -1) before it is heard
-    cell: np.ndarray = field(default_factory=lambda: np.full((1, 2), -1, dtype=np.int64))
-
-
-@dataclass
-class NodeStatus:
-    """Health flags and counters, for the heartbeat, STATUSTEXT and tests."""
-
-    autopilot_ok: bool = False
-    position_ok: bool = False
-    gcs_ok: bool = False
-    armed: bool = False
-    airborne: bool = False
-    offboard: bool = False  # in the autopilot's companion mode (PX4 OFFBOARD, ArduPilot GUIDED)
-    autopilot: str = ""  # the autopilot's label once heard (PX4, ArduPilot)
-    setpoints_sent: int = 0
-    predictions: int = 0
-    acks: dict[str, int] = field(default_factory=dict)
-    messages: list[str] = field(default_factory=list)
-
-
-class OnboardNode:
+class OnboardNode(RoutingMixin, ControlMixin):
     """One drone's onboard node. ``await node.start()``, then it runs until ``node.stop()``.
 
     Args:
@@ -394,323 +319,6 @@ class OnboardNode:
         nbrs = sum(1 for s in self.tracks if s != self.sysid)
         self._send(self.swarm, M.MAVLink_named_value_int_message(
             int(self.now() * 1000) & 0xFFFFFFFF, b"NBRS", nbrs))
-
-    # ----------------------------------------------------------------------------- receiving
-    def _adopt_sysid(self, sysid: int) -> None:
-        if self.sysid is None and 1 <= sysid <= 250:
-            self.sysid = sysid
-            self.enc = Encoder(sysid, ONBOARD_COMPID)
-            self.rng = rng_from_seed(self.cfg.seed, sysid, ONBOARD_COMPID)
-
-    def _position(self, msg) -> tuple[float, float, float]:  # noqa: ANN001
-        """Area-frame (x, y, altitude) [m] of a GLOBAL_POSITION_INT. The result is cached on the
-        message: nodes of one process share decoded swarm messages (see mfbase.mavlink)."""
-        a = self.scn.area
-        key = (a.origin_lat_deg, a.origin_lon_deg)
-        cached = getattr(msg, "_mf_area", None)
-        if cached is not None and cached[0] == key:
-            return cached[1]
-        x, y = latlon_to_area(msg.lat * 1e-7, msg.lon * 1e-7, a.origin_lat_deg, a.origin_lon_deg)
-        out = (x, y, msg.relative_alt * 1e-3)
-        msg._mf_area = (key, out)
-        return out
-
-    def _update_track(self, sysid: int, x: float, y: float, alt: float, t: float) -> Track:
-        tr = self.tracks.get(sysid)
-        if tr is None:
-            tr = self.tracks[sysid] = Track(x, y, alt, t)
-        tr.x, tr.y, tr.alt, tr.heard = x, y, alt, t
-        # an entry into a cell (MODEL 4.1), for every vehicle seen
-        if enter_cell(x, y, self.scn.cell_size_m, self.counts, tr.cell, 0) and \
-                sysid == self.sysid:
-            self.new_cell = True
-        return tr
-
-    def _on_autopilot(self, msg, raw: bytes) -> None:  # noqa: ANN001
-        src, comp = msg.get_srcSystem(), msg.get_srcComponent()
-        if comp == 1 and self.sysid is None and msg.get_type() in ("HEARTBEAT", "SYSTEM_TIME"):
-            self._adopt_sysid(src)
-        if self.cfg.lockstep and comp == 1 and src == self.sysid and msg.get_type() == \
-                "SYSTEM_TIME":
-            self._on_tick(msg)
-            return
-        if comp != 1 or src != self.sysid:
-            # forwarded by the autopilot (PX4's MAVLink forwarding): a ground station on the
-            # vehicle's own telemetry radio reaches the node this way
-            if src == self.sysid and comp == ONBOARD_COMPID:
-                return
-            kind = msg.get_type()
-            if src == GCS_SYSID and kind == "HEARTBEAT":
-                self._heard_gcs = self.now()
-                self._heard_gcs_wall = time.monotonic()
-            elif kind in ("COMMAND_LONG", "COMMAND_INT"):
-                self._on_command(msg, self.autopilot)
-            return
-        t = self.now()
-        self._heard_autopilot = t
-        kind = msg.get_type()
-        cap = self.cfg.forward_hz.get(kind, 0.0)
-        if kind == "COMMAND_ACK" and msg.target_system == self.sysid and \
-                msg.target_component == ONBOARD_COMPID:
-            cap = 0.0  # the answer to this node's own command: nothing for the swarm
-        if cap > 0 and t - self._forwarded.get(kind, -1e9) >= 1.0 / cap - 1e-9:
-            self._forwarded[kind] = t
-            if self.cfg.lockstep:  # on the next tick: the radio then has it before that step
-                self._forward_held.append(raw)
-            else:
-                self.swarm.send(raw)  # router: the autopilot's traffic goes to the swarm
-        if kind == "HEARTBEAT":
-            self.status.armed = bool(msg.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
-            ap = of_heartbeat(msg)
-            if ap is not None and ap is not self.ap:
-                self.ap = ap
-                self.status.autopilot = ap.label
-                self._say(f"autopilot: {ap.label}, flies {ap.companion_mode}")
-            self.status.offboard = ap is not None and ap.is_mode(msg.custom_mode,
-                                                                  ap.companion_mode)
-        elif kind == "GLOBAL_POSITION_INT":
-            x, y, alt = self._position(msg)
-            self.own = self._update_track(src, x, y, alt, t)
-            self._heard_position = t
-        elif kind == "GPS_RAW_INT":
-            self._gps_fix = msg.fix_type
-        elif kind == "EXTENDED_SYS_STATE":
-            self.status.airborne = msg.landed_state == M.MAV_LANDED_STATE_IN_AIR
-        elif kind == "DEBUG_VECT" and _name(msg) == "RSS":
-            self.samples[src] = (msg.y, msg.x, msg.z, t)  # x = north, y = east
-
-    def _on_swarm(self, msg, raw: bytes) -> None:  # noqa: ANN001
-        src, comp = msg.get_srcSystem(), msg.get_srcComponent()
-        if src == self.sysid and comp in (1, ONBOARD_COMPID):
-            return  # our own traffic coming back
-        t = self.now()
-        kind = msg.get_type()
-        if src == GCS_SYSID and kind == "HEARTBEAT":
-            self._heard_gcs = t
-            self._heard_gcs_wall = time.monotonic()
-        if comp == 1 and 1 <= src <= 250:
-            if kind == "GLOBAL_POSITION_INT":
-                x, y, alt = self._position(msg)
-                self._update_track(src, x, y, alt, t)
-            elif kind == "DEBUG_VECT" and _name(msg) == "RSS":
-                self.samples[src] = (msg.y, msg.x, msg.z, t)
-        if kind in ("COMMAND_LONG", "COMMAND_INT"):
-            if self._on_command(msg, self.swarm):
-                return
-        target = getattr(msg, "target_system", None)
-        if target is not None and target in (0, self.sysid):
-            tcomp = getattr(msg, "target_component", 0)
-            if tcomp in (0, 1):
-                self.autopilot.send(raw)  # relay what is addressed to our vehicle (or all)
-
-    # ----------------------------------------------------------------------------- commands
-    def _on_command(self, msg, link: Link) -> bool:  # noqa: ANN001
-        """Handle a command addressed to this node; True if it was ours."""
-        if msg.command not in (CMD_SELECT, CMD_ENGAGE):
-            return False
-        if msg.target_system not in (0, self.sysid) or msg.target_component not in (
-                0, ONBOARD_COMPID):
-            return False
-        if self.sysid is None:
-            return True  # cannot answer before knowing who we are
-        if msg.command == CMD_SELECT:
-            result = self._select(int(round(msg.param1)), int(round(msg.param2)))
-        else:
-            result = self._engage(msg.param1 >= 0.5)
-        ack = M.MAVLink_command_ack_message(msg.command, result, 0, 0, msg.get_srcSystem(),
-                                            msg.get_srcComponent())
-        self._send(link, ack)
-        key = f"{msg.command}:{result}"
-        self.status.acks[key] = self.status.acks.get(key, 0) + 1
-        return True
-
-    def _select(self, flat: int, rep_id: int | None) -> int:
-        if self.rep is None:
-            self._say("select refused: no repertoire loaded", M.MAV_SEVERITY_WARNING)
-            return M.MAV_RESULT_DENIED
-        if rep_id is not None and rep_id != self.rep.repertoire_id:
-            self._say(f"select refused: repertoire {rep_id:#08x} is not ours "
-                      f"({self.rep.repertoire_id:#08x})", M.MAV_SEVERITY_WARNING)
-            return M.MAV_RESULT_DENIED
-        genome = self.rep.genome_of(flat)
-        if genome is None:
-            self._say(f"select refused: cell {flat} is empty", M.MAV_SEVERITY_WARNING)
-            return M.MAV_RESULT_DENIED
-        # Seamless: only the parameters change; emitter history, coverage, least-visited state
-        # and the setpoint stream carry on.
-        self.params = decode_genome(np.ascontiguousarray(genome, dtype=np.float64))
-        self.active = flat
-        self._say(f"primitive {flat} active")
-        return M.MAV_RESULT_ACCEPTED
-
-    def _engage(self, on: bool) -> int:
-        st = self.status
-        if not on:
-            was = self.engaged
-            self.engaged = False
-            self.vsp = (0.0, 0.0)
-            if was or st.offboard:
-                self._set_hold()
-            self._say("disengaged: holding")
-            return M.MAV_RESULT_ACCEPTED
-        reason = None
-        if self.params is None:
-            reason = "no primitive selected"
-        elif not st.autopilot_ok:
-            reason = "no autopilot link"
-        elif not st.position_ok:
-            reason = "no position"
-        elif not st.armed:
-            reason = "not armed"
-        elif not st.airborne:
-            reason = "not airborne"
-        if reason:
-            self._say(f"engage refused: {reason}", M.MAV_SEVERITY_WARNING)
-            return M.MAV_RESULT_DENIED
-        self.engaged = True
-        self._controller_tick()
-        # the stream job asks for the companion mode once setpoints flow (PX4 refuses OFFBOARD
-        # before; ArduPilot ignores setpoints outside GUIDED, so they take effect then)
-        self._mode_request_at = -1e9
-        self._mode_requests = 0
-        self._engaged_setpoints = 0
-        self._offboard_seen = st.offboard
-        self._say("engaged")
-        return M.MAV_RESULT_ACCEPTED
-
-    def _set_mode(self, name: str) -> None:
-        """Ask the autopilot for mode ``name`` (MAV_CMD_DO_SET_MODE in its personality's form)."""
-        if self.sysid is None or self.ap is None:
-            return
-        cmd = M.MAVLink_command_long_message(self.sysid, 1, M.MAV_CMD_DO_SET_MODE, 0,
-                                             *self.ap.set_mode_params(name), 0, 0, 0, 0)
-        self._send(self.autopilot, cmd)
-
-    def _set_hold(self) -> None:
-        if self.ap is not None:
-            self._set_mode(self.ap.hold_mode)
-
-    # ----------------------------------------------------------------------------- jobs
-    def _timeout(self, sim_s: float) -> float:
-        """A link timeout in simulated seconds, never shorter than 1 wall second: under time
-        acceleration a busy host's scheduling jitter is magnified ``speed`` times. In lockstep
-        the autopilot's messages come on the same clock as the ticks: no wall-clock floor."""
-        if self.cfg.lockstep:
-            return sim_s
-        return max(sim_s, 1.0 * self.cfg.speed)
-
-    def _health(self) -> None:
-        t = self.now()
-        st = self.status
-        ap = t - self._heard_autopilot < self._timeout(self.cfg.autopilot_timeout_s)
-        pos = (ap and t - self._heard_position < self._timeout(self.cfg.position_timeout_s)
-               and self._gps_fix >= 3)
-        gcs = t - self._heard_gcs < self._timeout(self.cfg.gcs_timeout_s)
-        if self.cfg.lockstep:  # a ground station lives in wall time: silent on both clocks
-            gcs = gcs or time.monotonic() - self._heard_gcs_wall < self.cfg.gcs_timeout_s
-        if ap != st.autopilot_ok:
-            self._say("autopilot link " + ("up" if ap else "LOST: not commanding"),
-                      M.MAV_SEVERITY_INFO if ap else M.MAV_SEVERITY_CRITICAL)
-        if pos != st.position_ok:
-            self._say("own position " + ("ok" if pos else "LOST: not commanding"),
-                      M.MAV_SEVERITY_INFO if pos else M.MAV_SEVERITY_CRITICAL)
-        if gcs != st.gcs_ok and st.gcs_ok:
-            if self.cfg.hold_on_gcs_loss and self.engaged:
-                self._say("ground station lost: holding", M.MAV_SEVERITY_WARNING)
-                self._engage(False)
-            elif self.engaged:
-                self._say("ground station lost: flying on", M.MAV_SEVERITY_WARNING)
-        st.autopilot_ok, st.position_ok, st.gcs_ok = ap, pos, gcs
-        for sysid in [s for s, tr in self.tracks.items() if t - tr.heard > self.cfg.
-                      neighbour_timeout_s and s != self.sysid]:
-            del self.tracks[sysid]  # dropped from the neighbour inputs (coverage stays)
-        for sysid in [s for s, smp in self.samples.items() if t - smp[3] > self.cfg.rss_max_age_s]:
-            del self.samples[sysid]
-        if (self.cfg.auto_engage and not self._auto_engaged and not self.engaged
-                and self.params is not None and st.armed and st.airborne and st.position_ok):
-            self._auto_engaged = True
-            self._engage(True)
-
-    def _predict(self) -> None:
-        loc = self.scn.localization
-        if len(self.samples) < loc.samples_per_prediction:
-            return
-        smp = np.array(list(self.samples.values()))
-        a = self.scn.area
-        px, py = pdoa_predict(np.ascontiguousarray(smp[:, 0]), np.ascontiguousarray(smp[:, 1]),
-                              np.ascontiguousarray(smp[:, 2]), loc.samples_per_prediction,
-                              loc.candidates, a.width_m, a.height_m,
-                              self.scn.rf.path_loss_exponent, self.rng)
-        self.prediction = (px, py)
-        self.status.predictions += 1
-        self._send(self.swarm, M.MAVLink_debug_vect_message(
-            b"EMIT", int(self.now() * 1e6), py, px, 0.0))
-
-    def _controller_tick(self) -> None:
-        if self.prediction is not None:  # the unbounded mean of own predictions (MODEL 5.2)
-            self.emit_sum += self.prediction
-            self.emit_n += 1
-        own = self.own
-        if own is None or self.params is None or self.sysid is None:
-            return
-        if self.new_cell:
-            ux, uy, ok = least_visited_direction(own.x, own.y, self.counts,
-                                                 self.scn.cell_size_m, self.rng)
-            self.lv[:] = (ux, uy)
-            self.lv_ok = ok
-            self.new_cell = False
-        others = [(tr.x, tr.y) for s, tr in self.tracks.items() if s != self.sysid]
-        pos = np.array([(own.x, own.y), *others], dtype=np.float64).reshape(-1, 2)
-        em = self.emit_sum / max(self.emit_n, 1)
-        v = velocity_setpoint(pos, 0, self.lv, self.lv_ok, em, self.emit_n > 0, self.params,
-                              self.mask, self.ctrl)
-        a = self.scn.area
-        self.vsp = safe_velocity(own.x, own.y, float(v[0]), float(v[1]), width=a.width_m,
-                                 height=a.height_m, margin=self.cfg.fence_margin_m,
-                                 lookahead_s=self.cfg.fence_lookahead_s,
-                                 max_speed=self.scn.vehicle.max_speed_mps)
-
-    def _stream(self) -> None:
-        st = self.status
-        if not self.engaged or not (st.autopilot_ok and st.position_ok) or self.own is None:
-            return  # the autopilot stops by itself (COM_OF_LOSS_T, GUID_TIMEOUT)
-        vx, vy = self.vsp
-        err = self.own.alt - self.cfg.altitude_m
-        vz = max(-self.cfg.max_climb_mps, min(self.cfg.max_climb_mps,
-                                              self.cfg.altitude_gain * err))  # NED: + is down
-        if not all(map(math.isfinite, (vx, vy, vz))):
-            vx = vy = vz = 0.0
-        msg = M.MAVLink_set_position_target_local_ned_message(
-            int(self.now() * 1000) & 0xFFFFFFFF, self.sysid, 1, M.MAV_FRAME_LOCAL_NED,
-            TYPE_MASK_VELOCITY, 0.0, 0.0, 0.0, vy, vx, vz, 0.0, 0.0, 0.0, 0.0, 0.0)
-        self._send(self.autopilot, msg)
-        st.setpoints_sent += 1
-        self._engaged_setpoints += 1
-        t = self.now()
-        if st.offboard:
-            self._offboard_seen = True
-        elif self.ap is None:
-            return  # no HEARTBEAT yet: which mode to ask for is not known
-        elif self._offboard_seen:
-            # the vehicle left its companion mode after we had it: the pilot or a failsafe
-            # took over
-            self._say(f"vehicle left {self.ap.companion_mode}: disengaged",
-                      M.MAV_SEVERITY_WARNING)
-            self.engaged = False
-        elif self._engaged_setpoints > 2 and t - self._mode_request_at > 1.0:
-            if self._mode_requests >= 5:
-                self._say(f"autopilot refuses {self.ap.companion_mode}: disengaged",
-                          M.MAV_SEVERITY_ERROR)
-                self.engaged = False
-                return
-            self._mode_request_at = t
-            self._mode_requests += 1
-            self._set_mode(self.ap.companion_mode)
-
-
-def _name(msg) -> str:  # noqa: ANN001
-    n = msg.name
-    return (n.decode(errors="replace") if isinstance(n, bytes) else str(n)).rstrip("\x00")
 
 
 def warm_up(scenario: Scenario) -> None:
