@@ -38,439 +38,65 @@ genome with its simulation sums, :meth:`repertoires.noise.DeepArchive.state`) an
 states in ``state["strategy"]``. Checkpoints written before ``--noise`` existed resume as
 ``plain`` runs.
 
-Layout: :class:`EvolveOptions` (what a call asks for), :class:`EvolveConfig` (the run's
-checkpointed configuration), the checkpoint and log files, and :func:`evolve` in named steps
-(:func:`_open_run`, :func:`_start_dir`, :func:`_run_generations`, :func:`_one_generation`,
-:func:`_finish`). They stay in one module (about 1000 lines, most of it docstrings) because the
-resume guarantee above is a property of all of them together: the checkpoint's content, the
-order of its writes and the configuration checks on resume.
+Layout (every name below imports from here): :mod:`repertoires._evolve_config` holds what a run
+is (:class:`EvolveOptions`, :class:`EvolveConfig`, :func:`make_config`, :class:`RunTotals`,
+:class:`EvolveResult`, the errors, :func:`generation_seed`); :mod:`repertoires._evolve_files`
+the checkpoint and log files, the progress bar and the interrupt guard; this module the driver:
+:func:`evolve` in named steps (:func:`_open_run`, :func:`_start_dir`, :func:`_run_generations`,
+:func:`_one_generation`, :func:`_finish`), the strategy it builds and the one evaluation path.
+The resume guarantee above is a property of them together (the checkpoint's content, the order
+of its writes, the configuration checks on resume): the driver is the one place that orders them.
 """
 
 from __future__ import annotations
 
 import contextlib
-import csv
-import io
 import json
-import math
 import os
-import signal
-import sys
-import threading
 import time
-from collections.abc import Iterator
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, TextIO
+from typing import Any
 
 import numpy as np
 from ribs.schedulers import Scheduler
 
-from mfbase.errors import MfswarmError
-from onboard.repfile import load_error_text
+from repertoires._evolve_config import (  # noqa: F401  (re-exported)
+    EvolutionInterrupted,
+    EvolveConfig,
+    EvolveError,
+    EvolveOptions,
+    EvolveResult,
+    RunTotals,
+    _resolve_resume,
+    generation_seed,
+    make_config,
+)
+from repertoires._evolve_files import (  # noqa: F401  (re-exported)
+    CHECKPOINT,
+    CHECKPOINT_FORMAT,
+    CHECKPOINT_VERSION,
+    FIGURE,
+    LOG,
+    LOG_COLUMNS,
+    PREDICTION_CHECKPOINT,
+    PREVIOUS,
+    REPERTOIRE,
+    SUMMARY,
+    Progress,
+    _InterruptGuard,
+    append_log,
+    read_checkpoint,
+    read_resume_checkpoint,
+    rewrite_log,
+    write_checkpoint,
+)
 from repertoires.archive import ScenarioArchive
 from repertoires.backends import Backend, BatchResult, make_backend
-from repertoires.emitters import (
-    EMITTERS,
-    MUTATIONS,
-    emitter_state,
-    make_emitters,
-    restore_emitter_state,
-    uniform_genomes,
-)
-from repertoires.noise import (
-    Evaluated,
-    NoiseError,
-    NoiseStrategy,
-    PlainStrategy,
-    make_strategy,
-    resolve_noise_params,
-)
-from repertoires.repertoire import Provenance, Repertoire, atomic_write, canonical_scenario
+from repertoires.emitters import make_emitters, restore_emitter_state, uniform_genomes
+from repertoires.noise import Evaluated, NoiseStrategy, PlainStrategy, make_strategy
+from repertoires.repertoire import Provenance, Repertoire, atomic_write
 from sim import Scenario
-
-CHECKPOINT_FORMAT = "mfswarm-evolve-checkpoint"
-CHECKPOINT_VERSION = 1
-CHECKPOINT = "checkpoint"
-PREVIOUS = "checkpoint.prev"
-LOG = "log.csv"
-REPERTOIRE = "repertoire.npz"
-FIGURE = "repertoire.png"
-SUMMARY = "run.json"
-PREDICTION_CHECKPOINT = ".predictions.npz"
-LOG_COLUMNS = ("generation", "genomes", "simulations", "filled", "coverage_pct", "qd_score",
-               "max_fitness", "mean_fitness", "new_cells", "eval_s", "generation_s",
-               "sims_per_s", "resimulations")
-
-
-class EvolveError(MfswarmError):
-    """Bad input to ``evolve`` (an existing run, a mismatching resume, a bad checkpoint)."""
-
-
-class EvolutionInterrupted(KeyboardInterrupt):  # noqa: N818 - it is a KeyboardInterrupt
-    """Ctrl-C / SIGTERM: the run stopped; ``DIR/checkpoint`` holds every finished generation.
-
-    Attributes:
-        out: the run directory; completed: generations finished (0 = not even the initial
-            batch); command: how to resume.
-    """
-
-    def __init__(self, out: Path, completed: int) -> None:
-        self.out = out
-        self.completed = completed
-        self.command = f"mfswarm evolve --out {out} --resume"
-        super().__init__(f"interrupted after {completed} finished generation(s); the "
-                         f"checkpoint in {out} is intact; continue with: {self.command}")
-
-
-def generation_seed(seed: int, generation: int) -> int:
-    """Simulation seed of ``generation`` (0 = initial batch) in a run with master ``seed``."""
-    return int(np.random.SeedSequence([int(seed), int(generation)]).generate_state(1)[0])
-
-
-@dataclass(frozen=True)
-class EvolveConfig:
-    """Everything that determines a run's result.
-
-    Attributes:
-        scenario_yaml: the scenario's YAML text. scenario_name: its name.
-        init: initial random genomes. batch: offspring per generation.
-        generations: generations after the initial batch. evals: simulations per genome.
-        seed: master seed. emitter: ``paper`` | ``iso_line`` | ``cma_me``.
-        mutation: ``ffi2020`` | ``uniform`` (``paper`` emitter only).
-        disabled_inputs: controller inputs switched off in every simulation (the ablation
-            study; 0-5 neighbours, 6 least-visited cell, 7 emitter estimate).
-        noise: the noise-handling strategy (:data:`repertoires.noise.NOISE_STRATEGIES`);
-            noise_params: its parameters (all of them, defaults filled in by
-            :func:`make_config`). For every strategy but ``plain``, ``generations`` only sets
-            the budget (:attr:`simulations`): generations run until it is spent.
-    """
-
-    scenario_yaml: str
-    scenario_name: str
-    init: int
-    batch: int
-    generations: int
-    evals: int
-    seed: int
-    emitter: str
-    mutation: str
-    disabled_inputs: tuple[int, ...] = ()
-    noise: str = "plain"
-    noise_params: dict[str, Any] = field(default_factory=dict, hash=False)
-
-    def __post_init__(self) -> None:  # JSON (checkpoint) gives a list
-        object.__setattr__(self, "disabled_inputs",
-                           tuple(sorted({int(i) for i in self.disabled_inputs})))
-        object.__setattr__(self, "noise_params", dict(self.noise_params or {}))
-
-    def validate(self) -> None:
-        """Raise :class:`EvolveError` naming the first bad setting."""
-        for key in ("init", "batch", "evals"):
-            v = getattr(self, key)
-            if not isinstance(v, int) or v < 1:
-                raise EvolveError(f"--{key} must be a positive integer, got {v!r}")
-        if not isinstance(self.generations, int) or self.generations < 0:
-            raise EvolveError(f"--generations must be >= 0, got {self.generations!r}")
-        if not isinstance(self.seed, int) or self.seed < 0:
-            raise EvolveError(f"--seed must be a non-negative integer, got {self.seed!r}")
-        if self.emitter not in EMITTERS:
-            raise EvolveError(f"--emitter must be one of {', '.join(EMITTERS)}, "
-                              f"got {self.emitter!r}")
-        if self.mutation not in MUTATIONS:
-            raise EvolveError(f"--mutation must be one of {', '.join(MUTATIONS)}, "
-                              f"got {self.mutation!r}")
-        bad = [i for i in self.disabled_inputs if not 0 <= i <= 7]
-        if bad:
-            raise EvolveError(f"--disable-inputs: input {bad[0]} out of range 0..7 (0-5 "
-                              "neighbours, 6 least-visited cell, 7 emitter estimate)")
-        try:
-            full = resolve_noise_params(self.noise, self.noise_params)
-        except NoiseError as exc:
-            raise EvolveError(str(exc)) from None
-        if full != self.noise_params:
-            missing = sorted(set(full) - set(self.noise_params))
-            raise EvolveError(f"--noise {self.noise}: parameters {missing} missing (use "
-                              "make_config, which fills in the defaults)")
-        if self.noise != "plain" and self.emitter != "paper":
-            raise EvolveError(f"--noise {self.noise} breeds with the paper's operator; "
-                              f"--emitter {self.emitter} works with --noise plain only")
-
-    @property
-    def simulations(self) -> int:
-        """Total simulations of the run: for ``plain`` what its generations cost, for every
-        other strategy the budget it spends (re-evaluations included)."""
-        return (self.init + self.batch * self.generations) * self.evals
-
-    @property
-    def noise_flags(self) -> str:
-        """The strategy as command-line flags (``''`` for plain)."""
-        if self.noise == "plain":
-            return ""
-        params = "".join(f" --{k.replace('_', '-')} {v}"
-                         for k, v in sorted(self.noise_params.items()))
-        return f" --noise {self.noise}{params}"
-
-    def mismatch(self, other: EvolveConfig) -> list[str]:
-        """Settings in which ``other`` differs from this (``generations`` may differ: a run can
-        be extended; the scenario is compared by content, not by comments or layout)."""
-        out = []
-        if canonical_scenario(self.scenario_yaml) != canonical_scenario(other.scenario_yaml):
-            out.append(f"scenario ({self.scenario_name!r} in the checkpoint, "
-                       f"{other.scenario_name!r} given, with different contents)")
-        for key in ("init", "batch", "evals", "seed", "emitter", "mutation", "disabled_inputs",
-                    "noise"):
-            a, b = getattr(self, key), getattr(other, key)
-            if a != b:
-                out.append(f"--{key} ({a} in the checkpoint, {b} given)")
-        for key in sorted(set(self.noise_params) | set(other.noise_params)):
-            a, b = self.noise_params.get(key), other.noise_params.get(key)
-            if a != b:
-                out.append(f"--{key.replace('_', '-')} ({a} in the checkpoint, {b} given)")
-        return out
-
-
-@dataclass
-class RunTotals:
-    """Cumulative counters, persisted in the checkpoint (seconds are wall-clock)."""
-
-    genomes: int = 0
-    simulations: int = 0
-    eval_s: float = 0.0
-    wall_s: float = 0.0
-    resimulations: int = 0  # of ``simulations``: re-evaluations of genomes simulated before
-
-
-@dataclass
-class EvolveResult:
-    """What :func:`evolve` returns.
-
-    Attributes:
-        repertoire: the final repertoire (also in ``out/repertoire.npz``).
-        out: the run directory. config: the run's config.
-        totals: counters over the whole run (across resumes).
-        session_wall_s / session_eval_s: wall time of this call and the part spent evaluating.
-        log: the log rows (dicts with :data:`LOG_COLUMNS`).
-    """
-
-    repertoire: Repertoire
-    out: Path
-    config: EvolveConfig
-    totals: RunTotals
-    session_wall_s: float
-    session_eval_s: float
-    log: list[dict[str, Any]] = field(default_factory=list)
-
-
-# ------------------------------------------------------------------------------ checkpoint
-def write_checkpoint(path: Path, config: EvolveConfig, next_generation: int,
-                     strategy: NoiseStrategy, totals: RunTotals,
-                     log: list[dict[str, Any]], predict: int | None = None) -> None:
-    """Replace ``path`` atomically (temp file, fsync, rename) with the run's state.
-
-    ``plain`` runs store the ribs archive (``archive_*`` arrays, its RNG in ``archive``) and the
-    emitters; the robust strategies their deep archive (``deep_*`` arrays) and RNGs
-    (``strategy``). ``predict``: the ``--predict`` of the run (what the end of the run writes;
-    not part of the evolution's configuration), remembered for ``--resume``."""
-    arrays, meta = strategy.state()
-    state = {"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION,
-             "config": asdict(config), "next_generation": int(next_generation),
-             "totals": asdict(totals), "log": log, "predict": predict}
-    if isinstance(strategy, PlainStrategy):
-        state["archive"] = meta
-        state["emitters"] = emitter_state(strategy.scheduler.emitters)
-    else:
-        state["strategy"] = meta
-    members = dict(arrays)
-    members["state"] = np.array(json.dumps(state))
-
-    def write(f: Any) -> None:
-        np.savez(f, **members)
-
-    if path.exists():
-        _keep_previous(path)
-    atomic_write(path, write)
-
-
-def _keep_previous(path: Path) -> None:
-    """``path`` -> ``path.prev``, atomically, leaving ``path`` in place (a hard link, or a copy
-    where the file system has none): at every moment a complete checkpoint is at ``path``."""
-    prev = path.with_name(PREVIOUS)
-    tmp = path.with_name(f".{PREVIOUS}.{os.getpid()}.tmp")  # cleaned up like checkpoint temps
-    with contextlib.suppress(FileNotFoundError):
-        tmp.unlink()
-    try:
-        os.link(path, tmp)
-    except OSError:
-        import shutil
-
-        shutil.copy2(path, tmp)
-    os.replace(tmp, prev)
-
-
-def read_resume_checkpoint(out: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
-    """The checkpoint to resume ``out`` from: ``out/checkpoint``, or, if that one is missing or
-    damaged, ``out/checkpoint.prev`` (one generation older; a note on stderr says so, and the
-    damaged file is kept as ``checkpoint.damaged``)."""
-    path = out / CHECKPOINT
-    try:
-        return read_checkpoint(path)
-    except EvolveError as exc:
-        prev = out / PREVIOUS
-        if not prev.exists():
-            raise
-        state, arrays = read_checkpoint(prev)
-        if path.exists():  # not to be kept as the next "previous" one
-            os.replace(path, out / "checkpoint.damaged")
-        print(f"mfswarm evolve: {exc}; resuming from the previous checkpoint {prev} "
-              f"(at generation {int(state['next_generation'])})", file=sys.stderr, flush=True)
-        return state, arrays
-
-
-def read_checkpoint(path: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
-    """(state dict, archive arrays) of a checkpoint; :class:`EvolveError` if unreadable."""
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            members = {k: z[k] for k in z.files}
-        state = json.loads(str(members.pop("state")))
-    except FileNotFoundError:
-        raise EvolveError(f"no checkpoint at {path}: nothing to resume; start the run "
-                          "without --resume") from None
-    except Exception as exc:  # zipfile.BadZipFile, KeyError, ValueError, JSONDecodeError
-        raise EvolveError(f"checkpoint {path} is unreadable ({load_error_text(exc)}); "
-                          "delete the run directory and start again") from None
-    if state.get("format") != CHECKPOINT_FORMAT:
-        raise EvolveError(f"{path} is not an mfswarm evolve checkpoint")
-    if state.get("version") != CHECKPOINT_VERSION:
-        raise EvolveError(f"checkpoint {path} has version {state.get('version')}, this mfswarm "
-                          f"reads version {CHECKPOINT_VERSION}; resume it with the mfswarm "
-                          "that wrote it")
-    return state, members
-
-
-# ------------------------------------------------------------------------------ logging
-def _row_text(row: dict[str, Any]) -> list[str]:
-    out = []
-    for k in LOG_COLUMNS:
-        v = row.get(k, 0)  # rows of runs written before a column existed
-        out.append(repr(float(v)) if isinstance(v, float) else str(v))
-    return out
-
-
-def rewrite_log(path: Path, rows: list[dict[str, Any]]) -> None:
-    """Write ``log.csv`` (header + rows) atomically."""
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(LOG_COLUMNS)
-    for r in rows:
-        w.writerow(_row_text(r))
-    data = buf.getvalue().encode()
-    atomic_write(path, lambda f: f.write(data))
-
-
-def append_log(path: Path, row: dict[str, Any]) -> None:
-    """Append one row to ``log.csv`` (write, flush, fsync)."""
-    buf = io.StringIO()
-    csv.writer(buf, lineterminator="\n").writerow(_row_text(row))
-    with open(path, "a", encoding="utf-8") as f:
-        f.write(buf.getvalue())
-        f.flush()
-        os.fsync(f.fileno())
-
-
-# ------------------------------------------------------------------------------ progress
-def _fmt_time(s: float) -> str:
-    if not math.isfinite(s) or s < 0:
-        return "--:--"
-    s = int(round(s))
-    h, rem = divmod(s, 3600)
-    m, sec = divmod(rem, 60)
-    return f"{h}:{m:02d}:{sec:02d}" if h else f"{m:02d}:{sec:02d}"
-
-
-class Progress:
-    """A one-line progress bar on a stream (stderr), redrawn with carriage returns.
-
-    Args:
-        total_generations: generations including the initial batch (``generations + 1``).
-        stream: where to draw; enabled: draw at all (off for ``--quiet`` or a non-TTY).
-    """
-
-    def __init__(self, total_generations: int, stream: TextIO | None = None,
-                 enabled: bool | None = None) -> None:
-        self._stream = stream if stream is not None else sys.stderr
-        if enabled is None:
-            enabled = bool(getattr(self._stream, "isatty", lambda: False)())
-        self.enabled = enabled
-        self._total = total_generations
-        self._width = 0
-
-    def update(self, done: int, genomes: int, filled: int, qd: float, max_fit: float,
-               rate: float, eta_s: float, fraction: float | None = None) -> None:
-        """Redraw: ``done`` of ``total_generations`` generations finished, or (robust
-        strategies, whose generation count follows from the budget) ``fraction`` of the
-        simulation budget spent."""
-        if not self.enabled:
-            return
-        if fraction is None:
-            frac = done / self._total if self._total else 1.0
-            gen = f"gen {max(done - 1, 0)}/{self._total - 1}"
-        else:
-            frac = min(max(fraction, 0.0), 1.0)
-            gen = f"gen {max(done - 1, 0)}  budget {100 * frac:.0f} %"
-        n = 20
-        bar = "#" * int(frac * n) + "-" * (n - int(frac * n))
-        line = (f"[{bar}] {gen}  evals {genomes}  "
-                f"cells {filled}  QD {qd:.2f}  max {max_fit:.3f}  {rate:.0f} sims/s  "
-                f"ETA {_fmt_time(eta_s)}")
-        pad = max(0, self._width - len(line))
-        self._stream.write("\r" + line + " " * pad)
-        self._stream.flush()
-        self._width = len(line)
-
-    def close(self) -> None:
-        """End the line."""
-        if self.enabled and self._width:
-            self._stream.write("\n")
-            self._stream.flush()
-
-
-# ------------------------------------------------------------------------------ signals
-class _InterruptGuard:
-    """SIGINT/SIGTERM raise KeyboardInterrupt, except inside :meth:`critical` (checkpoint +
-    log writing), where they are deferred to its end."""
-
-    def __init__(self) -> None:
-        self._critical = False
-        self._pending = False
-        self._old: dict[int, Any] = {}
-
-    def _handler(self, signum: int, frame: Any) -> None:
-        if self._critical:
-            self._pending = True
-        else:
-            raise KeyboardInterrupt
-
-    def __enter__(self) -> _InterruptGuard:
-        if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                self._old[sig] = signal.signal(sig, self._handler)
-        return self
-
-    def __exit__(self, *exc: Any) -> None:
-        for sig, old in self._old.items():
-            signal.signal(sig, old)
-
-    @contextlib.contextmanager
-    def critical(self) -> Iterator[None]:
-        self._critical = True
-        try:
-            yield
-        finally:
-            self._critical = False
-        if self._pending:
-            self._pending = False
-            raise KeyboardInterrupt
 
 
 # ------------------------------------------------------------------------------ the run
@@ -487,80 +113,6 @@ def _check_out(out: Path, resume: bool) -> None:
         if ours:
             raise EvolveError(f"{out} already holds a run ({', '.join(ours)}); continue it with "
                               "--resume, or choose another --out (nothing was overwritten)")
-
-
-def _noise_config(noise: str, params: dict[str, Any] | None) -> dict[str, Any]:
-    try:
-        return resolve_noise_params(noise, params)
-    except NoiseError as exc:
-        raise EvolveError(str(exc)) from None
-
-
-def _check_samples(cfg: EvolveConfig, scenario: Scenario) -> None:
-    """Robust strategies average samples of ``evals`` simulations: each must fly every emitter
-    case equally often, or a genome's mean leans towards some emitter positions."""
-    cases = len(scenario.emitters)
-    if cfg.noise != "plain" and cfg.evals % cases:
-        raise EvolveError(f"--noise {cfg.noise} averages samples of --evals simulations, and "
-                          f"evaluation e flies emitter case e mod {cases}: --evals must be a "
-                          f"multiple of the scenario's {cases} emitter cases, got {cfg.evals}")
-
-
-def make_config(scenario: Scenario, *, init: int | None = None, batch: int | None = None,
-                generations: int | None = None, evals: int | None = None, seed: int = 0,
-                emitter: str = "paper", mutation: str | None = None,
-                disabled_inputs: tuple[int, ...] | None = None, noise: str = "plain",
-                noise_params: dict[str, Any] | None = None) -> EvolveConfig:
-    """A config with the scenario's ``evolution`` defaults for every setting left ``None``
-    (and the strategy's defaults for every ``noise_params`` entry not given)."""
-    ev = scenario.evolution
-
-    def _int(v: Any) -> Any:  # numpy integers -> int (JSON); anything else is validated below
-        return int(v) if isinstance(v, np.integer) else v
-
-    init, batch, generations, evals, seed = (_int(v) for v in (init, batch, generations, evals,
-                                                               seed))
-    cfg = EvolveConfig(scenario_yaml=scenario.yaml_text, scenario_name=scenario.name,
-                       init=ev.init if init is None else init,
-                       batch=ev.batch if batch is None else batch,
-                       generations=ev.generations if generations is None else generations,
-                       evals=ev.evals if evals is None else evals, seed=seed, emitter=emitter,
-                       mutation=ev.mutation if mutation is None else mutation,
-                       disabled_inputs=tuple(disabled_inputs or ()), noise=noise,
-                       noise_params=_noise_config(noise, noise_params))
-    cfg.validate()
-    _check_samples(cfg, scenario)
-    return cfg
-
-
-def _resolve_resume(state: dict[str, Any], scenario: Scenario | None,
-                    overrides: dict[str, Any]) -> EvolveConfig:
-    saved = EvolveConfig(**state["config"])
-    given = dict(asdict(saved))
-    if scenario is not None:
-        given["scenario_yaml"] = scenario.yaml_text
-        given["scenario_name"] = scenario.name
-    params = overrides.pop("noise_params", None) or {}
-    for k, v in overrides.items():
-        if v is not None:
-            given[k] = v
-    if given["noise"] != saved.noise:
-        raise EvolveError(f"--resume with a different configuration: --noise ({saved.noise} "
-                          f"in the checkpoint, {given['noise']} given). Resume with the "
-                          "original settings or start a new run in another --out")
-    given["noise_params"] = dict(saved.noise_params)
-    for k, v in params.items():
-        if v is not None:
-            given["noise_params"][k] = v
-    given["noise_params"] = _noise_config(given["noise"], given["noise_params"])
-    cfg = EvolveConfig(**given)
-    cfg.validate()
-    diff = saved.mismatch(cfg)
-    if diff:
-        raise EvolveError("--resume with a different configuration: " + "; ".join(diff)
-                          + ". Resume with the original settings (omitted flags are taken from "
-                          "the checkpoint) or start a new run in another --out")
-    return cfg
 
 
 def build_repertoire(strategy: NoiseStrategy, scenario: Scenario, config: EvolveConfig,
@@ -669,65 +221,6 @@ class _Evaluator:
         t.simulations += self.sims
         t.resimulations += self.resims
         t.eval_s += self.eval_s
-
-
-@dataclass(frozen=True, kw_only=True)
-class EvolveOptions:
-    """What :func:`evolve` is asked to do, keyword-only (pyribs style): the run's settings
-    (``None``: the scenario's ``evolution`` section for a new run, the checkpoint's on resume)
-    and how to run it. Validated by :func:`evolve` (:meth:`EvolveConfig.validate`).
-
-    Attributes:
-        init, batch, generations, evals, mutation: default to the scenario's ``evolution``
-            section (new run) or to the checkpoint (resume; ``generations`` may be raised).
-        seed: master seed (default 0). emitter: ``paper`` (default), ``iso_line``, ``cma_me``.
-        disabled_inputs: controller inputs switched off in every simulation (the ablation
-            study); part of the run's configuration.
-        noise: ``plain`` (default, the paper's method), ``adaptive``, ``deep-grid`` or
-            ``archive-sampling`` (:mod:`repertoires.noise`). noise_params: its parameters
-            (``max_samples``, ``depth``, ``reeval_share``; defaults in
-            :data:`repertoires.noise.NOISE_DEFAULTS`). Every strategy spends
-            ``(init + batch x generations) x evals`` simulations.
-        resume: continue from ``out/checkpoint``.
-        dask, workers: evaluation backend (:func:`repertoires.backends.make_backend`);
-            ``backend`` overrides both (it is not closed).
-        progress: live progress bar on stderr (default: when stderr is a TTY).
-        figure: write ``repertoire.png`` at the end.
-        stop_after: stop (as if interrupted, raising :class:`EvolutionInterrupted`) once this
-            many generations in total are finished; for tests and staged runs.
-        predict: at the end, add single-flight predictions from this many fresh simulations
-            per elite (:func:`repertoires.predictions.add_predictions`, prediction seed 0,
-            streams no evolution simulation uses; 0 = none) to ``repertoire.npz``. They are not
-            part of the evolution budget (``run.json`` reports them apart). Interrupted, they
-            continue on ``--resume`` from ``DIR/.predictions.npz``; on resume the checkpoint's
-            value is used unless given.
-    """
-
-    init: int | None = None
-    batch: int | None = None
-    generations: int | None = None
-    evals: int | None = None
-    seed: int | None = None
-    emitter: str | None = None
-    mutation: str | None = None
-    disabled_inputs: tuple[int, ...] | None = None
-    noise: str | None = None
-    noise_params: dict[str, Any] | None = None
-    resume: bool = False
-    dask: str | None = None
-    workers: int | None = None
-    backend: Backend | None = None
-    progress: bool | None = None
-    figure: bool = True
-    stop_after: int | None = None
-    predict: int | None = None
-
-    def settings(self) -> dict[str, Any]:
-        """The run-configuration settings given (``None``: not given)."""
-        return {"init": self.init, "batch": self.batch, "generations": self.generations,
-                "evals": self.evals, "seed": self.seed, "emitter": self.emitter,
-                "mutation": self.mutation, "disabled_inputs": self.disabled_inputs,
-                "noise": self.noise, "noise_params": self.noise_params}
 
 
 @dataclass
