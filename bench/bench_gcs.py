@@ -25,8 +25,6 @@ import argparse
 import asyncio
 import os
 import platform
-import random
-import subprocess
 import sys
 import tempfile
 import time
@@ -41,6 +39,7 @@ from gcs.link import parse_url  # noqa: E402
 from mfbase.atomic import write_json_atomic  # noqa: E402
 from repertoires.repertoire import Repertoire  # noqa: E402
 from sim.flighttest import free_port as free_udp_port  # noqa: E402
+from sim.simprocess import SimProcess  # noqa: E402
 
 GOALS = {"refresh_ms": 100.0, "cpu_cores": 0.5, "rss_mb": 400.0}
 
@@ -101,17 +100,8 @@ async def measure(app: GcsApp, pilot, view: str, seconds: float) -> dict:  # noq
 
 async def run(vehicles: int, seconds: float) -> dict:
     port = free_udp_port()
-    for _ in range(5):
-        base = random.randrange(20000, 60000 - 256, 256)
-        sim = subprocess.Popen(
-            [sys.executable, "-m", "sim.mavsim", "-q", "--vehicles", str(vehicles),
-             "--port-base", str(base), "--gcs", f"udp:127.0.0.1:{port}", "--speed", "1"],
-            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        if "ready" in sim.stdout.readline():
-            break
-        sim.wait(10)
-    else:
-        raise RuntimeError("simulator did not start")
+    sim = SimProcess(vehicles=vehicles, gcs_port=port, speed=1).start()
+    base = sim.base
     rep = Repertoire.load(PUBLISHED_REPERTOIRE)
     tmp = Path(tempfile.mkdtemp(prefix="bench-gcs-"))
     app = GcsApp(endpoint=parse_url(f"udpin:127.0.0.1:{port}"),
@@ -129,8 +119,7 @@ async def run(vehicles: int, seconds: float) -> dict:
                 results.append(await measure(app, pilot, view, seconds))
             tlog_packets = app.tlog.packets
     finally:
-        sim.terminate()
-        sim.wait(10)
+        sim.stop()
     return {"vehicles": vehicles, "heard": len(app.fleet), "warmup_s": round(warm, 2),
             "tlog_packets": tlog_packets, "views": results}
 

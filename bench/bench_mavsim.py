@@ -20,9 +20,7 @@ import argparse
 import json
 import os
 import platform
-import random
 import socket
-import subprocess
 import sys
 import tempfile
 import threading
@@ -34,6 +32,7 @@ sys.path.insert(0, str(ROOT))
 
 from mfbase.atomic import write_json_atomic  # noqa: E402
 from sim.mavsim.config import DEFAULT_RATES_HZ  # noqa: E402
+from sim.simprocess import SimProcess  # noqa: E402
 
 # messages/s per vehicle promised by the default rates (POSITION_TARGET only in OFFBOARD)
 PER_VEHICLE_HZ = sum(v for k, v in DEFAULT_RATES_HZ.items() if k != "POSITION_TARGET_LOCAL_NED")
@@ -115,24 +114,17 @@ def run_one(n: int, seconds: float, rss_hz: float, radio: bool = False) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         stats_path = Path(tmp) / "stats.json"
         members = RadioMembers(n) if radio else None
-        for attempt in range(6):  # a random port base may collide with someone else's port
-            base = random.randrange(20000, 32000, 256)  # below the ephemeral range
-            cmd = [sys.executable, "-m", "sim.mavsim", "-q", "--vehicles", str(n),
-                   "--port-base", str(base), "--gcs", f"udp:127.0.0.1:{sink.port}",
-                   "--duration", str(seconds), "--stats", str(stats_path), "--rss-hz",
-                   str(rss_hz)]
-            proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE,
-                                    stderr=subprocess.PIPE, text=True)
-            if "ready" in proc.stdout.readline():
-                break
-            _, err = proc.communicate(timeout=30)
-            if ("cannot bind" not in err and "collides" not in err) or attempt == 5:
-                raise RuntimeError(f"simulator failed: {err[-2000:]}")
+        # a random port base may collide with someone else's port: SimProcess draws another
+        sim = SimProcess("--duration", str(seconds), "--rss-hz", str(rss_hz), vehicles=n,
+                         gcs_port=sink.port, stats=stats_path, attempts=6).start()
         if members is not None:
-            members.radio = ("127.0.0.1", base)
+            members.radio = ("127.0.0.1", sim.radio_port)
             members.start()
-        _, err = proc.communicate(timeout=seconds * 3 + 60)
-        if proc.returncode != 0:
+        try:
+            sim.proc.wait(timeout=seconds * 3 + 60)  # it stops by itself after --duration
+        finally:
+            err = sim.stop()
+        if sim.returncode != 0:
             raise RuntimeError(f"simulator failed: {err[-2000:]}")
         time.sleep(0.3)
         sink.stop = True

@@ -24,11 +24,9 @@ import argparse
 import json
 import os
 import platform
-import random
 import select
 import signal
 import socket
-import subprocess
 import sys
 import tempfile
 import time
@@ -41,21 +39,7 @@ from pymavlink.dialects.v20 import common as M  # noqa: E402
 
 from mfbase.atomic import write_json_atomic  # noqa: E402
 from sim.mavsim.fuzz import HostileTraffic  # noqa: E402
-
-
-def start_sim(n: int, seed: int, gcs_port: int, stats: Path, err) -> tuple[subprocess.Popen, int]:  # noqa: ANN001
-    """The simulator on a free port base; returns (process, base)."""
-    for _ in range(10):
-        base = random.randrange(20000, 32000, 256)
-        cmd = [sys.executable, "-m", "sim.mavsim", "--vehicles", str(n), "--port-base", str(base),
-               "--gcs", f"udp:127.0.0.1:{gcs_port}", "--seed", str(seed), "--stats", str(stats)]
-        proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=err, text=True,
-                                env={**os.environ, "PYTHONUNBUFFERED": "1"})
-        line = proc.stdout.readline()
-        if "ready" in line:
-            return proc, base
-        proc.wait(10)
-    raise RuntimeError("the simulator did not start (no free port base?)")
+from sim.simprocess import SimProcess  # noqa: E402
 
 
 def drain(sock: socket.socket, seconds: float) -> list:
@@ -111,8 +95,11 @@ def main(argv: list[str] | None = None) -> int:
     sink.setblocking(False)
     tmp = Path(tempfile.mkdtemp(prefix="fuzz_mavsim_"))
     stats_path = tmp / "stats.json"
-    err = (tmp / "stderr.txt").open("w+")
-    proc, base = start_sim(args.vehicles, args.seed, sink.getsockname()[1], stats_path, err)
+    # not quiet: the tail of its event lines goes into the result
+    sim = SimProcess("--seed", str(args.seed), vehicles=args.vehicles,
+                     gcs_port=sink.getsockname()[1], stats=stats_path, quiet=False,
+                     attempts=10).start()
+    proc, base = sim.proc, sim.base
     traffic = HostileTraffic(args.seed, args.vehicles)
     sources = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(4)]
     for s in sources:
@@ -145,18 +132,8 @@ def main(argv: list[str] | None = None) -> int:
     time.sleep(1.0)
     checks = [check_vehicle(s, base) for s in range(1, args.vehicles + 1)] \
         if alive_after_fuzz else []
-    rc = None
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            rc = proc.wait(20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-    else:
-        rc = proc.returncode
-    err.seek(0)
-    stderr = err.read()
+    stderr = sim.stop(signal.SIGINT, timeout_s=20)  # Ctrl-C, SIGKILL after 20 s
+    rc = sim.returncode
     stats = json.loads(stats_path.read_text()) if stats_path.exists() else {}
     counters = stats.get("counters", {})
     rx = stats.get("rx", {})

@@ -1,136 +1,20 @@
 """Test support shared by the test modules (``tests/`` is on ``sys.path``): the repository
-paths, and the one helper that starts the MAVLink vehicle simulator (``mfswarm sim``, i.e.
-``python -m sim.mavsim``) for a test, on a random free port base, waiting for its ``ready`` line.
+paths and the helpers several test modules use.
 
-Every test that starts the simulator itself uses :class:`SimProcess` (directly or through the
+Every test that starts the simulator itself uses :class:`SimProcess` (the library's one
+implementation, :mod:`sim.simprocess`, also used by ``bench/``; directly or through the
 ``sim_process`` fixture of ``tests/conftest.py``); flight tests go through
 :mod:`sim.flighttest`. Fixtures live in ``tests/conftest.py``.
 """
 
 from __future__ import annotations
 
-import json
-import os
-import random
-import select
-import subprocess
-import sys
-import tempfile
-import time
 from pathlib import Path
+
+from sim.simprocess import PORT_BASES, SimProcess
+
+__all__ = ["PORT_BASES", "PUBLISHED", "ROOT", "SimProcess"]
 
 ROOT = Path(__file__).resolve().parents[1]
 #: The shipped conversion of the published repertoire (``repertoires.published.SHIPPED_NPZ``).
 PUBLISHED = ROOT / "repertoires" / "frontiers2020-published.npz"
-#: Port bases are drawn here: below Linux's ephemeral ports (32768-60999), so that a socket some
-#: other test bound to port 0 cannot take a vehicle's port; multiples of 256 (the port plan).
-PORT_BASES = range(20000, 32000, 256)
-
-
-class SimProcess:
-    """``python -m sim.mavsim -q`` in a subprocess.
-
-    Args:
-        *args: further simulator flags (``--fault``, ``--lockstep``...).
-        vehicles: ``--vehicles``.
-        gcs_port: telemetry goes to ``udp:127.0.0.1:GCS_PORT`` (None: ``--gcs none``).
-        speed: ``--speed`` (None: the simulator's default).
-        stats: ``--stats`` file (read back with :meth:`read_stats`).
-        ready_timeout_s: wall seconds to wait for the ready line.
-
-    Use as a context manager (or :meth:`start` / :meth:`stop`). A port base that is taken is
-    retried with another (up to 5); any other start failure raises with the simulator's
-    stderr. stderr goes to a temporary file, so that a chatty simulator never blocks on a full
-    pipe.
-    """
-
-    def __init__(self, *args: str, vehicles: int = 2, gcs_port: int | None = None,
-                 speed: float | None = None, stats: Path | None = None,
-                 ready_timeout_s: float = 60.0) -> None:
-        self.args = list(args)
-        self.vehicles = vehicles
-        self.gcs_port = gcs_port
-        self.speed = speed
-        self.stats_path = stats
-        self.ready_timeout_s = ready_timeout_s
-        self.proc: subprocess.Popen | None = None
-        self.base = 0
-        self.err = None
-
-    def command(self) -> list[str]:
-        """The command line for the current port base."""
-        cmd = [sys.executable, "-m", "sim.mavsim", "-q", "--vehicles", str(self.vehicles),
-               "--port-base", str(self.base),
-               "--gcs", f"udp:127.0.0.1:{self.gcs_port}" if self.gcs_port is not None else "none"]
-        if self.speed is not None:
-            cmd += ["--speed", str(self.speed)]
-        if self.stats_path is not None:
-            cmd += ["--stats", str(self.stats_path)]
-        return cmd + self.args
-
-    def start(self) -> SimProcess:
-        """Start the simulator and wait for its ready line (RuntimeError if it does not come)."""
-        for _ in range(5):
-            self.base = random.choice(PORT_BASES)
-            self.err = tempfile.TemporaryFile(mode="w+")
-            self.proc = subprocess.Popen(self.command(), cwd=ROOT, stdout=subprocess.PIPE,
-                                         stderr=self.err, text=True,
-                                         env={**os.environ, "PYTHONUNBUFFERED": "1"})
-            line = self._first_line()
-            if "ready" in line:
-                return self
-            if self.proc.poll() is None:
-                self.proc.kill()
-            self.proc.wait(10)
-            err = self.stderr()
-            if "cannot bind" not in err and "collides" not in err:
-                raise RuntimeError(f"simulator failed to start: {line}{err}")
-        raise RuntimeError("no free port base found")
-
-    def _first_line(self) -> str:
-        assert self.proc is not None and self.proc.stdout is not None
-        end = time.monotonic() + self.ready_timeout_s
-        while (left := end - time.monotonic()) > 0:
-            if select.select([self.proc.stdout], [], [], min(left, 0.5))[0]:
-                return self.proc.stdout.readline()
-            if self.proc.poll() is not None:
-                return self.proc.stdout.readline()
-        return ""
-
-    def port(self, sysid: int) -> int:
-        """Vehicle ``sysid``'s autopilot port."""
-        return self.base + sysid
-
-    @property
-    def radio_port(self) -> int:
-        return self.base
-
-    def stop(self) -> str:
-        """Stop (SIGTERM, then SIGKILL after 15 s) and return stderr."""
-        if self.proc is None:
-            return ""
-        if self.proc.poll() is None:
-            self.proc.terminate()
-        try:
-            self.proc.communicate(timeout=15)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.communicate()
-        return self.stderr()
-
-    def stderr(self) -> str:
-        """What the simulator wrote on stderr so far."""
-        if self.err is None:
-            return ""
-        self.err.seek(0)
-        return self.err.read()
-
-    def read_stats(self) -> dict:
-        assert self.stats_path is not None
-        return json.loads(self.stats_path.read_text())
-
-    def __enter__(self) -> SimProcess:
-        return self.start()
-
-    def __exit__(self, *exc: object) -> None:
-        self.stop()

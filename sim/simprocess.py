@@ -1,0 +1,150 @@
+"""The MAVLink vehicle simulator (``mfswarm sim``, i.e. ``python -m sim.mavsim``) as a child
+process on a random free port base, started once its ``ready`` line is out.
+
+The one implementation of "start the simulator and wait until it serves", for the tests
+(``tests/support.py``, ``tests/conftest.py``'s ``sim_process`` fixture) and the benchmarks
+(``bench/bench_gcs.py``, ``bench/bench_mavsim.py``, ``bench/fuzz_mavsim.py``). The flight tests'
+swarm (:func:`sim.flighttest.swarm`) starts the simulator with its onboard nodes instead and
+waits for their telemetry on the swarm radio.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import select
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+#: Port bases are drawn here: below Linux's ephemeral ports (32768-60999), so that a socket some
+#: other process bound to port 0 cannot take a vehicle's port; multiples of 256 (the port plan).
+PORT_BASES = range(20000, 32000, 256)
+
+
+class SimProcess:
+    """``python -m sim.mavsim`` in a subprocess.
+
+    Args:
+        *args: further simulator flags (``--fault``, ``--lockstep``, ``--duration``...).
+        vehicles: ``--vehicles``.
+        gcs_port: telemetry goes to ``udp:127.0.0.1:GCS_PORT`` (None: ``--gcs none``).
+        speed: ``--speed`` (None: the simulator's default).
+        stats: ``--stats`` file (read back with :meth:`read_stats`).
+        quiet: ``-q`` (no event lines on stderr; the exit summary is written all the same).
+        ready_timeout_s: wall seconds to wait for the ready line.
+        attempts: port bases tried when the drawn one is taken.
+
+    Use as a context manager (or :meth:`start` / :meth:`stop`). A port base that is taken is
+    retried with another (up to ``attempts``); any other start failure raises RuntimeError with
+    the simulator's stderr. stderr goes to a temporary file, so that a chatty simulator never
+    blocks on a full pipe (read it with :meth:`stderr`).
+    """
+
+    def __init__(self, *args: str, vehicles: int = 2, gcs_port: int | None = None,
+                 speed: float | None = None, stats: Path | None = None, quiet: bool = True,
+                 ready_timeout_s: float = 60.0, attempts: int = 5) -> None:
+        self.args = list(args)
+        self.vehicles = vehicles
+        self.gcs_port = gcs_port
+        self.speed = speed
+        self.stats_path = stats
+        self.quiet = quiet
+        self.ready_timeout_s = ready_timeout_s
+        self.attempts = attempts
+        self.proc: subprocess.Popen | None = None
+        self.base = 0
+        self.err = None
+
+    def command(self) -> list[str]:
+        """The command line for the current port base."""
+        cmd = [sys.executable, "-m", "sim.mavsim", *(["-q"] if self.quiet else []),
+               "--vehicles", str(self.vehicles), "--port-base", str(self.base),
+               "--gcs", f"udp:127.0.0.1:{self.gcs_port}" if self.gcs_port is not None else "none"]
+        if self.speed is not None:
+            cmd += ["--speed", str(self.speed)]
+        if self.stats_path is not None:
+            cmd += ["--stats", str(self.stats_path)]
+        return cmd + self.args
+
+    def start(self) -> SimProcess:
+        """Start the simulator and wait for its ready line (RuntimeError if it does not come)."""
+        for _ in range(self.attempts):
+            self.base = random.choice(PORT_BASES)
+            if self.err is not None:
+                self.err.close()
+            self.err = tempfile.TemporaryFile(mode="w+")
+            self.proc = subprocess.Popen(self.command(), cwd=ROOT, stdout=subprocess.PIPE,
+                                         stderr=self.err, text=True,
+                                         env={**os.environ, "PYTHONUNBUFFERED": "1"})
+            line = self._first_line()
+            if "ready" in line:
+                return self
+            if self.proc.poll() is None:
+                self.proc.kill()
+            self.proc.wait(10)
+            err = self.stderr()
+            if "cannot bind" not in err and "collides" not in err:
+                raise RuntimeError(f"simulator failed to start: {line}{err}")
+        raise RuntimeError("no free port base found")
+
+    def _first_line(self) -> str:
+        assert self.proc is not None and self.proc.stdout is not None
+        end = time.monotonic() + self.ready_timeout_s
+        while (left := end - time.monotonic()) > 0:
+            if select.select([self.proc.stdout], [], [], min(left, 0.5))[0]:
+                return self.proc.stdout.readline()
+            if self.proc.poll() is not None:
+                return self.proc.stdout.readline()
+        return ""
+
+    def port(self, sysid: int) -> int:
+        """Vehicle ``sysid``'s autopilot port."""
+        return self.base + sysid
+
+    @property
+    def radio_port(self) -> int:
+        """The swarm radio's port (the port base)."""
+        return self.base
+
+    @property
+    def returncode(self) -> int | None:
+        """The simulator's exit code (None while it runs or before it started)."""
+        return None if self.proc is None else self.proc.poll()
+
+    def stop(self, sig: int = signal.SIGTERM, timeout_s: float = 15.0) -> str:
+        """Stop: ``sig`` (SIGTERM; SIGINT is Ctrl-C) if it still runs, SIGKILL after
+        ``timeout_s`` wall seconds; return stderr. Its exit code is then :attr:`returncode`."""
+        if self.proc is None:
+            return ""
+        if self.proc.poll() is None:
+            self.proc.send_signal(sig)
+        try:
+            self.proc.communicate(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.communicate()
+        return self.stderr()
+
+    def stderr(self) -> str:
+        """What the simulator wrote on stderr so far."""
+        if self.err is None:
+            return ""
+        self.err.seek(0)
+        return self.err.read()
+
+    def read_stats(self) -> dict:
+        """The ``--stats`` file, parsed (written when the simulator stops)."""
+        assert self.stats_path is not None
+        return json.loads(self.stats_path.read_text())
+
+    def __enter__(self) -> SimProcess:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
