@@ -145,13 +145,25 @@ def test_lossy_slow_radio_and_a_dead_vehicle():
             return all(latest.get(s) == n - 2 for s in range(1, n + 1) if s != 3)
 
         gcs.wait(dropped, 60, "the dead vehicle dropped by every other node")
+        # who is alive is judged on what comes after the drop, over 10 s of simulated time
+        # (10 node heartbeats at 1 Hz each, a 1e-7 chance to lose all ten at 20 % loss). The
+        # last 2000 messages, as judged before, reached back before the kill whenever the
+        # drop was seen in under ~2000 messages (on a loaded host: 639 in one failed run), and
+        # then held vehicle 3's node's last heartbeats.
+        after, others = len(gcs.log), [s for s in range(1, n + 1) if s != 3]
+
+        def sim_ms() -> int:
+            return min(gcs.latest[(s, 1, "GLOBAL_POSITION_INT")].time_boot_ms for s in others)
+
+        t_drop = sim_ms()
         gcs.poll(3.0)
-        moved = [s for s in range(1, n + 1) if s != 3 and
-                 abs(gcs.latest[(s, 1, "GLOBAL_POSITION_INT")].lat - p0[s].lat) > 50]
+        moved = [s for s in others
+                 if abs(gcs.latest[(s, 1, "GLOBAL_POSITION_INT")].lat - p0[s].lat) > 50]
         assert len(moved) >= n - 3  # the swarm flies on
-        alive = {m.get_srcSystem() for _, _, m in gcs.log[-2000:]
+        gcs.wait(lambda: sim_ms() >= t_drop + 10_000, 60, "10 s of simulated time after the drop")
+        alive = {m.get_srcSystem() for _, _, m in gcs.log[after:]
                  if m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 191}
-        assert alive == set(range(1, n + 1)) - {3}
+        assert alive == set(others)
         assert gcs.processes["onboard"].poll() is None  # no node crashed the process
         assert gcs.processes["sim"].poll() is None
         problems = [m.text for _, _, m in gcs.log if m.get_type() == "STATUSTEXT"
