@@ -104,11 +104,14 @@ def free_port() -> int:
     return p
 
 
-def mfswarm(*args: str) -> subprocess.Popen:
+def mfswarm(*args: str, output: int = subprocess.PIPE) -> subprocess.Popen:
+    """``mfswarm ARGS`` (``python -m mfswarm_cli``) in a subprocess, from the repository root;
+    stdout and stderr to ``output`` (pipes, read by :func:`stop`; ``subprocess.DEVNULL`` for a
+    process whose output nobody reads, which could otherwise fill a pipe and block)."""
     env = dict(os.environ)
     env.setdefault("NUMBA_CACHE_DIR", str(ROOT / ".numba_cache"))
     return subprocess.Popen([sys.executable, "-m", "mfswarm_cli", *args], cwd=ROOT, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=output, stderr=output, text=True)
 
 
 def stop(p: subprocess.Popen, timeout: float = 5.0) -> tuple[str, str]:

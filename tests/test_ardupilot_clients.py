@@ -10,7 +10,6 @@ with a pipe as its console and only its text modules (no wx, no map).
 
 from __future__ import annotations
 
-import asyncio
 import shutil
 import subprocess
 import sys
@@ -21,8 +20,7 @@ from pathlib import Path
 import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as M
-from support import SimProcess  # tests/ on sys.path
-from test_mavsim import Link
+from support import Link, SimProcess, mavsdk_ground_station, poll_until  # tests/ on sys.path
 
 from sim.flighttest import free_port
 
@@ -156,7 +154,6 @@ async def test_mavsdk_flies_an_arducopter_vehicle() -> None:
     """MAVSDK's action, telemetry, param and offboard plugins on an ArduPilot vehicle: arm,
     take off (MAVSDK puts it in GUIDED), offboard velocity (MAVSDK's offboard is GUIDED on
     ArduPilot), land (auto-disarm after DISARM_DELAY)."""
-    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
     from mavsdk.asyncio.plugins.action import ActionAsync
     from mavsdk.asyncio.plugins.offboard import OffboardAsync
     from mavsdk.asyncio.plugins.param import ParamAsync
@@ -165,22 +162,11 @@ async def test_mavsdk_flies_an_arducopter_vehicle() -> None:
 
     port = free_port()
     with SimProcess("--autopilot", "ardupilot", "--speed", "3", vehicles=2, gcs_port=port):
-        cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
-        async with Mavsdk(cfg) as mavsdk:
-            await mavsdk.add_any_connection(f"udpin://127.0.0.1:{port}")
-            for _ in range(100):
-                if await mavsdk.system_count() >= 2:
-                    break
-                await asyncio.sleep(0.1)
-            systems = {await s.get_system_id(): s for s in await mavsdk.get_systems()}
-            assert set(systems) == {1, 2}
+        async with mavsdk_ground_station(port, 2) as systems:
             drone = systems[2]
             tel, act, off = TelemetryAsync(drone), ActionAsync(drone), OffboardAsync(drone)
-            for _ in range(100):
-                health = await tel.health()
-                if health.is_global_position_ok and health.is_home_position_ok:
-                    break
-                await asyncio.sleep(0.1)
+            health = await poll_until(tel.health, lambda h: h.is_global_position_ok
+                                and h.is_home_position_ok, 100, 0.1)
             assert health.is_armable and health.is_global_position_ok
             assert await tel.flight_mode() == FlightMode.STABILIZED  # STABILIZE at boot
             param = ParamAsync(drone)
@@ -189,25 +175,16 @@ async def test_mavsdk_flies_an_arducopter_vehicle() -> None:
             await act.set_takeoff_altitude(12.0)
             await act.arm()
             await act.takeoff()
-            for _ in range(200):
-                if (await tel.position()).relative_altitude_m > 11.5:
-                    break
-                await asyncio.sleep(0.05)
+            await poll_until(tel.position, lambda p: p.relative_altitude_m > 11.5, 200, 0.05)
             assert (await tel.position()).relative_altitude_m > 11.5
             await off.set_velocity_ned(VelocityNedYaw(0.0, 2.0, 0.0, 90.0))
             await off.start()
-            for _ in range(200):
-                if (await tel.velocity_ned()).east_m_s > 1.9:
-                    break
-                await asyncio.sleep(0.05)
+            await poll_until(tel.velocity_ned, lambda v: v.east_m_s > 1.9, 200, 0.05)
             assert (await tel.velocity_ned()).east_m_s == pytest.approx(2.0, abs=0.1)
             assert await tel.flight_mode() == FlightMode.OFFBOARD  # MAVSDK's name for GUIDED
             await off.stop()
             await act.land()
-            for _ in range(300):
-                if not await tel.armed():
-                    break
-                await asyncio.sleep(0.1)
+            await poll_until(tel.armed, lambda armed: not armed, 300, 0.1)
             assert not await tel.armed()
             assert (await tel.position()).relative_altitude_m < 0.1
             assert await tel.flight_mode() == FlightMode.LAND

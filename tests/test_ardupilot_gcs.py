@@ -5,14 +5,11 @@ and a snapshot of the fleet view with ArduPilot's mode names (pymavlink's)."""
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 from pymavlink.dialects.v20 import common as M
-from support import PUBLISHED, ROOT, SimProcess  # tests/ on sys.path
+from support import PUBLISHED, SimProcess, onboard_nodes  # tests/ on sys.path
 from test_gcs_pilot import acks_of, make_app, wait_for
 from test_gcs_snapshots import NOW, _decode, _prepare, fixed_app, steady_cursors
 
@@ -83,14 +80,9 @@ async def test_mixed_fleet_takes_off_flies_and_returns(tmp_path: Path) -> None:
     rep = Repertoire.load(PUBLISHED)
     n = 4
     port = free_udp_port()
-    sim = SimProcess("--autopilot", "px4,ardupilot", vehicles=n, gcs_port=port, speed=4.0).start()
-    onboard = subprocess.Popen(
-        [sys.executable, "-m", "mfswarm_cli", "onboard", "--sim", str(n), "--port-base",
-         str(sim.base), "--speed", "4", "--repertoire", str(PUBLISHED)], cwd=ROOT,
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-        env={**os.environ, "PYTHONUNBUFFERED": "1"})
-    app = make_app(rep, port, sim.base, tmp_path)
-    try:
+    with SimProcess("--autopilot", "px4,ardupilot", vehicles=n, gcs_port=port,
+                    speed=4.0) as sim, onboard_nodes(n, sim, "--speed", "4"):
+        app = make_app(rep, port, sim.base, tmp_path)
         async with app.run_test(size=(120, 32)) as pilot:
             await wait_for(pilot, lambda: len(app.fleet) == n and all(
                 v.onboard_last is not None and v.autopilot is not None
@@ -121,10 +113,6 @@ async def test_mixed_fleet_takes_off_flies_and_returns(tmp_path: Path) -> None:
             await wait_for(pilot, lambda: all(v.mode == "RTL" for v in
                                               app.fleet.vehicles.values()), 15, "RTL mode")
             await wait_for(pilot, lambda: not app.dispatcher.active, 10, "sweeps done")
-    finally:
-        onboard.terminate()
-        onboard.wait(10)
-        sim.stop()
     events = [json.loads(x) for x in (tmp_path / "gcs.audit.jsonl").read_text().splitlines()]
     takeoff = [e for e in events if e["event"] == "send" and e["name"] == "take off"]
     param7 = {e["target_system"]: e["params"][6] for e in takeoff}

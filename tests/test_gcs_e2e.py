@@ -9,46 +9,28 @@ keeps up on a loaded host); the one flight test left free-running is the README 
 
 from __future__ import annotations
 
-import random
 import re
 import shutil
 import socket
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
-from support import ROOT  # tests/ is on sys.path (rootdir)
-
-from sim.flighttest import free_port as free_udp_port
+from support import (  # tests/ is on sys.path (rootdir)
+    children_alive,
+    demo_in_tmux,
+    end_demo_session,
+    headless_demo,
+    rows,
+    screen,
+    status_lines,
+    tmux,
+    wait_children_gone,
+    wait_screen,
+)
 
 pytestmark = [pytest.mark.timeout(150),
               pytest.mark.skipif(shutil.which("tmux") is None, reason="needs tmux")]
-
-
-def tmux(*args: str) -> str:
-    return subprocess.run(["tmux", *args], capture_output=True, text=True, timeout=10).stdout
-
-
-def screen(session: str) -> str:
-    return tmux("capture-pane", "-p", "-t", session)
-
-
-def wait_screen(session: str, pred, timeout: float, what: str) -> str:  # noqa: ANN001
-    deadline = time.monotonic() + timeout
-    text = ""
-    while time.monotonic() < deadline:
-        text = screen(session)
-        if pred(text):
-            return text
-        time.sleep(0.3)
-    raise AssertionError(f"timed out waiting for {what}; screen:\n{text}")
-
-
-def rows(text: str) -> list[str]:
-    """Fleet table rows: lines that start with an (optionally selected) sysid."""
-    return [line for line in text.splitlines() if re.match(r"^[ *] {0,2}\d{1,3} [A-Z]", line)]
 
 
 def _hovering(row: str) -> bool:
@@ -89,21 +71,10 @@ def engage_until_acked(session: str, n: int) -> str:
     raise AssertionError(f"timed out waiting for engage acks; screen:\n{text}")
 
 
-def children_alive(base: int) -> list[str]:
-    out = subprocess.run(["ps", "-eww", "-o", "pid,args"], capture_output=True, text=True).stdout
-    return [line for line in out.splitlines()
-            if f"--port-base {base}" in line and "mfswarm_cli" in line and " demo " not in line]
-
-
 def test_demo_in_tmux_take_off_pick_engage(tmp_path: Path) -> None:
     n = 4
-    base = random.randrange(20000, 60000, 256)
-    port = free_udp_port()
-    session = f"gcs-e2e-{base}"
-    cmd = (f"cd {ROOT} && {sys.executable} -m mfswarm_cli demo --vehicles {n} --lockstep "
-           f"--speed 4 --gcs udp:127.0.0.1:{port} --port-base {base} --log-dir {tmp_path}; "
-           "echo DEMO-EXITED $?; sleep 30")
-    tmux("new-session", "-d", "-s", session, "-x", "120", "-y", "40", cmd)
+    session, base = demo_in_tmux("gcs-e2e", tmp_path, "--vehicles", str(n), "--lockstep",
+                                 "--speed", "4")
     try:
         wait_screen(session, lambda t: len(rows(t)) == n and "OK 4" in t, 40, "4 vehicles")
         # the onboard nodes are up (prim 'none', not '-'): in lockstep simulated time starts
@@ -156,20 +127,10 @@ def test_demo_in_tmux_take_off_pick_engage(tmp_path: Path) -> None:
         tmux("send-keys", "-t", session, "y")
         text = wait_screen(session, lambda t: "DEMO-EXITED" in t, 20, "demo exit")
         assert "DEMO-EXITED 0" in text, text
-        deadline = time.monotonic() + 10
-        while children_alive(base) and time.monotonic() < deadline:
-            time.sleep(0.2)
-        assert not children_alive(base), children_alive(base)
+        assert not wait_children_gone(base), children_alive(base)
         assert list(tmp_path.glob("demo-*.tlog")) and list(tmp_path.glob("demo-*.audit.jsonl"))
     finally:
-        tmux("kill-session", "-t", session)  # SIGHUP: the demo still stops its children
-        deadline = time.monotonic() + 10
-        while children_alive(base) and time.monotonic() < deadline:
-            time.sleep(0.2)
-        leftover = children_alive(base)
-        for line in leftover:  # never leave the demo's children behind, even on failure
-            subprocess.run(["kill", line.split()[0]], check=False)
-        assert not leftover, f"the demo left children behind: {leftover}"
+        end_demo_session(session, base)
 
 
 def demo_pids(base: int) -> list[int]:
@@ -229,44 +190,20 @@ def test_demo_headless_without_onboard_stops_its_children_on_ctrl_c(tmp_path: Pa
     """``--headless --no-onboard``: says that only the simulator runs, prints status lines,
     sends the vehicles' telemetry to a second ground station (``--also-gcs``) that can talk to
     them too, and SIGINT stops the simulator it started."""
-    import signal
-
-    base = random.randrange(20000, 60000, 256)
-    port = free_udp_port()
     other = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     other.bind(("127.0.0.1", 0))
     other.settimeout(0.5)
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "mfswarm_cli", "demo", "--headless", "--no-onboard",
-         "--vehicles", "2", "--speed", "4", "--gcs", f"udp:127.0.0.1:{port}", "--port-base",
-         str(base), "--log-dir", str(tmp_path),
-         "--also-gcs", f"udp:127.0.0.1:{other.getsockname()[1]}"], cwd=ROOT,
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    lines: list[str] = []
-    try:
-        deadline = time.monotonic() + 40
-        while time.monotonic() < deadline:
-            line = proc.stdout.readline()
-            if not line:
-                break
-            lines.append(line)
-            if "vehicles 2 " in line:
-                break
-        assert any("onboard nodes: NO" in x for x in lines), lines
-        assert any("simulator only (--no-onboard)" in x for x in lines), lines
-        assert any("vehicles 2 " in x for x in lines), lines
-        assert children_alive(base)
-        assert _answers_another_gcs(other) == {1, 2}
-    finally:
-        other.close()
-        proc.send_signal(signal.SIGINT)
-        proc.wait(20)
-    assert proc.returncode in (0, 130), proc.stderr.read()
-    assert "Traceback" not in proc.stderr.read()
-    deadline = time.monotonic() + 10
-    while children_alive(base) and time.monotonic() < deadline:
-        time.sleep(0.2)
-    assert not children_alive(base)
+    with headless_demo(tmp_path, "--no-onboard", "--vehicles", "2", "--speed", "4",
+                       "--also-gcs", f"udp:127.0.0.1:{other.getsockname()[1]}") as (proc, base):
+        try:
+            lines = status_lines(proc, lambda line: "vehicles 2 " in line, 40)
+            assert any("onboard nodes: NO" in x for x in lines), lines
+            assert any("simulator only (--no-onboard)" in x for x in lines), lines
+            assert any("vehicles 2 " in x for x in lines), lines
+            assert children_alive(base)
+            assert _answers_another_gcs(other) == {1, 2}
+        finally:
+            other.close()
 
 
 def test_demo_headless_lockstep_nodes_are_the_participants(tmp_path: Path) -> None:
@@ -275,38 +212,15 @@ def test_demo_headless_lockstep_nodes_are_the_participants(tmp_path: Path) -> No
     lines see every vehicle and its node, and the simulator's exit summary after Ctrl-C shows
     no participant dropped for silence."""
     import json
-    import signal
 
     n = 3
-    base = random.randrange(20000, 60000, 256)
-    port = free_udp_port()
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "mfswarm_cli", "demo", "--headless", "--lockstep", "--speed",
-         "max", "--vehicles", str(n), "--gcs", f"udp:127.0.0.1:{port}", "--port-base",
-         str(base), "--log-dir", str(tmp_path)], cwd=ROOT, stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE, text=True)
-    lines: list[str] = []
-    try:
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:
-            line = proc.stdout.readline()
-            if not line:
-                break
-            lines.append(line)
-            if f"vehicles {n} " in line and f"onboard {n} " in line:
-                break
+    with headless_demo(tmp_path, "--lockstep", "--speed", "max", "--vehicles", str(n)) as (
+            proc, base):
+        lines = status_lines(proc, lambda line: f"vehicles {n} " in line
+                             and f"onboard {n} " in line, 60)
         assert any("speed max, lockstep); onboard nodes: yes" in x for x in lines), lines
         assert any(f"vehicles {n} " in x and f"onboard {n} " in x for x in lines), lines
         assert children_alive(base)
-    finally:
-        proc.send_signal(signal.SIGINT)
-        proc.wait(20)
-    assert proc.returncode in (0, 130), proc.stderr.read()
-    assert "Traceback" not in proc.stderr.read()
-    deadline = time.monotonic() + 10
-    while children_alive(base) and time.monotonic() < deadline:
-        time.sleep(0.2)
-    assert not children_alive(base)
     sim_log = next(tmp_path.glob("demo-*.sim.log")).read_text()
     assert f"lockstep: started with {n} participants" in sim_log, sim_log
     summary = json.loads(sim_log.split("mfswarm sim: stopped: ")[1].splitlines()[0])

@@ -19,6 +19,7 @@ from test_gcs_snapshots import (  # tests/ on sys.path
     PUBLISHED,
     _decode,
     fixed_app,
+    select_and_redraw,
     steady_cursors,
 )
 
@@ -64,10 +65,7 @@ def big_app(n: int) -> GcsApp:
                 M.MAVLink_global_position_int_message(100000, int(lat * 1e7), int(lon * 1e7),
                                                       20000, 20000, 800, 0, 0, 0)):
                 app.ingest(_decode(msg, s, 1), NOW - (12.0 if s % 83 == 0 else 0.5))
-        app.selected = {2, 3}
-        app.select_all = False
-        app.fleet.dirty.update(app.fleet.vehicles)
-        app.refresh_view()
+        select_and_redraw(app)
 
     app._feed = feed  # type: ignore[attr-defined]
     return app

@@ -8,7 +8,6 @@ mismatch) use :class:`tests.test_gcs_fakes.FakeOnboard`, which honours the same 
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 import time
@@ -17,7 +16,7 @@ from pathlib import Path
 
 import pytest
 from pymavlink import mavutil
-from support import PUBLISHED, ROOT, SimProcess  # tests/ on sys.path
+from support import PUBLISHED, ROOT, SimProcess, onboard_nodes  # tests/ on sys.path
 from test_gcs_fakes import FakeOnboard
 
 from gcs.app import ConfirmScreen, GcsApp, HelpScreen
@@ -65,89 +64,81 @@ async def test_fly_with_the_real_onboard_nodes(rep: Repertoire, tmp_path: Path) 
     higher cap lets RTL land the vehicles before a loaded test gets to its emergency land)."""
     n = 4
     port = free_udp_port()
-    with SimProcess("--lockstep", vehicles=n, gcs_port=port, speed=4.0) as sim:
-        onboard = subprocess.Popen(
-            [sys.executable, "-m", "mfswarm_cli", "onboard", "--sim", str(n), "--port-base",
-             str(sim.base), "--lockstep", "--repertoire", str(PUBLISHED)], cwd=ROOT,
-            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    with (SimProcess("--lockstep", vehicles=n, gcs_port=port, speed=4.0) as sim,
+          onboard_nodes(n, sim, "--lockstep")):
         app = make_app(rep, port, sim.base, tmp_path)
-        try:
-            async with app.run_test(size=(120, 32)) as pilot:
-                await wait_for(pilot, lambda: len(app.fleet) == n and all(
-                    v.onboard_last is not None for v in app.fleet.vehicles.values()),
-                    20, "vehicles and onboard nodes")
-                app.refresh_view()
-                await pilot.pause()
-                table = app.query_one(FleetTable)
-                assert table.row_count == n
-                await pilot.press("T")
-                await wait_for(pilot, lambda: acks_of(app, "TKO") == dict.fromkeys(
-                    range(1, n + 1), "ok"), 15, "take-off acks")
-                await wait_for(pilot, lambda: all((v.alt_m or 0) > 8.0
-                                                  for v in app.fleet.vehicles.values()),
-                               20, "climb")
-                # repertoire: query, pick the best match
-                await pilot.press("3")
-                await pilot.press("slash")
-                assert isinstance(app.screen, QueryScreen)
-                await pilot.press(*"network >= 0.7, most exploration")
-                await pilot.press("enter")
-                await pilot.pause(0.2)
-                results = app.screen.query_one("#results")
-                assert results.option_count > 0 and results.has_focus
-                await pilot.press("enter")  # the best match
-                assert not isinstance(app.screen, QueryScreen)
-                view = app.query_one(RepertoireView)
-                cell = view.cursor
-                elite = rep.cell(cell)
-                assert elite.expected[1] >= 0.7  # the prediction mean where there is one
-                await pilot.press("enter")  # fly it
-                await wait_for(pilot, lambda: acks_of(app, "SEL") == dict.fromkeys(
-                    range(1, n + 1), "ok"), 15, "select acks")
-                await wait_for(pilot, lambda: all(v.active_cell == elite.index for v in
-                                                  app.fleet.vehicles.values()), 10,
-                               "onboard heartbeats with the new cell")
-                await pilot.press("1", "E")
-                await wait_for(pilot, lambda: acks_of(app, "ENG") == dict.fromkeys(
-                    range(1, n + 1), "ok"), 15, "engage acks")
-                await wait_for(pilot, lambda: all(v.mode == "OFFBRD" for v in
-                                                  app.fleet.vehicles.values()), 15, "OFFBOARD")
-                assert "engage: 4/4 acknowledged" in app.status
-                # the table shows the primitive and the ack
-                app.refresh_view()
-                await pilot.pause()
-                row = [str(c) for c in table.get_row("1")]
-                assert row[9] == str(elite.index)[:6] and row[10] == "ENG ok"
-                # return: the onboard nodes are disengaged first, then RTL is acknowledged
-                await pilot.press("R")
-                await wait_for(pilot, lambda: acks_of(app, "RTL") == dict.fromkeys(
-                    range(1, n + 1), "ok"), 15, "RTL acks")
-                await wait_for(pilot, lambda: all(v.mode == "RTL" for v in
-                                                  app.fleet.vehicles.values()), 10, "RTL mode")
-                assert [sw.spec.short for sw in app.dispatcher.history[-2:]] == ["DIS", "RTL"]
-                # disarm in the air is refused by the autopilots: shown per vehicle
-                await pilot.press("D")
-                await wait_for(pilot, lambda: acks_of(app, "DSRM") == dict.fromkeys(
-                    range(1, n + 1), "rejected"), 15, "disarm denied")
-                app.refresh_view()
-                await pilot.pause()
-                assert str(table.get_row("2")[10]) == "DSRM DENY"
-                assert "rejected 1,2,3,4 (DENIED)" in app.status
-                # emergency land: a confirmation that names the count; n cancels
-                await pilot.press("exclamation_mark")
-                assert isinstance(app.screen, ConfirmScreen)
-                assert f"LAND ALL {n} VEHICLES" in app.screen.question
-                app.refresh_view()  # the model keeps flowing to the widgets under a dialog
-                await pilot.press("n")
-                assert not isinstance(app.screen, ConfirmScreen)
-                await pilot.press("exclamation_mark", "y")
-                await wait_for(pilot, lambda: all(v.mode == "LAND" for v in
-                                                  app.fleet.vehicles.values()), 15, "LAND")
-                await wait_for(pilot, lambda: not app.dispatcher.active, 10, "sweeps done")
-        finally:
-            onboard.terminate()
-            onboard.wait(10)
+        async with app.run_test(size=(120, 32)) as pilot:
+            await wait_for(pilot, lambda: len(app.fleet) == n and all(
+                v.onboard_last is not None for v in app.fleet.vehicles.values()),
+                20, "vehicles and onboard nodes")
+            app.refresh_view()
+            await pilot.pause()
+            table = app.query_one(FleetTable)
+            assert table.row_count == n
+            await pilot.press("T")
+            await wait_for(pilot, lambda: acks_of(app, "TKO") == dict.fromkeys(
+                range(1, n + 1), "ok"), 15, "take-off acks")
+            await wait_for(pilot, lambda: all((v.alt_m or 0) > 8.0
+                                              for v in app.fleet.vehicles.values()),
+                           20, "climb")
+            # repertoire: query, pick the best match
+            await pilot.press("3")
+            await pilot.press("slash")
+            assert isinstance(app.screen, QueryScreen)
+            await pilot.press(*"network >= 0.7, most exploration")
+            await pilot.press("enter")
+            await pilot.pause(0.2)
+            results = app.screen.query_one("#results")
+            assert results.option_count > 0 and results.has_focus
+            await pilot.press("enter")  # the best match
+            assert not isinstance(app.screen, QueryScreen)
+            view = app.query_one(RepertoireView)
+            cell = view.cursor
+            elite = rep.cell(cell)
+            assert elite.expected[1] >= 0.7  # the prediction mean where there is one
+            await pilot.press("enter")  # fly it
+            await wait_for(pilot, lambda: acks_of(app, "SEL") == dict.fromkeys(
+                range(1, n + 1), "ok"), 15, "select acks")
+            await wait_for(pilot, lambda: all(v.active_cell == elite.index for v in
+                                              app.fleet.vehicles.values()), 10,
+                           "onboard heartbeats with the new cell")
+            await pilot.press("1", "E")
+            await wait_for(pilot, lambda: acks_of(app, "ENG") == dict.fromkeys(
+                range(1, n + 1), "ok"), 15, "engage acks")
+            await wait_for(pilot, lambda: all(v.mode == "OFFBRD" for v in
+                                              app.fleet.vehicles.values()), 15, "OFFBOARD")
+            assert "engage: 4/4 acknowledged" in app.status
+            # the table shows the primitive and the ack
+            app.refresh_view()
+            await pilot.pause()
+            row = [str(c) for c in table.get_row("1")]
+            assert row[9] == str(elite.index)[:6] and row[10] == "ENG ok"
+            # return: the onboard nodes are disengaged first, then RTL is acknowledged
+            await pilot.press("R")
+            await wait_for(pilot, lambda: acks_of(app, "RTL") == dict.fromkeys(
+                range(1, n + 1), "ok"), 15, "RTL acks")
+            await wait_for(pilot, lambda: all(v.mode == "RTL" for v in
+                                              app.fleet.vehicles.values()), 10, "RTL mode")
+            assert [sw.spec.short for sw in app.dispatcher.history[-2:]] == ["DIS", "RTL"]
+            # disarm in the air is refused by the autopilots: shown per vehicle
+            await pilot.press("D")
+            await wait_for(pilot, lambda: acks_of(app, "DSRM") == dict.fromkeys(
+                range(1, n + 1), "rejected"), 15, "disarm denied")
+            app.refresh_view()
+            await pilot.pause()
+            assert str(table.get_row("2")[10]) == "DSRM DENY"
+            assert "rejected 1,2,3,4 (DENIED)" in app.status
+            # emergency land: a confirmation that names the count; n cancels
+            await pilot.press("exclamation_mark")
+            assert isinstance(app.screen, ConfirmScreen)
+            assert f"LAND ALL {n} VEHICLES" in app.screen.question
+            app.refresh_view()  # the model keeps flowing to the widgets under a dialog
+            await pilot.press("n")
+            assert not isinstance(app.screen, ConfirmScreen)
+            await pilot.press("exclamation_mark", "y")
+            await wait_for(pilot, lambda: all(v.mode == "LAND" for v in
+                                              app.fleet.vehicles.values()), 15, "LAND")
+            await wait_for(pilot, lambda: not app.dispatcher.active, 10, "sweeps done")
     m = mavutil.mavlink_connection(str(tmp_path / "gcs.tlog"))
     types: dict[str, int] = {}
     while (x := m.recv_match()) is not None:

@@ -65,13 +65,19 @@ def fixed_app(predictions: bool = True) -> GcsApp:
             app.live.network.append(0.6 + 0.01 * k)
             app.live.localization.append(0.3)
         app.live.counts[:5, :5] = 3
-        app.selected = {2, 3}
-        app.select_all = False
-        app.fleet.dirty.update(app.fleet.vehicles)
-        app.refresh_view()
+        select_and_redraw(app)
 
     app._feed = feed  # type: ignore[attr-defined]
     return app
+
+
+def select_and_redraw(app: GcsApp) -> None:
+    """Vehicles 2 and 3 selected (not the whole fleet), every vehicle's row and marker redrawn:
+    the end of a fixed app's feed."""
+    app.selected = {2, 3}
+    app.select_all = False
+    app.fleet.dirty.update(app.fleet.vehicles)
+    app.refresh_view()
 
 
 async def _prepare(pilot) -> None:  # noqa: ANN001

@@ -156,22 +156,28 @@ def _seed_elite(st: AdaptiveSampling, ident: int, fitness: float, samples: int,
     return s
 
 
+def _challenge(st: AdaptiveSampling, fake: Scripted, ident: int, fitness: float,
+               where: list[float], left: int) -> int:
+    """A newcomer (genome ``ident``, ``fitness``) with one sample at ``where``, resolved against
+    the archive by ``fake``'s simulations with ``left`` of the budget; its archive id."""
+    (new,) = st.archive.new(_genome(ident, fitness)[None], np.array([fitness]))
+    st.archive.accumulate([new], np.tile(where, (1, 5, 1)))
+    st._resolve([int(new)], fake, left=left)
+    return int(new)
+
+
 def test_adaptive_challenger_needs_as_many_samples_as_the_elite(scn: Scenario) -> None:
     st = _adaptive(scn)
     inc = _seed_elite(st, 1, 0.5, 3, A)
     fake = Scripted({1: [A], 2: [A]})
-    (chal,) = st.archive.new(_genome(2, 0.6)[None], np.array([0.6]))
-    st.archive.accumulate([chal], np.tile(A, (1, 5, 1)))
-    st._resolve([int(chal)], fake, left=100)
+    chal = _challenge(st, fake, 2, 0.6, A, left=100)
     # one round: the elite one more sample (4), the challenger 3 more (4); then it replaces
     assert fake.calls == [([1, 2, 2, 2], 0)]
     cell = int(st.archive.cell_of([chal])[0])
     assert st.archive.elite(cell) == chal and st.archive.cell[inc] == -1
     assert st.archive.count[chal] == 20 and st.archive.count[inc] == 20
     # a weaker newcomer is dropped without a simulation
-    (weak,) = st.archive.new(_genome(3, 0.1)[None], np.array([0.1]))
-    st.archive.accumulate([weak], np.tile(A, (1, 5, 1)))
-    st._resolve([int(weak)], fake, left=100)
+    _challenge(st, fake, 3, 0.1, A, left=100)
     assert len(fake.calls) == 1 and st.archive.elite(cell) == chal
 
 
@@ -181,9 +187,7 @@ def test_adaptive_lucky_challenger_falls_back_and_moved_elite_competes(scn: Scen
     # the challenger's first sample said A; its next one says B (where it belongs): with the
     # two averaged it leaves A's cell and takes the empty cell of its mean instead
     fake = Scripted({1: [A], 2: [B]})
-    (chal,) = st.archive.new(_genome(2, 0.6)[None], np.array([0.6]))
-    st.archive.accumulate([chal], np.tile(A, (1, 5, 1)))
-    st._resolve([int(chal)], fake, left=100)
+    chal = _challenge(st, fake, 2, 0.6, A, left=100)
     a_cell = int(st.archive.cell_of([inc])[0])
     assert st.archive.elite(a_cell) == inc and st.archive.count[inc] == 10
     assert st.archive.cell[chal] >= 0 and int(st.archive.cell[chal]) != a_cell
@@ -191,9 +195,7 @@ def test_adaptive_lucky_challenger_falls_back_and_moved_elite_competes(scn: Scen
     st2 = _adaptive(scn)
     inc2 = _seed_elite(st2, 1, 0.5, 1, A)
     fake2 = Scripted({1: [B, B, B], 2: [A]})
-    (c2,) = st2.archive.new(_genome(2, 0.6)[None], np.array([0.6]))
-    st2.archive.accumulate([c2], np.tile(A, (1, 5, 1)))
-    st2._resolve([int(c2)], fake2, left=100)
+    c2 = _challenge(st2, fake2, 2, 0.6, A, left=100)
     assert st2.archive.elite(a_cell) == c2
     assert st2.archive.cell[inc2] >= 0 and int(st2.archive.cell[inc2]) != a_cell
 
@@ -202,9 +204,7 @@ def test_adaptive_never_exceeds_the_budget(scn: Scenario) -> None:
     st = _adaptive(scn, max_samples=10)
     _seed_elite(st, 1, 0.5, 8, A)
     fake = Scripted({1: [A], 2: [A]})
-    (chal,) = st.archive.new(_genome(2, 0.6)[None], np.array([0.6]))
-    st.archive.accumulate([chal], np.tile(A, (1, 5, 1)))
-    st._resolve([int(chal)], fake, left=3)
+    chal = _challenge(st, fake, 2, 0.6, A, left=3)
     assert sum(len(ids) for ids, _ in fake.calls) == 3
     assert st.archive.cell[chal] == -1  # could not be decided within the budget: dropped
 

@@ -6,20 +6,25 @@ check fails here until the test checks it too.
 
 from __future__ import annotations
 
-import random
 import re
 import shutil
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
-from support import ROOT
-from test_gcs_e2e import children_alive, rows, screen, tmux, wait_screen  # tests/ on sys.path
+from support import (  # tests/ on sys.path
+    ROOT,
+    children_alive,
+    demo_in_tmux,
+    end_demo_session,
+    rows,
+    tmux,
+    wait_children_gone,
+    wait_screen,
+)
 
 from gcs.app import GcsApp
-from sim.flighttest import free_port as free_udp_port
 
 pytestmark = [pytest.mark.timeout(180),
               pytest.mark.skipif(shutil.which("tmux") is None, reason="needs tmux")]
@@ -66,13 +71,8 @@ def test_the_tour_in_the_demo(tmp_path: Path) -> None:
     test kept free-running (simulator and nodes on their own clocks, not lockstep), as the
     README's demo runs by default; every other flight test runs in lockstep."""
     n = 4
-    base = random.randrange(20000, 60000, 256)
-    port = free_udp_port()
-    session = f"gcs-tour-{base}"
-    cmd = (f"cd {ROOT} && {sys.executable} -m mfswarm_cli demo --vehicles {n} --speed 4 "
-           f"--gcs udp:127.0.0.1:{port} --port-base {base} --log-dir {tmp_path}; "
-           "echo DEMO-EXITED $?; sleep 30")
-    tmux("new-session", "-d", "-s", session, "-x", "80", "-y", "24", cmd)
+    session, base = demo_in_tmux("gcs-tour", tmp_path, "--vehicles", str(n), "--speed", "4",
+                                 size=(80, 24))
 
     def key(k: str, literal: bool = False) -> None:
         if literal:
@@ -138,10 +138,7 @@ def test_the_tour_in_the_demo(tmp_path: Path) -> None:
         key("y")
         text = wait_screen(session, lambda t: "DEMO-EXITED" in t, 20, "demo exit")
         assert "DEMO-EXITED 0" in text, text
-        deadline = time.monotonic() + 10
-        while children_alive(base) and time.monotonic() < deadline:
-            time.sleep(0.2)
-        assert not children_alive(base), children_alive(base)
+        assert not wait_children_gone(base), children_alive(base)
         # after the flight: the report of the demo's own tlog (and its audit log beside it)
         (tlog,) = tmp_path.glob("demo-*.tlog")
         r = subprocess.run([sys.executable, "-m", "mfswarm_cli", "report", str(tlog), "--out",
@@ -153,12 +150,4 @@ def test_the_tour_in_the_demo(tmp_path: Path) -> None:
         assert "primitive HHH #" in html and "SELECT_PRIMITIVE" in html
         assert f"{n}/{n}</span>" in html  # every node acknowledged the primitive
     finally:
-        text = screen(session)
-        tmux("kill-session", "-t", session)
-        deadline = time.monotonic() + 10
-        while children_alive(base) and time.monotonic() < deadline:
-            time.sleep(0.2)
-        leftover = children_alive(base)
-        for line in leftover:
-            subprocess.run(["kill", line.split()[0]], check=False)
-        assert not leftover, f"the demo left children behind: {leftover}\n{text}"
+        end_demo_session(session, base)
