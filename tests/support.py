@@ -289,16 +289,19 @@ def rows(text: str) -> list[str]:
     return [line for line in text.splitlines() if re.match(r"^[ *] {0,2}\d{1,3} [A-Z]", line)]
 
 
-def demo_in_tmux(name: str, log_dir: Path, *flags: str,
-                 size: tuple[int, int] = (120, 40)) -> tuple[str, int]:
+def demo_in_tmux(name: str, log_dir: Path, *flags: str, size: tuple[int, int] = (120, 40),
+                 exec_demo: bool = False) -> tuple[str, int]:
     """``mfswarm demo FLAGS`` in a detached tmux session of ``size`` (columns, rows), on a random
     port base, its telemetry to a free UDP port, its logs in ``log_dir``; once the demo exits the
-    pane shows ``DEMO-EXITED <exit code>`` for 30 s. Returns (session ``NAME-BASE``, base)."""
+    pane shows ``DEMO-EXITED <exit code>`` for 30 s. ``exec_demo``: the pane's process is the
+    demo itself instead (the terminal's SIGHUP goes to it; no exit line). Returns (session
+    ``NAME-BASE``, base)."""
     base = demo_port_base()
     session = f"{name}-{base}"
-    cmd = (f"cd {ROOT} && {sys.executable} -m mfswarm_cli demo {' '.join(flags)} "
-           f"--gcs udp:127.0.0.1:{free_port()} --port-base {base} --log-dir {log_dir}; "
-           "echo DEMO-EXITED $?; sleep 30")
+    demo = (f"{sys.executable} -m mfswarm_cli demo {' '.join(flags)} "
+            f"--gcs udp:127.0.0.1:{free_port()} --port-base {base} --log-dir {log_dir}")
+    cmd = (f"cd {ROOT} && exec {demo}" if exec_demo else
+           f"cd {ROOT} && {demo}; echo DEMO-EXITED $?; sleep 30")
     tmux("new-session", "-d", "-s", session, "-x", str(size[0]), "-y", str(size[1]), cmd)
     return session, base
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 import re
 import shutil
 import socket
+import subprocess
 import time
 from pathlib import Path
 
@@ -144,12 +145,8 @@ def demo_pids(base: int) -> list[int]:
 def test_demo_in_tmux_ends_with_its_terminal(tmp_path: Path) -> None:
     """The terminal goes away under a running TUI demo (tmux kill-session: SIGHUP): the demo
     stops its simulator and nodes and exits; nothing is left behind."""
-    base = random.randrange(20000, 60000, 256)
-    port = free_udp_port()
-    session = f"gcs-hup-{base}"
-    cmd = (f"cd {ROOT} && exec {sys.executable} -m mfswarm_cli demo --vehicles 2 --speed 2 "
-           f"--gcs udp:127.0.0.1:{port} --port-base {base} --log-dir {tmp_path}")
-    tmux("new-session", "-d", "-s", session, "-x", "120", "-y", "40", cmd)
+    session, base = demo_in_tmux("gcs-hup", tmp_path, "--vehicles", "2", "--speed", "2",
+                                 exec_demo=True)
     try:
         wait_screen(session, lambda t: len(rows(t)) == 2 and "OK 2" in t, 60, "2 vehicles")
         assert children_alive(base) and demo_pids(base)
