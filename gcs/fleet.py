@@ -101,6 +101,9 @@ class VehicleState:
     autopilot: Autopilot | None = None  # from its HEARTBEAT (PX4, ArduPilot)
     armed: bool = False
     system_status: int = 0
+    #: MAV_LANDED_STATE_* from EXTENDED_SYS_STATE (on the ground, taking off, in the air,
+    #: landing); None until one is heard. The onboard node engages only IN_AIR.
+    landed_state: int | None = None
     battery_pct: int | None = None
     voltage_v: float | None = None
     sensors_bad: int = 0
@@ -337,6 +340,9 @@ class Fleet:
             M.MAV_SYS_STATUS_SENSOR_GPS | M.MAV_SYS_STATUS_SENSOR_3D_GYRO
             | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL | M.MAV_SYS_STATUS_SENSOR_3D_MAG
             | M.MAV_SYS_STATUS_SENSOR_BATTERY | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS)
+
+    def _on_EXTENDED_SYS_STATE(self, v: VehicleState, msg: Any) -> None:
+        v.landed_state = int(msg.landed_state)
 
     def _on_GPS_RAW_INT(self, v: VehicleState, msg: Any) -> None:
         v.gps_fix = int(msg.fix_type)

@@ -49,7 +49,7 @@ USED_MSGIDS = frozenset({
     mavlink.MAVLINK_MSG_ID_HEARTBEAT, mavlink.MAVLINK_MSG_ID_SYS_STATUS,
     mavlink.MAVLINK_MSG_ID_GPS_RAW_INT, mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
     mavlink.MAVLINK_MSG_ID_COMMAND_ACK, mavlink.MAVLINK_MSG_ID_DEBUG_VECT,
-    mavlink.MAVLINK_MSG_ID_STATUSTEXT})
+    mavlink.MAVLINK_MSG_ID_STATUSTEXT, mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE})
 
 
 def parse_url(url: str, flag: str = "--connect") -> Endpoint:

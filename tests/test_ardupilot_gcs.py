@@ -94,6 +94,7 @@ async def test_mixed_fleet_takes_off_flies_and_returns(tmp_path: Path) -> None:
                 range(1, n + 1), "ok"), 20, "take-off acks")
             # at the take-off altitude: in the air, not taking off (the nodes engage only then)
             await wait_for(pilot, lambda: all((v.alt_m or 0) > 9.9
+                                              and v.landed_state == M.MAV_LANDED_STATE_IN_AIR
                                               for v in app.fleet.vehicles.values()), 30, "climb")
             assert [sw.spec.short for sw in app.dispatcher.history[-3:]] == ["MODE", "ARM", "TKO"]
             assert app.dispatcher.history[-3].targets == [2, 4]  # GUIDED: ArduPilot only

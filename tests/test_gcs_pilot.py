@@ -78,9 +78,13 @@ async def test_fly_with_the_real_onboard_nodes(rep: Repertoire, tmp_path: Path) 
             await pilot.press("T")
             await wait_for(pilot, lambda: acks_of(app, "TKO") == dict.fromkeys(
                 range(1, n + 1), "ok"), 15, "take-off acks")
-            await wait_for(pilot, lambda: all((v.alt_m or 0) > 8.0
+            # the take-off is over once the autopilots say "in the air" (EXTENDED_SYS_STATE,
+            # the message the nodes judge an engage by): engaging a vehicle still climbing is
+            # refused ("not airborne"), so an engage before that could be denied
+            in_air = mavutil.mavlink.MAV_LANDED_STATE_IN_AIR
+            await wait_for(pilot, lambda: all(v.landed_state == in_air
                                               for v in app.fleet.vehicles.values()),
-                           20, "climb")
+                           30, "take-off finished")
             # repertoire: query, pick the best match
             await pilot.press("3")
             await pilot.press("slash")

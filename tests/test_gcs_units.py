@@ -15,7 +15,7 @@ from pymavlink.dialects.v20 import common as M
 from gcs import commands as cmd
 from gcs import query as q
 from gcs.fleet import Fleet, px4_mode_name
-from gcs.link import MavLink, TlogWriter, parse_url
+from gcs.link import USED_MSGIDS, MavLink, TlogWriter, parse_url
 from mfbase.errors import MfswarmError
 from mfbase.geo import area_to_latlon
 
@@ -104,6 +104,11 @@ def test_fleet_model_health_and_positions() -> None:
     t[0] += 10.0
     assert fleet.buckets()["LOST"] == [7]
     assert px4_mode_name((4 << 16) | (6 << 24)) == "LAND"
+    assert v.landed_state is None  # none heard yet
+    for state in (M.MAV_LANDED_STATE_TAKEOFF, M.MAV_LANDED_STATE_IN_AIR):
+        fleet.handle(_decoded(mav, M.MAVLink_extended_sys_state_message(0, state)))
+        assert v.landed_state == state
+    assert M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE in USED_MSGIDS  # the link decodes it
 
 
 def test_fleet_link_loss_from_sequence_gaps_ignores_relayed_copies() -> None:
