@@ -16,6 +16,10 @@ back-to-back fixed-dt steps; beyond ``CATCHUP_TICKS`` ticks behind it steps once
 both. In lockstep (:mod:`sim.mavsim.lockstep`) every step is one fixed dt, taken when every
 participant has answered the previous one, no faster than ``speed`` (``inf``: as fast as the
 participants go).
+
+Layout: the two loops are :class:`~sim.mavsim._world_run.RunLoopsMixin` (``_world_run``); this
+module holds the world's state, receive path, physics, telemetry schedule and statistics, and
+:func:`serve`.
 """
 
 from __future__ import annotations
@@ -41,6 +45,9 @@ from mfbase.ports import autopilot_port, swarm_port
 from sim.dynamics import step_point_masses
 from sim.rf import rss_db_d2
 
+from ._world_run import CATCHUP_TICKS as CATCHUP_TICKS
+from ._world_run import MAX_STEP_S as MAX_STEP_S
+from ._world_run import RunLoopsMixin
 from .clock import SimClock
 from .config import SimConfig
 from .lockstep import Lockstep
@@ -52,12 +59,10 @@ M = mavlink
 RSS = -1
 RADIO_HB = -2
 RADIO_GPI = -3
-CATCHUP_TICKS = 20
-MAX_STEP_S = 1.0
 SYSTEM_TIME = M.MAVLINK_MSG_ID_SYSTEM_TIME
 
 
-class World:
+class World(RunLoopsMixin):
     """The simulator. Build with a :class:`SimConfig`, then ``await run()``."""
 
     def __init__(self, cfg: SimConfig) -> None:
@@ -318,133 +323,6 @@ class World:
                           None, None, t)
         self.log(f"autostart: {self.n} vehicles armed, taking off to {alt:g} m")
 
-    async def run(self, stop: asyncio.Event | None = None) -> None:
-        """Run until ``stop`` is set or ``duration_s`` of simulated time has passed."""
-        stop = stop or asyncio.Event()
-        if self.lockstep is not None:
-            await self._run_lockstep(stop)
-        else:
-            await self._run_free(stop)
-
-    async def _run_free(self, stop: asyncio.Event) -> None:
-        cfg = self.cfg
-        dt = self.dt
-        clock = self.clock
-        k = 0
-        next_stats = time.monotonic() + 1.0
-        self.autostart(0.0)
-        while not stop.is_set():
-            k += 1
-            t_k = k * dt
-            delay = clock.wall_until(t_k)
-            if delay > 0:
-                try:
-                    await asyncio.wait_for(stop.wait(), delay)
-                    break
-                except TimeoutError:
-                    pass
-            else:
-                await asyncio.sleep(0)
-            lag = clock.now() - t_k
-            self.lag_max = max(self.lag_max, lag)
-            self.lag_sum += max(lag, 0.0)
-            self.ticks += 1
-            behind = int(lag / dt)
-            if behind > CATCHUP_TICKS:
-                # far behind: one long step over the gap (the dynamics work at any dt)
-                self.overruns += 1
-                k += behind
-                self.step(k * dt, min(dt * (behind + 1), MAX_STEP_S))
-            else:
-                # a little behind: fixed-dt steps back to back, telemetry once at the end
-                for _ in range(behind):
-                    self.step(t_k, dt)
-                    k += 1
-                    t_k = k * dt
-                    self.catchup_steps += 1
-                self.step(t_k, dt)
-            t_k = k * dt
-            self.send_due(t_k)
-            if time.monotonic() >= next_stats:
-                next_stats += 1.0
-                self.radio.expire()
-                if cfg.stats_path is not None:
-                    self.write_stats(cfg.stats_path)
-            if cfg.duration_s is not None and t_k >= cfg.duration_s:
-                break
-
-    async def _run_lockstep(self, stop: asyncio.Event) -> None:
-        """Step k+1 when every participant has answered tick k; at most ``speed`` x real time.
-
-        One step: wait for the answers; read what the radio holds (on one host everything a
-        participant sent before its answer is queued by now); handle the participants' messages
-        and the radio's in a fixed order; integrate; send the telemetry, the radio deliveries
-        and then the ticks, coalesced per destination (``DatagramSocket.hold``): the radio's
-        datagrams first, then each vehicle's (its replies, telemetry and tick, in that
-        order)."""
-        cfg = self.cfg
-        ls = self.lockstep
-        assert ls is not None
-        dt = self.dt
-        hz = cfg.physics_hz
-        pace = 0.0 if cfg.speed == float("inf") else dt / cfg.speed
-        await ls.join_phase(stop)  # every participant has answered tick 0
-        self.autostart(0.0)
-        wall = time.monotonic()
-        next_stats = wall + 1.0
-        k = 0
-        radio = self.radio.transport
-        vehicles = [v.transport for v in self.vehicles]
-        while await ls.wait(stop):
-            t_k = self.sim_t
-            if pace > 0:
-                wall = max(wall + pace, time.monotonic() - 0.1)
-                delay = wall - time.monotonic()
-                if delay > 0:
-                    await asyncio.sleep(delay)
-            # everything sent from here to the ticks goes out coalesced, one datagram per
-            # destination and socket: the radio's first (a node reads its radio on a tick)
-            radio.hold()
-            for tr in vehicles:
-                tr.hold()
-            radio.drain()
-            ls.process_queues(t_k)
-            self.radio.flush_inbox(t_k)
-            k += 1
-            t_us = round(k * 1e6 / hz)
-            t = t_us / 1e6
-            self.ticks += 1
-            self.step(t, dt)
-            self.radio.send_due(t)
-            self.send_due(t)
-            ls.send_ticks(t_us)
-            # a participant asleep until a later step (it answered ahead) gets this step's
-            # datagrams with its next tick: it is woken once, not every step
-            keep: dict[int, list] = {}
-            for p in ls.active:
-                if p.asleep:
-                    keep.setdefault(p.vehicle, []).append(p.addr)
-            if keep:
-                awake = {ls_p.vehicle for ls_p in ls.active if not ls_p.asleep}
-                sleeping = {i + 1 for i in keep} - {i + 1 for i in awake}
-                radio.flush([a for a, m in self.radio.members.items() if m[0] in sleeping])
-                for i, tr in enumerate(vehicles):
-                    tr.flush(keep.get(i, ()))
-            else:
-                radio.flush()
-                for tr in vehicles:
-                    tr.flush()
-            now = time.monotonic()
-            if now >= next_stats:
-                next_stats = now + 1.0
-                self.radio.expire()
-                if cfg.stats_path is not None:
-                    self.write_stats(cfg.stats_path)
-            if cfg.duration_s is not None and t >= cfg.duration_s - 1e-9:
-                break
-            if ls.pending == 0:
-                await asyncio.sleep(0)  # no one to wait for: still serve the sockets
-
     def close(self) -> None:
         for tr in self._transports:
             tr.close()
@@ -483,7 +361,6 @@ class World:
         tmp = path.with_name(path.name + f".tmp{os.getpid()}")
         tmp.write_text(json.dumps(self.stats(), indent=1))
         os.replace(tmp, path)
-
 
 
 def batch_scheduling() -> bool:
