@@ -1,7 +1,8 @@
 """Test support shared by the test modules (``tests/`` is on ``sys.path``): the repository
 paths and the helpers several test modules use: the pymavlink client :class:`Link` of the
 simulator's tests (``tests/test_mavsim*.py``, ``tests/test_ardupilot_clients.py``) and its
-lockstep participants (:class:`Participant`, :class:`LockstepStreamer`); a MAVSDK ground station
+lockstep participants (:class:`Participant`, :class:`LockstepStreamer`), a refused simulator
+command line (:func:`sim_refuses`); a MAVSDK ground station
 (:func:`mavsdk_ground_station`, :func:`poll_until`); the onboard nodes of a simulator started by
 a test (:func:`onboard_nodes`); ``mfswarm demo`` in tmux (:func:`demo_in_tmux`, read with
 :func:`screen`, :func:`wait_screen`, :func:`rows`; ended with :func:`end_demo_session`) and
@@ -39,13 +40,21 @@ from sim.simprocess import PORT_BASES, SimProcess
 __all__ = ["PORT_BASES", "PUBLISHED", "ROOT", "Link", "LockstepStreamer", "Participant",
            "SimProcess", "children_alive", "demo_in_tmux", "demo_port_base", "end_demo_session",
            "headless_demo", "mavsdk_ground_station", "onboard_nodes", "poll_until", "rows",
-           "screen", "status_lines", "tmux", "wait_children_gone", "wait_screen"]
+           "screen", "sim_refuses", "status_lines", "tmux", "wait_children_gone", "wait_screen"]
 
 T = TypeVar("T")
 
 ROOT = Path(__file__).resolve().parents[1]
 #: The shipped conversion of the published repertoire (``repertoires.published.SHIPPED_NPZ``).
 PUBLISHED = ROOT / "repertoires" / "frontiers2020-published.npz"
+
+
+def sim_refuses(*args: str) -> str:
+    """``python -m sim.mavsim ARGS`` must refuse its command line (exit code 2); its stderr."""
+    r = subprocess.run([sys.executable, "-m", "sim.mavsim", *args], cwd=ROOT,
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2, (args, r.stderr)
+    return r.stderr
 
 
 @contextmanager

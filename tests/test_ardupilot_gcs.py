@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import common as M
 from support import PUBLISHED, SimProcess, onboard_nodes  # tests/ on sys.path
-from test_gcs_pilot import acks_of, make_app, wait_for
+from test_gcs_pilot import make_app, wait_acked, wait_for
 from test_gcs_snapshots import NOW, _decode, _prepare, fixed_app, steady_cursors
 
 from gcs import commands as cmd
@@ -90,8 +90,7 @@ async def test_mixed_fleet_takes_off_flies_and_returns(tmp_path: Path) -> None:
             assert [app.fleet.get(s).autopilot for s in range(1, n + 1)] == [PX4, ARDUPILOT] * 2
             assert [app.fleet.get(s).mode for s in range(1, n + 1)] == ["HOLD", "STABLZ"] * 2
             await pilot.press("T")
-            await wait_for(pilot, lambda: acks_of(app, "TKO") == dict.fromkeys(
-                range(1, n + 1), "ok"), 20, "take-off acks")
+            await wait_acked(pilot, app, "TKO", n, 20, "take-off acks")
             # at the take-off altitude: in the air, not taking off (the nodes engage only then)
             await wait_for(pilot, lambda: all((v.alt_m or 0) > 9.9
                                               and v.landed_state == M.MAV_LANDED_STATE_IN_AIR
@@ -101,16 +100,13 @@ async def test_mixed_fleet_takes_off_flies_and_returns(tmp_path: Path) -> None:
             assert [app.fleet.get(s).mode for s in (2, 4)] == ["GUIDED"] * 2
             elite = rep.cell(rep.labels["HHH"])
             app._start([cmd.select_primitive(int(elite.index), rep.repertoire_id, True)])
-            await wait_for(pilot, lambda: acks_of(app, "SEL") == dict.fromkeys(
-                range(1, n + 1), "ok"), 20, "select acks")
+            await wait_acked(pilot, app, "SEL", n, 20, "select acks")
             await pilot.press("1", "E")
-            await wait_for(pilot, lambda: acks_of(app, "ENG") == dict.fromkeys(
-                range(1, n + 1), "ok"), 20, "engage acks")
+            await wait_acked(pilot, app, "ENG", n, 20, "engage acks")
             await wait_for(pilot, lambda: [app.fleet.get(s).mode for s in range(1, n + 1)]
                            == ["OFFBRD", "GUIDED"] * 2, 20, "OFFBOARD and GUIDED")
             await pilot.press("R")
-            await wait_for(pilot, lambda: acks_of(app, "RTL") == dict.fromkeys(
-                range(1, n + 1), "ok"), 20, "RTL acks")
+            await wait_acked(pilot, app, "RTL", n, 20, "RTL acks")
             await wait_for(pilot, lambda: all(v.mode == "RTL" for v in
                                               app.fleet.vehicles.values()), 15, "RTL mode")
             await wait_for(pilot, lambda: not app.dispatcher.active, 10, "sweeps done")

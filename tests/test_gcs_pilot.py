@@ -56,6 +56,14 @@ def acks_of(app: GcsApp, short: str) -> dict[int, str]:
             if v.ack is not None and v.ack.command == short}
 
 
+async def wait_acked(pilot, app: GcsApp, short: str, n: int, timeout: float,  # noqa: ANN001
+                     what: str, state: str = "ok") -> None:
+    """Wait until the acknowledgement of sweep ``short`` (TKO, SEL, ENG...) is ``state`` for
+    each of vehicles 1..n and for no other."""
+    await wait_for(pilot, lambda: acks_of(app, short) == dict.fromkeys(range(1, n + 1), state),
+                   timeout, what)
+
+
 async def test_fly_with_the_real_onboard_nodes(rep: Repertoire, tmp_path: Path) -> None:
     """Take off, query the repertoire, pick the best match, engage: every vehicle acknowledges
     each step and flies OFFBOARD; emergency land needs a confirmation naming the count; the
@@ -76,8 +84,7 @@ async def test_fly_with_the_real_onboard_nodes(rep: Repertoire, tmp_path: Path) 
             table = app.query_one(FleetTable)
             assert table.row_count == n
             await pilot.press("T")
-            await wait_for(pilot, lambda: acks_of(app, "TKO") == dict.fromkeys(
-                range(1, n + 1), "ok"), 15, "take-off acks")
+            await wait_acked(pilot, app, "TKO", n, 15, "take-off acks")
             # the take-off is over once the autopilots say "in the air" (EXTENDED_SYS_STATE,
             # the message the nodes judge an engage by): engaging a vehicle still climbing is
             # refused ("not airborne"), so an engage before that could be denied
@@ -101,14 +108,12 @@ async def test_fly_with_the_real_onboard_nodes(rep: Repertoire, tmp_path: Path) 
             elite = rep.cell(cell)
             assert elite.expected[1] >= 0.7  # the prediction mean where there is one
             await pilot.press("enter")  # fly it
-            await wait_for(pilot, lambda: acks_of(app, "SEL") == dict.fromkeys(
-                range(1, n + 1), "ok"), 15, "select acks")
+            await wait_acked(pilot, app, "SEL", n, 15, "select acks")
             await wait_for(pilot, lambda: all(v.active_cell == elite.index for v in
                                               app.fleet.vehicles.values()), 10,
                            "onboard heartbeats with the new cell")
             await pilot.press("1", "E")
-            await wait_for(pilot, lambda: acks_of(app, "ENG") == dict.fromkeys(
-                range(1, n + 1), "ok"), 15, "engage acks")
+            await wait_acked(pilot, app, "ENG", n, 15, "engage acks")
             await wait_for(pilot, lambda: all(v.mode == "OFFBRD" for v in
                                               app.fleet.vehicles.values()), 15, "OFFBOARD")
             assert "engage: 4/4 acknowledged" in app.status
@@ -119,15 +124,13 @@ async def test_fly_with_the_real_onboard_nodes(rep: Repertoire, tmp_path: Path) 
             assert row[9] == str(elite.index)[:6] and row[10] == "ENG ok"
             # return: the onboard nodes are disengaged first, then RTL is acknowledged
             await pilot.press("R")
-            await wait_for(pilot, lambda: acks_of(app, "RTL") == dict.fromkeys(
-                range(1, n + 1), "ok"), 15, "RTL acks")
+            await wait_acked(pilot, app, "RTL", n, 15, "RTL acks")
             await wait_for(pilot, lambda: all(v.mode == "RTL" for v in
                                               app.fleet.vehicles.values()), 10, "RTL mode")
             assert [sw.spec.short for sw in app.dispatcher.history[-2:]] == ["DIS", "RTL"]
             # disarm in the air is refused by the autopilots: shown per vehicle
             await pilot.press("D")
-            await wait_for(pilot, lambda: acks_of(app, "DSRM") == dict.fromkeys(
-                range(1, n + 1), "rejected"), 15, "disarm denied")
+            await wait_acked(pilot, app, "DSRM", n, 15, "disarm denied", state="rejected")
             app.refresh_view()
             await pilot.pause()
             assert str(table.get_row("2")[10]) == "DSRM DENY"

@@ -13,12 +13,10 @@ pymavlink client they share is :class:`support.Link`.
 from __future__ import annotations
 
 import math
-import subprocess
-import sys
 
 import pytest
 from pymavlink.dialects.v20 import common as M
-from support import ROOT, Link, SimProcess  # tests/ on sys.path
+from support import Link, SimProcess, sim_refuses  # tests/ on sys.path
 
 from mfbase.ports import autopilot_port, check_plan, swarm_port
 from sim.mavsim import px4
@@ -71,10 +69,8 @@ def test_cli_rejects_bad_input_with_exit_code_2() -> None:
     for bad, word in ((["--vehicles", "300"], "--vehicles"), (["--gcs", "udp:nohost"], "--gcs"),
                       (["--fault", "boom:1"], "--fault"), (["--speed", "0"], "--speed"),
                       (["--signing-key", "/nonexistent/key"], "--signing-key")):
-        r = subprocess.run([sys.executable, "-m", "sim.mavsim", *bad], cwd=ROOT,
-                           capture_output=True, text=True, timeout=60)
-        assert r.returncode == 2, (bad, r.stderr)
-        assert word in r.stderr and "error" in r.stderr
+        err = sim_refuses(*bad)
+        assert word in err and "error" in err, err
 
 
 def test_world_is_seeded_and_rss_follows_model_4_3() -> None:

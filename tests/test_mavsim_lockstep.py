@@ -6,13 +6,11 @@ answer, dropped on silence and taken back, answers ahead of time; its flags are 
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 from pymavlink.dialects.v20 import common as M
-from support import ROOT, Link, Participant, SimProcess  # tests/ on sys.path
+from support import Link, Participant, SimProcess, sim_refuses  # tests/ on sys.path
 
 
 @pytest.mark.timeout(90)
@@ -88,10 +86,8 @@ def test_lockstep_flags_are_checked() -> None:
                       (["--lockstep", "--lockstep-timeout", "0"], "--lockstep-timeout"),
                       (["--lockstep", "--autostart", "0.1"], "--autostart"),
                       (["--speed", "fast"], "--speed")):
-        r = subprocess.run([sys.executable, "-m", "sim.mavsim", *bad], cwd=ROOT,
-                           capture_output=True, text=True, timeout=60)
-        assert r.returncode == 2, (bad, r.stderr)
-        assert word in r.stderr and "error" in r.stderr, r.stderr
+        err = sim_refuses(*bad)
+        assert word in err and "error" in err, err
 
 
 @pytest.mark.timeout(60)
