@@ -157,6 +157,9 @@ def unit(dx: float, dy: float) -> tuple[float, float, float]:
     return ux, uy, r
 
 
+_U1 = np.uint64(1)
+
+
 @njit(cache=True, inline="always")
 def sort_neighbours(pos: np.ndarray, me: int, order: np.ndarray, d2: np.ndarray) -> None:
     """Sort the other agents nearest to ``me`` first, equal distances by row (which is list
@@ -168,22 +171,26 @@ def sort_neighbours(pos: np.ndarray, me: int, order: np.ndarray, d2: np.ndarray)
     the result does not depend on the order given. Given the previous physics step's order (the
     batch kernel keeps one per agent: agents move little in a step) it is almost sorted
     already, and the comparisons' branches are predictable."""
+    # the indices are unsigned (np.uint64): numba then leaves out its negative-index
+    # wraparound, which for indices loaded from ``order`` or stepped down by j -= 1 it cannot
+    # prove unneeded (a third of the sort's instructions); the values are the same
     x0 = pos[me, 0]
     y0 = pos[me, 1]
     k_n = order.shape[0]
     for k in range(k_n):
-        b = order[k]
+        b = np.uint64(order[k])
         dx = pos[b, 0] - x0
         dy = pos[b, 1] - y0
         d2[k] = dx * dx + dy * dy
-    for k in range(1, k_n):
+    for kk in range(1, k_n):
+        k = np.uint64(kk)
         dk = d2[k]
         bk = order[k]
         j = k
-        while j > 0 and (d2[j - 1] > dk or (d2[j - 1] == dk and order[j - 1] > bk)):
-            d2[j] = d2[j - 1]
-            order[j] = order[j - 1]
-            j -= 1
+        while j > 0 and (d2[j - _U1] > dk or (d2[j - _U1] == dk and order[j - _U1] > bk)):
+            d2[j] = d2[j - _U1]
+            order[j] = order[j - _U1]
+            j -= _U1
         d2[j] = dk
         order[j] = bk
 
@@ -259,10 +266,19 @@ def least_visited_force(ux: float, uy: float, valid: bool, params: np.ndarray,
     """Force of input 6, the least-visited neighbouring cell: k[6] along the stored unit
     direction (ux, uy); nothing if the direction is not ``valid``, the input is disabled, or
     k[6] < the minimum weight (0.01: every negative k[6] is inert, MODEL 5.3)."""
-    k = params[0, 6]
-    if not valid or not enabled[6] or k < ctrl[CTRL_K7_MIN]:
+    use, k = least_visited_weight(params, enabled, ctrl)
+    if not valid or not use:
         return 0.0, 0.0
     return k * ux, k * uy
+
+
+@njit(cache=True, inline="always")
+def least_visited_weight(params: np.ndarray, enabled: np.ndarray,
+                         ctrl: np.ndarray) -> tuple[bool, float]:
+    """(used, k[6]): whether input 6 acts at all (enabled and k[6] >= the minimum weight) and
+    its weight; the same for every agent of a genome, so :func:`swarm_setpoints` asks once."""
+    k = params[0, 6]
+    return enabled[6] and not k < ctrl[CTRL_K7_MIN], k
 
 
 @njit(cache=True, inline="always")
@@ -279,8 +295,14 @@ def emitter_force(x: float, y: float, ex: float, ey: float, valid: bool, params:
 @njit(cache=True, inline="always")
 def setpoint_from_force(fx: float, fy: float, ctrl: np.ndarray) -> tuple[float, float]:
     """v_sp = gain * F / divisor [m/s] (10 * sum(F) / 8); not limited here."""
-    g = ctrl[CTRL_GAIN] / ctrl[CTRL_DIVISOR]
+    g = setpoint_scale(ctrl)
     return g * fx, g * fy
+
+
+@njit(cache=True, inline="always")
+def setpoint_scale(ctrl: np.ndarray) -> float:
+    """gain / divisor [m/s per unit force], the factor of :func:`setpoint_from_force`."""
+    return ctrl[CTRL_GAIN] / ctrl[CTRL_DIVISOR]
 
 
 @njit(cache=True)
@@ -381,7 +403,7 @@ def swarm_setpoints(pos: np.ndarray, lv: np.ndarray, lv_ok: np.ndarray, emitter:
         for rank in range(6):
             lane = rank * n + a
             if rank < m:
-                b = nb_i[a, rank]
+                b = np.uint64(nb_i[a, rank])  # unsigned: no wraparound (sort_neighbours)
                 dxs[lane] = pos[b, 0] - x0
                 dys[lane] = pos[b, 1] - y0
             else:
@@ -416,11 +438,20 @@ def swarm_setpoints(pos: np.ndarray, lv: np.ndarray, lv_ok: np.ndarray, emitter:
             for a in range(n):
                 sx[a] += fxs[base + a]
                 sy[a] += fys[base + a]
+    # least_visited_force and setpoint_from_force for every agent, their per-genome parts
+    # (whether input 6 acts, its weight, the gain) asked once and the rest as selects: the same
+    # operations on the same values, without a division and three branches per agent
+    use_lv, k6 = least_visited_weight(params, enabled, ctrl)
+    use_em = enabled[7]
+    g = setpoint_scale(ctrl)
     for a in range(n):
-        gx, gy = least_visited_force(lv[a, 0], lv[a, 1], lv_ok[a], params, enabled, ctrl)
-        hx = fxs[6 * n + a] if enabled[7] else 0.0
-        hy = fys[6 * n + a] if enabled[7] else 0.0
-        out[a, 0], out[a, 1] = setpoint_from_force(sx[a] + gx + hx, sy[a] + gy + hy, ctrl)
+        ok = use_lv and lv_ok[a]
+        gx = k6 * lv[a, 0] if ok else 0.0
+        gy = k6 * lv[a, 1] if ok else 0.0
+        hx = fxs[6 * n + a] if use_em else 0.0
+        hy = fys[6 * n + a] if use_em else 0.0
+        out[a, 0] = g * (sx[a] + gx + hx)
+        out[a, 1] = g * (sy[a] + gy + hy)
 
 
 def validate_genomes(genomes: np.ndarray) -> np.ndarray:

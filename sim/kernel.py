@@ -189,13 +189,18 @@ def simulate_one(genome: np.ndarray, genome_after: np.ndarray, switch_step: int,
     hist = np.zeros((n, hist_len, 2))
     h_count = np.zeros(n, dtype=np.int64)
     h_next = np.zeros(n, dtype=np.int64)
-    emit_sum = np.zeros((n, 2))
-    emit_n = np.zeros(n)  # a count, as float64 (exact) so that its divisions vectorise
+    # each agent's emitter estimate is the mean of its predictions (MODEL 5): every agent
+    # appends at the same ticks, so the count is one for all, a float64 (exact); sums and
+    # means as flat (2 n,) views, (x, y) per agent, so that the per-step update vectorises
+    emit_sum = np.zeros(2 * n)
+    emit_n = 0.0
     stall_ref = np.empty((n, 2))
     snap_pos = np.zeros((n_snaps, n, 2))
     snap_expl = np.zeros(n_snaps)
     snap_loc = np.zeros(n_snaps)
     em = np.empty((n, 2))
+    em_flat = em.reshape(2 * n)
+    pred_flat = pred.reshape(2 * n)
     lanes = swarm_lanes(n)
     swarm_lane_params(params, n, ctrl, lanes)
     nb_d2 = np.empty(n)
@@ -231,15 +236,15 @@ def simulate_one(genome: np.ndarray, genome_after: np.ndarray, switch_step: int,
         hist[a, 0, 1] = py
         h_count[a] = 1
         h_next[a] = 1 % hist_len
-        emit_sum[a, 0] += px
-        emit_sum[a, 1] += py
-        emit_n[a] += 1
+        emit_sum[2 * a] += px
+        emit_sum[2 * a + 1] += py
         ux, uy, ok = least_visited_direction(pos[a, 0], pos[a, 1], counts, cell, rng)
         lv[a, 0] = ux
         lv[a, 1] = uy
         lv_ok[a] = ok
-        em[a, 0] = fdiv(emit_sum[a, 0], emit_n[a])
-        em[a, 1] = fdiv(emit_sum[a, 1], emit_n[a])
+    emit_n += 1
+    for i in range(2 * n):
+        em_flat[i] = fdiv(emit_sum[i], emit_n)
     # nothing has moved: every agent's setpoint from the complete start-up state
     swarm_setpoints(pos, lv, lv_ok, em, params, enabled, ctrl, lanes, nb_d2, nb_i, vsp)
     n_taken = 0
@@ -269,12 +274,10 @@ def simulate_one(genome: np.ndarray, genome_after: np.ndarray, switch_step: int,
                 lv[a, 1] = uy
                 lv_ok[a] = ok
                 newcell[a] = False
-        for a in range(n):  # branch-free and without numba's zero-divisor test: vectorises
-            emit_sum[a, 0] += ticks * pred[a, 0]
-            emit_sum[a, 1] += ticks * pred[a, 1]
-            emit_n[a] += ticks
-            em[a, 0] = fdiv(emit_sum[a, 0], emit_n[a])
-            em[a, 1] = fdiv(emit_sum[a, 1], emit_n[a])
+        emit_n += ticks
+        for i in range(2 * n):  # branch-free and without numba's zero-divisor test: vectorises
+            emit_sum[i] += ticks * pred_flat[i]
+            em_flat[i] = fdiv(emit_sum[i], emit_n)
         swarm_setpoints(pos, lv, lv_ok, em, params, enabled, ctrl, lanes, nb_d2, nb_i, vsp)
 
         # ---- stall check (MODEL 1.5), then snapshot, both "after step-1"
