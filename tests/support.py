@@ -350,14 +350,16 @@ def headless_demo(log_dir: Path, *flags: str) -> Iterator[tuple[subprocess.Popen
 
 def status_lines(proc: subprocess.Popen, until: Callable[[str], bool],
                  timeout_s: float) -> list[str]:
-    """The lines a headless demo prints, up to the first for which ``until`` holds (or the
-    end of its output, or ``timeout_s`` wall seconds)."""
+    """The lines a headless demo prints, up to the first for which ``until`` holds (or
+    ``timeout_s`` wall seconds); AssertionError with its stderr if it exits first."""
     lines: list[str] = []
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         line = proc.stdout.readline()
-        if not line:
-            break
+        if not line:  # the demo ended before the line came: say why (its stderr)
+            proc.wait(10)
+            raise AssertionError(f"the demo exited ({proc.returncode}) after {lines}; stderr:\n"
+                                 f"{proc.stderr.read()}")
         lines.append(line)
         if until(line):
             break
