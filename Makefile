@@ -39,9 +39,16 @@ demo-trace: $(STAMP) numba-cache
 lint: $(STAMP)
 	$(BIN)/ruff check .
 
+# The suite on pytest-xdist workers, one per core of the 2-core machines it is planned for (many
+# tests wait on simulator and onboard-node processes or loopback sockets, so two workers also
+# help on one busy core). --dist loadgroup: tests sharing an expensive module fixture stay on one
+# worker; tests/conftest.py groups them, deals the longest modules first and fills numba's cache
+# once before the workers start. TEST_WORKERS=0 runs it in one process.
+TEST_WORKERS ?= 2
+
 test: $(STAMP) numba-cache
 	$(BIN)/ruff check .
-	NUMBA_CACHE_DIR=$(NUMBA_CACHE) $(BIN)/python -m pytest -q
+	NUMBA_CACHE_DIR=$(NUMBA_CACHE) $(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadgroup
 
 numba-cache:
 	mkdir -p $(NUMBA_CACHE)
