@@ -1,0 +1,95 @@
+"""The test suite's wall time, in one process and on pytest-xdist workers, side by side:
+``python bench/test_suite.py [--workers 2] [--repeat 1]``.
+
+Issue 12's goal is "``make test`` on a fresh clone <= 6 minutes of tests on 2 cores". Each run
+here is the pytest command of ``make test`` (``-n WORKERS --dist loadgroup``) or the same suite
+in one process (``-n 0``, as ``make test`` ran it before), on a cold numba cache of its own (a
+fresh ``NUMBA_CACHE_DIR``, as on a clean clone), one after the other (serial first, then
+workers; ``--repeat`` pairs alternate). The machine may be shared: the 1-minute load averages
+before and after each run are recorded, and the figure to quote is the ratio of a pair run
+back to back, not an absolute time.
+
+Prints each run and writes (atomically) ``bench/results/test_suite.json``: per run the wall
+seconds, pytest's closing line, the load averages; the ratio serial / workers per pair; the
+commit.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import subprocess
+import sys
+import tempfile
+import time
+from datetime import UTC, datetime
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from mfbase.atomic import write_json_atomic  # noqa: E402
+
+OUT = ROOT / "bench" / "results" / "test_suite.json"
+SUMMARY = re.compile(r"^=*\s*(\d+ passed.*?) in ([\d.]+)s")
+
+
+def run_suite(workers: int) -> dict:
+    """One run of the suite with ``workers`` xdist workers (0: one process), cold cache."""
+    cmd = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-n", str(workers)]
+    if workers:
+        cmd += ["--dist", "loadgroup"]
+    with tempfile.TemporaryDirectory(prefix="mfswarm-numba-") as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        load0 = os.getloadavg()
+        t0 = time.monotonic()
+        res = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
+        wall = time.monotonic() - t0
+        load1 = os.getloadavg()
+    closing = next((m for line in reversed(res.stdout.splitlines())
+                    if (m := SUMMARY.search(line.strip(" ="))) is not None), None)
+    row = {"workers": workers, "command": " ".join(["pytest", *cmd[3:]]),
+           "wall_s": round(wall, 1), "exit": res.returncode,
+           "pytest_line": closing.group(0).strip(" =") if closing else res.stdout[-300:],
+           "load1_before": round(load0[0], 2), "load1_after": round(load1[0], 2),
+           "load5_after": round(load1[1], 2)}
+    print(f"workers={workers}: {row['wall_s']} s wall, exit {res.returncode}, "
+          f"load {row['load1_before']} -> {row['load1_after']}: {row['pytest_line']}",
+          flush=True)
+    return row
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--workers", type=int, default=2, help="xdist workers of the second run")
+    ap.add_argument("--repeat", type=int, default=1, help="pairs (serial, workers) to run")
+    ap.add_argument("--out", type=Path, default=OUT)
+    a = ap.parse_args(argv)
+    if a.workers < 1 or a.repeat < 1:
+        print("--workers and --repeat must be >= 1", file=sys.stderr)
+        return 2
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT,
+                            capture_output=True, text=True).stdout.strip()
+    started = datetime.now(UTC).isoformat(timespec="seconds")
+    pairs = []
+    for i in range(a.repeat):
+        order = (0, a.workers) if i % 2 == 0 else (a.workers, 0)
+        rows = {w: run_suite(w) for w in order}
+        pairs.append({"serial": rows[0], "xdist": rows[a.workers],
+                      "ratio_serial_over_xdist": round(rows[0]["wall_s"]
+                                                       / rows[a.workers]["wall_s"], 2)})
+        print(f"pair {i + 1}: serial / {a.workers} workers = "
+              f"{pairs[-1]['ratio_serial_over_xdist']}x", flush=True)
+    data = {"what": "the test suite's wall time in one process and on pytest-xdist workers, "
+                    "each on a cold numba cache, run back to back (bench/test_suite.py)",
+            "commit": commit, "started_utc": started, "cores": os.cpu_count(),
+            "pairs": pairs,
+            "goal": "make test on a fresh clone <= 6 min of tests on 2 cores (issue 12)"}
+    write_json_atomic(a.out, data)
+    print(f"wrote {a.out}")
+    return 0 if all(p[k]["exit"] == 0 for p in pairs for k in ("serial", "xdist")) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
