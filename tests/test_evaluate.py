@@ -6,6 +6,7 @@ import pytest
 
 from mfbase.errors import MfswarmError
 from onboard.controller import (
+    CTRL_K7_MIN,
     decode_genome,
     enabled_mask,
     neighbour_orders,
@@ -102,7 +103,8 @@ def test_disabled_inputs_change_behaviour_and_all_off_stalls():
 def test_kernel_and_onboard_setpoints_identical_on_random_states():
     """The kernel's vectorised all-agents setpoints (swarm_setpoints) equal, bit for bit, the
     onboard node's one-agent velocity_setpoint, on random states with coincident agents,
-    saturated and far-field inputs, disabled inputs and swarms smaller than 7 agents."""
+    saturated and far-field inputs, disabled inputs, least-visited weights below and at the
+    minimum, and swarms smaller than 7 agents."""
     _, ctrl = kernel_params(DEFAULT)
     rng = np.random.default_rng(0)
     nb_d2 = np.empty(13)
@@ -122,6 +124,8 @@ def test_kernel_and_onboard_setpoints_identical_on_random_states():
         g = random_genomes(1, seed=trial)[0]
         if trial % 4 == 0:
             g[24:32] = rng.uniform(0, 1, 8)  # tiny spreads: saturated sigmoids, tails
+        if trial % 13 == 0:
+            g[6] = ctrl[CTRL_K7_MIN]  # least-visited weight exactly at its minimum: it acts
         params = decode_genome(g)
         mask = enabled_mask(tuple(np.flatnonzero(rng.random(8) < 0.2)))
         lanes = swarm_lanes(n)
