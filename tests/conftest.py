@@ -54,9 +54,9 @@ def sim_process() -> Iterator[Callable[..., SimProcess]]:
 
 
 #: Test modules by their share of the suite's time, longest first (pytest --durations of the
-#: whole suite, ccc3da9, in /work/notes/durations.txt terms: closed loop ~22 %, analysis ~13 %,
-#: the MAVLink simulator's flights ~8 %...). Only the order of dealing depends on it: a module
-#: missing here runs after these, in collection order.
+#: whole suite at ccc3da9: the closed-loop flights ~22 %, the analyses ~13 %, the MAVLink
+#: simulator's flights ~8 %...). Only the order of dealing depends on it: a module missing
+#: here runs after these, in collection order.
 LONGEST_FIRST = (
     "test_closed_loop.py", "test_analysis.py", "test_gcs_pilot.py", "test_evolve.py",
     "test_readme_tour.py", "test_ardupilot_flight.py", "test_gcs_layout.py",
