@@ -89,7 +89,7 @@ def test_every_model_citation_resolves():
                     wanted = range(int(lo), int(hi or lo) + 1)
                     if not set(wanted) <= items.get(secs[-1], set()):
                         bad.append(f"{where}: no such item in section {secs[-1]}")
-            if re.search(r"MODEL\.md|shared/docs/MODEL", line):
+            if re.search(r"MODEL\.md|docs/MODEL\b", line):  # any path to an outside MODEL doc
                 bad.append(f"{path.relative_to(ROOT)}:{lineno}: cites a MODEL.md outside the "
                            "repository; cite 'MODEL x.y' (docs/model.md)")
     assert n > 50, f"only {n} citations found: is the pattern right?"
