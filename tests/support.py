@@ -102,13 +102,20 @@ class Link:
         """Receive for ``seconds``; return the messages."""
         out = []
         end = time.monotonic() + seconds
+        while (left := end - time.monotonic()) > 0:
+            got = self._receive(left)
+            if got is None:
+                break
+            out.extend(got)
+        return out
+
+    def _receive(self, timeout: float) -> list[M.MAVLink_message] | None:
+        """Wait up to ``timeout`` s for a datagram, then read every datagram already queued;
+        return their messages (logged), or None if none came."""
+        if not select.select([self.sock], [], [], max(0.0, timeout))[0]:
+            return None
+        out = []
         while True:
-            left = end - time.monotonic()
-            if left <= 0:
-                break
-            r, _, _ = select.select([self.sock], [], [], left)
-            if not r:
-                break
             data, a = self.sock.recvfrom(65535)
             for m in self.rx.parse_buffer(data) or []:
                 if m.get_type() == "BAD_DATA":
@@ -116,17 +123,23 @@ class Link:
                 self.addr.setdefault(m.get_srcSystem(), a)
                 self.last[(m.get_srcSystem(), m.get_type())] = m
                 out.append(m)
+            if not select.select([self.sock], [], [], 0)[0]:
+                break
         self.log.extend(out)
         return out
 
     def wait(self, pred: Callable[[M.MAVLink_message], bool], timeout: float = 10.0,
              tick: Callable[[], None] | None = None) -> M.MAVLink_message:
-        """Receive until a message satisfies ``pred``; ``tick`` runs every 50 ms meanwhile."""
+        """Receive until a message satisfies ``pred`` (looked at as soon as it arrives: a
+        lockstep participant answers each tick at once); ``tick`` runs every 50 ms meanwhile."""
         end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            if tick is not None:
+        next_tick = 0.0
+        while (now := time.monotonic()) < end:
+            if tick is not None and now >= next_tick:
                 tick()
-            batch = self.pending + self.pump(0.05)
+                next_tick = now + 0.05
+            wait_s = min(end, next_tick if tick is not None else end) - now
+            batch = self.pending + (self._receive(min(wait_s, 0.05)) or [])
             self.pending = []
             for i, m in enumerate(batch):
                 if pred(m):
@@ -205,6 +218,11 @@ class LockstepStreamer:
             self.p.done(tick)
 
     def __enter__(self) -> LockstepStreamer:
+        # Simulated time waits for this thread's answer to every tick, while the test's main
+        # thread parses telemetry: at the default 5 ms GIL switch interval each tick waited up
+        # to 5 ms for the GIL (a 50 ms physics step ran ~8x, with --speed max or not).
+        self._switch = sys.getswitchinterval()
+        sys.setswitchinterval(0.0002)
         self._thread.start()
         return self
 
@@ -212,6 +230,7 @@ class LockstepStreamer:
         self._stop.set()
         self._thread.join()
         self.p.close()
+        sys.setswitchinterval(self._switch)
 
 
 # ---------------------------------------------------------------------------------------- MAVSDK

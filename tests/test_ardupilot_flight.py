@@ -3,10 +3,11 @@
 Real processes (``mfswarm sim --autopilot ardupilot`` + ``mfswarm onboard --sim N``): the node
 tells the autopilot from its HEARTBEAT and flies GUIDED (not OFFBOARD) with the same primitive and
 safety rules: a mixed PX4 + ArduPilot fleet flies one primitive, a pilot taking over (LOITER)
-disengages the node, and a lockstep autostart flies GUIDED. The closed-loop flight on both
-autopilots (descriptors inside the batch simulator's spread, 10/10 acknowledgements) is
-tests/test_closed_loop.py::test_primitive_flies_as_the_batch_simulator_predicts. The flights
-run in lockstep (sim.flighttest's default) so that they do not depend on the machine's load.
+disengages the node, and a lockstep autostart flies GUIDED. The closed-loop flight of a mixed
+fleet of both autopilots (descriptors inside the batch simulator's spread, 10/10
+acknowledgements) is
+tests/test_closed_loop.py::test_primitive_flies_as_the_batch_simulator_predicts. The flights run
+in lockstep (sim.flighttest's default) so that they do not depend on the machine's load.
 """
 
 from __future__ import annotations

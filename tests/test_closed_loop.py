@@ -51,24 +51,33 @@ def network(log, scn, t0: float, t1: float) -> np.ndarray:
     return network_series(log.sampled_positions(np.arange(t0, t1, 5.0)), scn)
 
 
-@pytest.mark.parametrize("autopilot,mode", [("px4", "OFFBOARD"), ("ardupilot", "GUIDED")])
-def test_primitive_flies_as_the_batch_simulator_predicts(autopilot: str, mode: str):
+def test_primitive_flies_as_the_batch_simulator_predicts():
     """HHH (exploring, high network, high localization spread) flown for the scenario's 800 s
-    of evaluation, on PX4 and on ArduPilot Copter vehicles (``sim --autopilot``): every node
-    acknowledges the selection (10/10) and every vehicle flies its autopilot's companion mode
-    (OFFBOARD, GUIDED); the flight's descriptors lie within the batch simulator's run-to-run
-    spread of the same genome, and the swarm flies off (hovering vehicles would pass the band on
-    exploration, whose lower edge is below 0).
+    of evaluation by a mixed fleet, PX4 and ArduPilot Copter vehicles in turn (``sim
+    --autopilot px4,ardupilot``): every node acknowledges the selection (10/10) and every
+    vehicle flies its autopilot's companion mode (PX4 OFFBOARD, ArduPilot GUIDED); the
+    flight's descriptors lie within the batch simulator's run-to-run spread of the same genome,
+    and the swarm flies off (hovering vehicles would pass the band on exploration, whose lower
+    edge is below 0).
+
+    One mixed flight rather than one per autopilot (as until 83cbc39, the suite's two longest
+    tests): the autopilot changes mode names, take-off and failsafes, not the horizontal motion
+    model (docs/closed_loop.md), so both autopilots' vehicles in one swarm are judged against
+    the same band, and the swarm's descriptors need all ten to follow their node.
 
     A flight is one random draw, so the thresholds come from the batch simulator's single runs
     (bench/flight_test_calibration.py; figures in docs/closed_loop.md). An earlier check,
     exploration >= 0.1, failed 1 % of correct runs: HHH genuinely stalls that often."""
-    r = fly(10, "max", REP_PATH, HHH_CELL, seed=3, emitter=3, sim_args=("--autopilot", autopilot))
+    r = fly(10, "max", REP_PATH, HHH_CELL, seed=3, emitter=3,
+            sim_args=("--autopilot", "px4,ardupilot"))
     gcs = r["gcs"]
     assert r["select_acks"] == set(range(1, 11))
-    assert {autopilot_of(gcs, s).key for s in range(1, 11)} == {autopilot}
-    assert all(mavutil.mode_string_v10(gcs.latest[(s, 1, "HEARTBEAT")]) == mode
-               for s in range(1, 11))
+    expected = {s: ("px4", "OFFBOARD") if s % 2 else ("ardupilot", "GUIDED")
+                for s in range(1, 11)}
+    flown = {s: (autopilot_of(gcs, s).key,
+                 mavutil.mode_string_v10(gcs.latest[(s, 1, "HEARTBEAT")]))
+             for s in range(1, 11)}
+    assert flown == expected
     d = flight_descriptors(r["log"], r["scenario"])
     ev = evaluate(REP.genome_of(r["flat"]), r["scenario"], evals=60, seed=1)
     mean, std = ev.descriptors[0], ev.descriptor_std[0]

@@ -196,12 +196,12 @@ def test_pymavlink_flight_offboard_failsafe_params_mission(tmp_path: Path) -> No
 @pytest.mark.timeout(60)
 def test_offboard_position_setpoint_local_ned() -> None:
     """Position setpoints in LOCAL_NED, then GLOBAL_INT (relative altitude), flown to within
-    0.5 m. The setpoints stream from a lockstep participant (one setpoint per tick, --speed 8
-    a cap), so PX4's offboard-loss failsafe keeps its default 1 s however loaded the machine
-    is: this test is about position control (the failsafe itself is tested by
+    0.5 m. The setpoints stream from a lockstep participant (one setpoint per tick, --speed max:
+    as fast as the two go), so PX4's offboard-loss failsafe keeps its default 1 s however loaded
+    the machine is: this test is about position control (the failsafe itself is tested by
     test_pymavlink_flight_offboard_failsafe_params_mission)."""
     gcs = Link()
-    with SimProcess("--lockstep", "--lockstep-participants", "1", "--speed", "8", vehicles=1,
+    with SimProcess("--lockstep", "--lockstep-participants", "1", "--speed", "max", vehicles=1,
                     gcs_port=gcs.port) as sim, LockstepStreamer(1, sim.port(1)) as streamer:
         gcs.wait(lambda m: m.get_type() == "HEARTBEAT")
         assert gcs.command(1, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
