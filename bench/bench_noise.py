@@ -165,7 +165,11 @@ def split_half(rep: Any, per_eval: np.ndarray, seed: int) -> dict[str, Any]:
     second, _ = refile_by_simulations(first, per_eval[rows, h:], seed)
     return {"half_simulations": h, "elites_first_half": len(first),
             "elites_second_half": len(second),
-            "reproducibility_pct": round(100 * len(second) / len(first), 2)}
+            "reproducibility_pct": round(100 * len(second) / len(first), 2),
+            # the QD-scores (sum of fitness) of the two filings: the second is what a
+            # repertoire of the first half's survivors would keep under a fresh re-filing
+            "qd_first_half": round(float(np.sum(first.elites.fitness)), 3),
+            "qd_second_half": round(float(np.sum(second.elites.fitness)), 3)}
 
 
 def run_one(spec: str, *, scenario: str, budget: tuple[int, int, int, int], seed: int,

@@ -50,6 +50,8 @@ def test_entry_is_the_prediction_seed_reevaluation(work: Path, spec: str) -> Non
     sh = row["split_half"]
     assert sh["half_simulations"] == 2
     assert 1 <= sh["elites_second_half"] <= sh["elites_first_half"] <= len(rep)
+    # each filing keeps a subset of the genomes before it, one per cell
+    assert 0 < sh["qd_second_half"] <= sh["qd_first_half"] <= round(rep.qd_score, 3)
     assert row["commit"] and row["evolve_load_average_1min"]["samples"] >= 1
     # a second call reuses the run and its fresh simulations (nothing simulated again)
     sims = Path(row["run_dir"]).parent / "refile4_pred0.npz"
