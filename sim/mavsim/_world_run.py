@@ -81,8 +81,8 @@ class RunLoopsMixin:
         participant sent before its answer is queued by now); handle the participants' messages
         and the radio's in a fixed order; integrate; send the telemetry, the radio deliveries
         and then the ticks, coalesced per destination (``DatagramSocket.hold``): the radio's
-        datagrams first, then each vehicle's (its replies, telemetry and tick, in that
-        order)."""
+        datagrams first, then each vehicle's (its replies, telemetry and tick, in that order),
+        vehicle by vehicle as soon as each is complete (:meth:`World.collect_due`)."""
         cfg = self.cfg
         ls = self.lockstep
         assert ls is not None
@@ -117,8 +117,8 @@ class RunLoopsMixin:
             self.ticks += 1
             self.step(t, dt)
             self.radio.send_due(t)
-            self.send_due(t)
-            ls.send_ticks(t_us)
+            due = self.collect_due(t)
+            ls.begin_step(t_us)
             # a participant asleep until a later step (it answered ahead) gets this step's
             # datagrams with its next tick: it is woken once, not every step
             keep: dict[int, list] = {}
@@ -129,12 +129,17 @@ class RunLoopsMixin:
                 awake = {ls_p.vehicle for ls_p in ls.active if not ls_p.asleep}
                 sleeping = {i + 1 for i in keep} - {i + 1 for i in awake}
                 radio.flush([a for a, m in self.radio.members.items() if m[0] in sleeping])
-                for i, tr in enumerate(vehicles):
-                    tr.flush(keep.get(i, ()))
             else:
                 radio.flush()
-                for tr in vehicles:
-                    tr.flush()
+            # then vehicle by vehicle: its telemetry and its ticks, out at once, so that its
+            # participants start on the step while the next vehicle's are encoded
+            now = time.monotonic()
+            for i, tr in enumerate(vehicles):
+                items = due.get(i)
+                if items:
+                    self.send_items(self.vehicles[i], items, t)
+                ls.tick_vehicle(i, now)
+                tr.flush(keep.get(i, ()))
             now = time.monotonic()
             if now >= next_stats:
                 next_stats = now + 1.0

@@ -92,6 +92,8 @@ class Lockstep:
                          "ahead_answers": 0, "ignored_system_time": 0, "invitations": 0}
         self.wait_wall_s = 0.0
         self._enc: dict[int, Encoder] = {}  # per vehicle: the ticks' own sequence numbers
+        self._due: dict[int, list[Participant]] = {}  # begin_step: the step's ticks, by vehicle
+        self._invite: dict[int, list[Participant]] = {}  # and the dropped to invite back
         self.start_wall: float | None = None
 
     # ------------------------------------------------------------------ receiving
@@ -205,9 +207,18 @@ class Lockstep:
     def send_ticks(self, t_us: int) -> None:
         """Physics reached ``t_us`` [simulated us]: tick every participant that is due (after
         telemetry); one that answered with a later time sleeps until then."""
+        self.begin_step(t_us)
+        now = time.monotonic()
+        for i in range(len(self.w.vehicles)):
+            self.tick_vehicle(i, now)
+
+    def begin_step(self, t_us: int) -> None:
+        """The first half of :meth:`send_ticks`: the step's state (who is due, who sleeps, how
+        many answers to wait for), no tick sent yet; :meth:`tick_vehicle` sends them."""
         self.tick_us = t_us
         now = time.monotonic()
         pending = 0
+        due: dict[int, list[Participant]] = {}
         for p in self.active:
             if p.wake_us > t_us:
                 p.asleep = True
@@ -215,13 +226,25 @@ class Lockstep:
             p.asleep = False
             p.done = False
             p.first_wall = now
-            self._send_tick(p, now)
+            due.setdefault(p.vehicle, []).append(p)
             pending += 1
         self.pending = pending
-        for p in self.participants.values():  # the dropped: a tick a second, to come back
+        self._due = due
+        # the dropped: a tick a second, to come back
+        invite: dict[int, list[Participant]] = {}
+        for p in self.participants.values():
             if not p.active and p.sent_wall + INVITE_S <= now:
-                self._send_tick(p, now)
-                self.counters["invitations"] += 1
+                invite.setdefault(p.vehicle, []).append(p)
+        self._invite = invite
+
+    def tick_vehicle(self, i: int, now: float) -> None:
+        """Send vehicle ``i``'s ticks of the step :meth:`begin_step` set up: to its due
+        participants (join order), then its invitations."""
+        for p in self._due.pop(i, ()):
+            self._send_tick(p, now)
+        for p in self._invite.pop(i, ()):
+            self._send_tick(p, now)
+            self.counters["invitations"] += 1
 
     async def wait(self, stop: asyncio.Event) -> bool:
         """Until every active participant has answered the current tick (dropping those silent

@@ -33,6 +33,7 @@ import signal
 import sys
 import time
 from collections import defaultdict
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
@@ -246,9 +247,23 @@ class World(RunLoopsMixin):
 
     def send_due(self, t: float) -> None:
         """Send every message whose deadline is <= ``t``."""
+        vehicles = self.vehicles
+        for idx, items in self.collect_due(t).items():
+            self.send_items(vehicles[idx], items, t)
+
+    def collect_due(self, t: float) -> dict[int, list[tuple[int, float | None]]]:
+        """The first half of :meth:`send_due`: pop every deadline <= ``t`` (in deadline order)
+        and return what each vehicle has to send, ``{vehicle index: [(kind, RSS dBm or
+        None), ...]}`` in that order, for :meth:`send_items`. The parts that depend on the
+        order across vehicles happen here, in deadline order: the RSS noise draws and the
+        radio telemetry (delivered now; what its vehicle had due before it is sent first, as
+        both share the vehicle's sequence numbers). The lockstep loop then sends vehicle by
+        vehicle, each with its tick, so that the first participants start on their step while
+        the simulator still encodes the others' telemetry."""
         heap = self._heap
         vehicles = self.vehicles
         radio = self.radio
+        out: dict[int, list[tuple[int, float | None]]] = {}
         while heap and heap[0][0] <= t:
             due, idx, kind, gen, _ = heapq.heappop(heap)
             v = vehicles[idx]
@@ -264,18 +279,27 @@ class World(RunLoopsMixin):
             if v.dead:
                 continue
             if kind >= 0:
-                if not v.link_up(t):
-                    continue
-                msg = STREAMS[kind](v, t)
-                if msg is not None:
-                    v.send(msg)
+                if v.link_up(t):
+                    out.setdefault(idx, []).append((kind, None))
             elif kind == RSS:
                 if v.link_up(t):
-                    v.send(v.msg_rss(t, self.rss(v)))
+                    out.setdefault(idx, []).append((RSS, self.rss(v)))
             elif radio.members:
                 msg = v.msg_heartbeat(t) if kind == RADIO_HB else v.msg_global_position_int(t)
                 if msg is not None:
+                    self.send_items(v, out.pop(idx, ()), t)
                     radio.deliver(v.enc.pack(msg), v.sysid, None)
+        return out
+
+    def send_items(self, v: Vehicle, items: Iterable[tuple[int, float | None]], t: float) -> None:
+        """Build and send vehicle ``v``'s telemetry ``items`` of :meth:`collect_due` at ``t``."""
+        for kind, dbm in items:
+            if kind == RSS:
+                v.send(v.msg_rss(t, dbm))
+            else:
+                msg = STREAMS[kind](v, t)
+                if msg is not None:
+                    v.send(msg)
 
     # ------------------------------------------------------------------ run
     async def start(self) -> None:
