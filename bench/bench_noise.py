@@ -30,7 +30,9 @@ adaptive``) and the table assembled afterwards. Results: ``bench/results/noise_s
 (written atomically; entries of strategies not run this time are kept).
 
 A strategy is ``NAME`` or ``NAME:key=value,key=value`` (e.g. ``archive-sampling:depth=8``);
-its label in the results is the spec text.
+its label in the results is the spec text. The key ``emitter`` picks the variation operator
+(``mfswarm evolve --emitter``: ``paper``, the default, or ``iso_line``; e.g.
+``archive-sampling:emitter=iso_line,final_share=0.4``).
 """
 
 from __future__ import annotations
@@ -67,7 +69,15 @@ def parse_spec(spec: str) -> tuple[str, dict[str, Any]]:
         if not sep:
             raise SystemExit(f"bench_noise: bad strategy parameter {part!r} in {spec!r} "
                              "(expected key=value)")
-        params[k.strip().replace("-", "_")] = float(v) if "." in v else int(v)
+        key = k.strip().replace("-", "_")
+        if key == "emitter":  # the variation operator (mfswarm evolve --emitter), not a param
+            params[key] = v.strip()
+            continue
+        try:
+            params[key] = float(v) if "." in v else int(v)
+        except ValueError:
+            raise SystemExit(f"bench_noise: strategy parameter {part!r} in {spec!r} is not a "
+                             "number") from None
     return name.strip(), params
 
 
@@ -181,6 +191,7 @@ def run_one(spec: str, *, scenario: str, budget: tuple[int, int, int, int], seed
     from repertoires.repertoire import Repertoire
 
     noise, params = parse_spec(spec)
+    emitter = params.pop("emitter", "paper")
     init, batch, generations, evals = budget
     d = work / _label_dir(spec)
     run_dir = d / "run"
@@ -192,7 +203,8 @@ def run_one(spec: str, *, scenario: str, budget: tuple[int, int, int, int], seed
         d.mkdir(parents=True, exist_ok=True)
         _write_json(info_path, info)
         kw = dict(init=init, batch=batch, generations=generations, evals=evals, seed=seed,
-                  noise=noise, noise_params=params, progress=progress, figure=True)
+                  noise=noise, noise_params=params, emitter=emitter, progress=progress,
+                  figure=True)
         load = LoadSampler()
         if (run_dir / CHECKPOINT).exists():
             info.setdefault("resumed_on", []).append(_git_commit())
@@ -211,7 +223,8 @@ def run_one(spec: str, *, scenario: str, budget: tuple[int, int, int, int], seed
     nev = rep.elites.n_evals
     loads = info.get("loads", [])
     return {
-        "strategy": spec, "noise": noise, "params": summary["config"].get("noise_params", {}),
+        "strategy": spec, "noise": noise, "emitter": emitter,
+        "params": summary["config"].get("noise_params", {}),
         "commit": info.get("commit", "unknown (started before commits were recorded)"),
         "budget_simulations": summary.get("budget_simulations"),
         "simulations": tot["simulations"], "resimulations": tot.get("resimulations", 0),

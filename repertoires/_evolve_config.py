@@ -16,7 +16,7 @@ import numpy as np
 from mfbase.errors import MfswarmError
 from repertoires.backends import Backend
 from repertoires.emitters import EMITTERS, MUTATIONS
-from repertoires.noise import NoiseError, resolve_noise_params
+from repertoires.noise import ROBUST_VARIATIONS, NoiseError, resolve_noise_params
 from repertoires.repertoire import Repertoire, canonical_scenario
 from sim import Scenario
 
@@ -110,9 +110,9 @@ class EvolveConfig:
             missing = sorted(set(full) - set(self.noise_params))
             raise EvolveError(f"--noise {self.noise}: parameters {missing} missing (use "
                               "make_config, which fills in the defaults)")
-        if self.noise != "plain" and self.emitter != "paper":
-            raise EvolveError(f"--noise {self.noise} breeds with the paper's operator; "
-                              f"--emitter {self.emitter} works with --noise plain only")
+        if self.noise != "plain" and self.emitter not in ROBUST_VARIATIONS:
+            raise EvolveError(f"--noise {self.noise} breeds with the paper's operator or "
+                              f"iso_line; --emitter {self.emitter} works with --noise plain only")
 
     @property
     def simulations(self) -> int:

@@ -186,7 +186,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=_nonneg, default=None, help="master seed (default 0)")
     p.add_argument("--emitter", choices=("paper", "iso_line", "cma_me"), default=None,
                    help="paper: the paper's one-gene Gaussian mutation (default); iso_line: "
-                        "ribs Iso+LineDD; cma_me: ribs CMA-ME (5 CMA-ES emitters)")
+                        "ribs Iso+LineDD (also with the robust --noise strategies); cma_me: "
+                        "ribs CMA-ME (5 CMA-ES emitters; --noise plain only)")
     p.add_argument("--mutation", choices=("ffi2020", "uniform"), default=None,
                    help="paper emitter's gene choice: uniform over the 32 genes, or ffi2020 "
                         "(the original's index bug: c1 and s1 never mutate); default from "

@@ -72,6 +72,34 @@ def gene_sigmas(sigma: dict[str, float]) -> np.ndarray:
     return np.concatenate([np.full(8, float(sigma[b])) for b in _BLOCKS])
 
 
+#: ``iso_line``'s parameters (ribs' Iso+LineDD, Vassiliades & Mouret 2018): the isotropic std as
+#: a share of each gene's range, and the std of the step along the line between two elites.
+ISO_SIGMA_SHARE = 0.01
+LINE_SIGMA = 0.2
+
+
+def iso_line(parents: np.ndarray, others: np.ndarray, rng: np.random.Generator,
+             lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Iso+LineDD offspring of ``parents`` towards ``others``, clipped to [lo, hi], drawn by
+    ribs' :class:`~ribs.emitters.operators.IsoLineOperator` (the operator of ``--emitter
+    iso_line``) with a seed taken from ``rng``, so that ``rng``'s state alone fixes the result
+    (what the robust strategies checkpoint).
+
+    Args:
+        parents, others: (B, 32) float64 elites (not modified); rng: draws one seed.
+        lo, hi: (32,) bounds.
+    Returns:
+        (B, 32) float64 offspring.
+    """
+    from ribs.emitters.operators import IsoLineOperator
+
+    op = IsoLineOperator(iso_sigma=ISO_SIGMA_SHARE * (hi - lo), line_sigma=LINE_SIGMA,
+                         seed=int(rng.integers(0, 2**63 - 1)))
+    out = op.ask(np.stack([np.asarray(parents, dtype=np.float64),
+                           np.asarray(others, dtype=np.float64)]))
+    return np.clip(out, lo, hi)
+
+
 def uniform_genomes(rng: np.random.Generator, lo: np.ndarray, hi: np.ndarray,
                     n: int) -> np.ndarray:
     """(n, 32) float64 genomes with independent uniform genes in [lo, hi] (MODEL 7)."""
@@ -210,9 +238,9 @@ def make_emitters(kind: str, archive: Any, scenario: Scenario, *, mutation: str,
                              mutation=mutation, batch_size=batch, init_size=init,
                              seed=np.random.SeedSequence(seed))]
     if kind == "iso_line":
-        return [IsoLineEmitter(archive, iso_sigma=0.01 * (hi - lo), line_sigma=0.2,
-                               x0=(lo + hi) / 2, lower_bounds=lo, upper_bounds=hi,
-                               batch_size=batch,
+        return [IsoLineEmitter(archive, iso_sigma=ISO_SIGMA_SHARE * (hi - lo),
+                               line_sigma=LINE_SIGMA, x0=(lo + hi) / 2, lower_bounds=lo,
+                               upper_bounds=hi, batch_size=batch,
                                seed=int(np.random.SeedSequence(seed).generate_state(1)[0]))]
     if kind == "cma_me":
         n = max(1, min(5, batch // 8))

@@ -172,7 +172,7 @@ def _make_strategy(cfg: EvolveConfig, scn: Scenario, state: dict[str, Any] | Non
                              init=cfg.init, evals=cfg.evals, mutation=cfg.mutation,
                              rng=np.random.default_rng(noise_ss),
                              init_rng=np.random.default_rng(init_ss),
-                             budget=cfg.simulations // cfg.evals)
+                             budget=cfg.simulations // cfg.evals, variation=cfg.emitter)
     if state is not None:
         strategy.restore(arrays, state["strategy"])
     return strategy

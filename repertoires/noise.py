@@ -51,6 +51,12 @@ generations until it is spent exactly.
   has one sample, so it is among the first re-evaluated; when it moves out, the genome below it
   in the cell takes over.
 
+Variation: the robust strategies breed with the paper's operator (one gene, a Gaussian step) or,
+with ``--emitter iso_line``, with ribs' Iso+LineDD operator (Vassiliades & Mouret 2018: an
+isotropic Gaussian step plus a step along the line to a second elite drawn uniformly; the same
+operator and parameters as ``--noise plain --emitter iso_line``), whichever parents the strategy
+picks. CMA-ME stays with ``plain``.
+
 Randomness: each strategy draws parents and mutations from one ``numpy`` Generator seeded from
 the run's seed, and is checkpointed with it (:meth:`NoiseStrategy.state` /
 :meth:`NoiseStrategy.restore`); every decision is made in a canonical order (batch order, then
@@ -90,6 +96,12 @@ NOISE_DEFAULTS: dict[str, dict[str, Any]] = {
     "deep-grid": {"depth": 10},
     "archive-sampling": {"depth": 4, "reeval_share": 0.5, "final_share": 0.0},
 }
+
+
+#: The variation operators (``--emitter``) the robust strategies breed with: the paper's, and
+#: ribs' Iso+LineDD. CMA-ME (``cma_me``) ranks its offspring by archive improvement and adapts to
+#: it, which these strategies' re-filings would feed with noise: plain only.
+ROBUST_VARIATIONS = ("paper", "iso_line")
 
 
 class NoiseError(MfswarmError):
@@ -258,7 +270,7 @@ class _RobustStrategy(NoiseStrategy):
 
     def __init__(self, *, scenario: Scenario, batch: int, init: int, evals: int, mutation: str,
                  rng: np.random.Generator, init_rng: np.random.Generator, depth: int,
-                 budget: int | None = None) -> None:
+                 budget: int | None = None, variation: str = "paper") -> None:
         from repertoires.emitters import gene_sigmas
 
         self._scn = scenario
@@ -272,6 +284,10 @@ class _RobustStrategy(NoiseStrategy):
         self._init_rng = init_rng
         self.budget = budget
         self.archive = DeepArchive(scenario, depth=depth)
+        if variation not in ROBUST_VARIATIONS:
+            raise NoiseError(f"--noise {self.name} breeds with {' or '.join(ROBUST_VARIATIONS)}"
+                             f" (--emitter), got {variation!r}")
+        self._variation = variation
 
     def _initial(self, budget_samples: int | None) -> np.ndarray:
         from repertoires.emitters import uniform_genomes
@@ -280,8 +296,14 @@ class _RobustStrategy(NoiseStrategy):
         return np.minimum(uniform_genomes(self._init_rng, self._lo, self._hi, n), self._hi)
 
     def _mutate(self, parents: np.ndarray) -> np.ndarray:
-        from repertoires.emitters import mutate
+        """(B, 32) offspring of ``parents`` (B, 32): the paper's one-gene mutation, or with
+        ``--emitter iso_line`` ribs' Iso+LineDD towards elites drawn uniformly (as ribs'
+        ``IsoLineEmitter`` picks its second parents)."""
+        from repertoires.emitters import iso_line, mutate
 
+        if self._variation == "iso_line":
+            others = self.archive.genome[self._uniform_elite_parents(parents.shape[0])]
+            return iso_line(parents, others, self.rng, self._lo, self._hi)
         return mutate(parents, self.rng, self._mutation, self._sigmas, self._lo, self._hi)[0]
 
     def _uniform_elite_parents(self, n: int) -> np.ndarray:

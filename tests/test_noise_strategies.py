@@ -470,3 +470,46 @@ def test_predict_at_the_end_and_after_an_interruption(reference: dict[str, Reper
         np.testing.assert_array_equal(getattr(back.repertoire.predictions, f),
                                       getattr(want.predictions, f), err_msg=f)
     assert not (d / PREDICTION_CHECKPOINT).exists()
+
+
+# ------------------------------------------------------------------------------ iso_line
+def test_iso_line_operator_is_ribs_and_fixed_by_the_generator(scn: Scenario) -> None:
+    """emitters.iso_line: ribs' Iso+LineDD with a seed from the generator (so the strategy's
+    checkpointed generator state fixes the offspring), clipped to the genome bounds."""
+    from ribs.emitters.operators import IsoLineOperator
+
+    from repertoires.emitters import ISO_SIGMA_SHARE, LINE_SIGMA, iso_line
+
+    lo, hi = scn.bounds_arrays()
+    g = np.random.default_rng(1)
+    a, b = lo + g.random((50, 32)) * (hi - lo), lo + g.random((50, 32)) * (hi - lo)
+    r1, r2 = np.random.default_rng(7), np.random.default_rng(7)
+    out = iso_line(a, b, r1, lo, hi)
+    np.testing.assert_array_equal(out, iso_line(a, b, r2, lo, hi))
+    assert out.shape == (50, 32) and np.all(out >= lo) and np.all(out <= hi)
+    seed = int(np.random.default_rng(7).integers(0, 2**63 - 1))
+    raw = IsoLineOperator(iso_sigma=ISO_SIGMA_SHARE * (hi - lo), line_sigma=LINE_SIGMA,
+                          seed=seed).ask(np.stack([a, b]))
+    np.testing.assert_array_equal(out, np.clip(raw, lo, hi))
+    assert not np.array_equal(out, iso_line(a, b, r1, lo, hi))  # the generator moved on
+
+
+@pytest.mark.parametrize("noise", ROBUST)
+def test_robust_strategies_breed_with_iso_line(reference: dict[str, Repertoire],
+                                               scn: Scenario, tmp_path: Path,
+                                               noise: str) -> None:
+    """--emitter iso_line with a robust strategy: the same budget, another repertoire than the
+    paper operator's, deterministic, and a stopped run resumes to the same result."""
+    kw = dict(BUDGET, noise=noise, emitter="iso_line", progress=False, figure=False)
+    full = evolve(tmp_path / "full", scn, **kw)
+    rep = full.repertoire
+    assert full.totals.simulations == (20 + 20 * 3) * 5
+    assert rep.provenance.extra["emitter"] == "iso_line"
+    assert "--emitter iso_line" in rep.provenance.source
+    assert rep.repertoire_id != reference[noise].repertoire_id
+    lo, hi = scn.bounds_arrays()
+    assert np.all(rep.elites.genome >= lo) and np.all(rep.elites.genome <= hi)
+    d = tmp_path / "stopped"
+    with pytest.raises(EvolutionInterrupted):
+        evolve(d, scn, stop_after=2, **kw)
+    same_repertoire(evolve(d, resume=True, progress=False, figure=False).repertoire, rep)
