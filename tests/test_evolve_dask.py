@@ -67,12 +67,14 @@ def test_dask_local_cluster_run_equals_local(scn: Scenario, dask_backend: DaskBa
     same_repertoire(dask.repertoire, local.repertoire)
 
 
-@pytest.mark.parametrize("noise", ["adaptive", "deep-grid", "archive-sampling"])
+@pytest.mark.parametrize(("noise", "emitter"), [("adaptive", "paper"), ("deep-grid", "paper"),
+                                               ("archive-sampling", "paper"),
+                                               ("archive-sampling", "iso_line")])
 def test_dask_robust_strategies_equal_local(scn: Scenario, dask_backend: DaskBackend,
-                                            tmp_path, noise: str) -> None:
+                                            tmp_path, noise: str, emitter: str) -> None:
     """Every --noise strategy (several backend calls per generation, re-evaluations in their
-    own stream rows) gives the local result on Dask."""
-    b = dict(BUDGET, evals=5)
+    own stream rows) gives the local result on Dask, with either operator it breeds with."""
+    b = dict(BUDGET, evals=5, emitter=emitter)
     local = evolve(tmp_path / "local", scn, noise=noise, progress=False, figure=False, **b)
     dask = evolve(tmp_path / "dask", scn, noise=noise, progress=False, figure=False,
                   backend=dask_backend, **b)
