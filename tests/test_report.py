@@ -224,6 +224,42 @@ def test_analysis_of_a_known_flight(synthetic: Path, rep: Repertoire) -> None:
     np.testing.assert_array_equal(np.asarray(sw2.band)[:, [0, 2]], np.stack([p.q10, p.q90], 1))
 
 
+def test_engage_then_disengage_within_a_second_are_two_sweeps() -> None:
+    """ENGAGE and DISENGAGE share a command id (param1 1 / 0), as ARM and DISARM do: an
+    operator who disengages right after engaging (well inside SWEEP_JOIN_S) sends a second
+    command, and its acknowledgements belong to it, not to the engage (the ground-station pilot
+    flight once lost its DISENGAGE sweep this way on a fast machine)."""
+    from gcs.commands import MAV_CMD_ENGAGE
+    from gcs.report.analysis import SWEEP_JOIN_S, Track, _sweeps
+
+    mav = M.MAVLink(None, srcSystem=255, srcComponent=190)
+    up = M.MAVLink(None, srcSystem=1, srcComponent=191)
+    dt = SWEEP_JOIN_S / 4
+
+    def cmd(p1: float, target: int) -> M.MAVLink_command_long_message:
+        m = M.MAVLink_command_long_message(target, 191, MAV_CMD_ENGAGE, 0, p1, 0, 0, 0, 0, 0, 0)
+        m.pack(mav)
+        return m
+
+    def ack(sysid: int, result: int) -> M.MAVLink_command_ack_message:
+        m = M.MAVLink_command_ack_message(MAV_CMD_ENGAGE, result)
+        up.srcSystem = sysid
+        m.pack(up)
+        return m
+
+    commands = [(0.0, cmd(1, 1)), (0.0, cmd(1, 2)), (dt, cmd(0, 1)), (dt, cmd(0, 2)),
+                (2 * dt, cmd(1, 1)), (2 * dt, cmd(1, 2))]  # engage again: joins the first
+    acks = [(0.5 * dt, ack(1, M.MAV_RESULT_ACCEPTED)), (0.5 * dt, ack(2, M.MAV_RESULT_ACCEPTED)),
+            (1.5 * dt, ack(1, M.MAV_RESULT_ACCEPTED)), (1.5 * dt, ack(2, M.MAV_RESULT_DENIED))]
+    tracks = {i: Track(i) for i in (1, 2)}
+    sweeps = _sweeps(commands, acks, tracks)
+    assert [s.name for s in sweeps] == ["ENGAGE", "DISENGAGE"]
+    eng, dis = sweeps
+    assert {i: r.result for i, r in eng.targets.items()} == {1: "ACCEPTED", 2: "ACCEPTED"}
+    assert {i: r.result for i, r in dis.targets.items()} == {1: "ACCEPTED", 2: "DENIED"}
+    assert eng.targets[1].attempts == 2 and dis.targets[1].attempts == 1
+
+
 def test_vehicle_clock_rate_is_measured(tmp_path: Path) -> None:
     """A simulator at --speed 4: the vehicles' time_boot runs 4x the log's; descriptors go by
     the vehicles' clock."""

@@ -311,10 +311,13 @@ def _sweeps(commands: list[tuple[float, Any]], acks: list[tuple[float, Any]],
                 int(getattr(m, "confirmation", 0))
             p1 = float(m.param1)
             target = int(m.target_system)
-        key = (cmd, comp)
+        # by name, not only command id: ENGAGE and DISENGAGE (ARM and DISARM) are one command
+        # id with another param1, and an operator may send one right after the other
+        name = command_name(cmd, p1)
+        key = (cmd, comp, name)
         sw = current.get(key)
         if sw is None or (conf == 0 and t - last_first.get(key, -1e9) > SWEEP_JOIN_S):
-            sw = Sweep(t, command_name(cmd, p1), cmd, comp, m.get_srcSystem())
+            sw = Sweep(t, name, cmd, comp, m.get_srcSystem())
             sweeps.append(sw)
             current[key] = sw
         if conf == 0:
