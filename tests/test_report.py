@@ -258,6 +258,20 @@ def test_engage_then_disengage_within_a_second_are_two_sweeps() -> None:
     assert {i: r.result for i, r in eng.targets.items()} == {1: "ACCEPTED", 2: "ACCEPTED"}
     assert {i: r.result for i, r in dis.targets.items()} == {1: "ACCEPTED", 2: "DENIED"}
     assert eng.targets[1].attempts == 2 and dis.targets[1].attempts == 1
+    # two selections of different cells, half a second apart: two sweeps; a retry (the same
+    # arguments, confirmation 1) joins its own
+    from gcs.commands import MAV_CMD_SELECT_PRIMITIVE
+
+    def sel(cell: float, conf: int = 0) -> M.MAVLink_command_long_message:
+        m = M.MAVLink_command_long_message(1, 191, MAV_CMD_SELECT_PRIMITIVE, conf, cell, 7.0,
+                                           0, 0, 0, 0, 0)
+        m.pack(mav)
+        return m
+
+    sweeps = _sweeps([(0.0, sel(101)), (dt, sel(202)), (2 * dt, sel(101, 1))], [], tracks)
+    assert [(s.name, s.t) for s in sweeps] == [("SELECT_PRIMITIVE", 0.0),
+                                               ("SELECT_PRIMITIVE", dt)]
+    assert sweeps[0].targets[1].attempts == 2 and sweeps[1].targets[1].attempts == 1
 
 
 def test_vehicle_clock_rate_is_measured(tmp_path: Path) -> None:

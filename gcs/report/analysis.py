@@ -296,6 +296,18 @@ def _event(t: float, src: int, comp: int, m: Any) -> Event:
     return Event(t, src, comp, int(m.severity), text.split("\x00", 1)[0])
 
 
+def _command_args(m: Any) -> tuple:
+    """The arguments that make a command what it is (a retry repeats them): COMMAND_LONG's
+    param1-7, COMMAND_INT's param1-4 and x, y, z, SET_MODE's modes; NaN as None (NaN != NaN)."""
+    typ = m.get_type()
+    if typ == "SET_MODE":
+        return (int(m.base_mode), int(m.custom_mode))
+    names = ("param1", "param2", "param3", "param4", "param5", "param6", "param7") \
+        if typ == "COMMAND_LONG" else ("param1", "param2", "param3", "param4", "x", "y", "z")
+    vals = (getattr(m, n) for n in names)
+    return tuple(None if isinstance(v, float) and math.isnan(v) else v for v in vals)
+
+
 def _sweeps(commands: list[tuple[float, Any]], acks: list[tuple[float, Any]],
             tracks: dict[int, Track]) -> list[Sweep]:
     """Group commands into sweeps and match the acknowledgements (module docstring)."""
@@ -311,10 +323,11 @@ def _sweeps(commands: list[tuple[float, Any]], acks: list[tuple[float, Any]],
                 int(getattr(m, "confirmation", 0))
             p1 = float(m.param1)
             target = int(m.target_system)
-        # by name, not only command id: ENGAGE and DISENGAGE (ARM and DISARM) are one command
-        # id with another param1, and an operator may send one right after the other
+        # by name and arguments, not only command id: ENGAGE and DISENGAGE (ARM and DISARM)
+        # are one command id with another param1, two selections another cell, and an operator
+        # may send one right after the other; a retry repeats its command's arguments
         name = command_name(cmd, p1)
-        key = (cmd, comp, name)
+        key = (cmd, comp, name, _command_args(m))
         sw = current.get(key)
         if sw is None or (conf == 0 and t - last_first.get(key, -1e9) > SWEEP_JOIN_S):
             sw = Sweep(t, name, cmd, comp, m.get_srcSystem())
