@@ -233,24 +233,37 @@ def swarm(n: int, speed: float | str, *onboard_args: str, sim_args: tuple[str, .
                   "--gcs", "none", "--radio-telemetry-hz", "0", "--quiet", *ls, *sim_args)
     gcs = Gcs(gport, base)
     nodes = None
+    failed = False
     try:
         nodes = mfswarm("onboard", "--sim", str(n), "--port-base", str(base), "--speed",
                         speed, *ls, *onboard_args)
         gcs.processes = {"sim": sim, "onboard": nodes}
-        gcs.wait(lambda: len(gcs.vehicle_addr) == n
-                 and len({s for (s, c, t) in gcs.latest if c == ONBOARD and t == "HEARTBEAT"})
-                 == n,
-                 60, f"{n} vehicles and their onboard nodes on the swarm radio")
+        try:
+            gcs.wait(lambda: len(gcs.vehicle_addr) == n
+                     and len({s for (s, c, t) in gcs.latest
+                              if c == ONBOARD and t == "HEARTBEAT"}) == n,
+                     60, f"{n} vehicles and their onboard nodes on the swarm radio")
+        except AssertionError:
+            heard = sorted(gcs.vehicle_addr)
+            nodes_heard = sorted({s for (s, c, t) in gcs.latest
+                                  if c == ONBOARD and t == "HEARTBEAT"})
+            print(f"swarm start-up: vehicles heard {heard}, onboard nodes heard {nodes_heard}; "
+                  f"sim exit {sim.poll()}, onboard exit {nodes.poll()}", file=sys.stderr)
+            raise
         yield gcs, base
+    except BaseException:
+        failed = True
+        raise
     finally:
         outs = []
         if nodes is not None:
-            outs.append(stop(nodes))
-        outs.append(stop(sim))
+            outs.append(("onboard", *stop(nodes)))
+        outs.append(("sim", *stop(sim)))
         gcs.close()
-        for _out, err in outs:
-            if "Traceback" in (err or ""):
-                print(err, file=sys.stderr)
+        for name, _out, err in outs:
+            if failed or "Traceback" in (err or ""):  # a failed flight: what each process said
+                tail = "\n".join((err or "").splitlines()[-40:])
+                print(f"--- {name} stderr (last 40 lines) ---\n{tail}", file=sys.stderr)
 
 
 def _pos_of(msg, scn) -> tuple[float, float]:  # noqa: ANN001
