@@ -2,11 +2,11 @@
 talk to them over loopback UDP as a ground station would (sysid 255, compid 190), fly a
 primitive and record the flight. Used by the integration tests and by ``bench/closed_loop.py``.
 
-By default the simulator and the nodes run in lockstep (``--lockstep``, docs/mavsim.md): a busy
+The simulator and the nodes always run in lockstep (``--lockstep``, docs/mavsim.md): a busy
 host slows a flight down but cannot change it, so no timeout needs loosening (PX4's 1-s
-COM_OF_LOSS_T stays). The ground station here is not a participant: it lives in wall time, its
-retries and timeouts are wall seconds, and it judges the flight on the simulator's clock
-(``time_boot_ms``), however fast that runs.
+COM_OF_LOSS_T stays; nothing here sets it). The ground station here is not a participant: it
+lives in wall time, its retries and timeouts are wall seconds, and it judges the flight on the
+simulator's clock (``time_boot_ms``), however fast that runs.
 """
 
 from __future__ import annotations
@@ -216,39 +216,35 @@ class Gcs:
 
 
 @contextmanager
-def swarm(n: int, speed: float | str, *onboard_args: str, sim_args: tuple[str, ...] = (),
-          lockstep: bool = True):
+def swarm(n: int, speed: float | str, *onboard_args: str, sim_args: tuple[str, ...] = ()):
     """Simulator + ``n`` onboard nodes + a :class:`Gcs` on the swarm radio; yields (gcs, base).
 
     The simulator gets no direct GCS link and puts no telemetry on the radio itself: everything
-    the GCS hears comes through the onboard nodes' routing, as on real drones. ``lockstep``
-    (default): the nodes are the simulator's lockstep participants and ``speed`` is a cap
-    (``"max"``: none); else both run free at ``speed``.
+    the GCS hears comes through the onboard nodes' routing, as on real drones. The nodes are
+    the simulator's lockstep participants and ``speed`` is a cap (``"max"``: none).
     """
     base = free_port_block(n + 1)
     gport = free_port()
     speed = str(speed)
-    ls = ("--lockstep",) if lockstep else ()
     sim = mfswarm("sim", "--vehicles", str(n), "--speed", speed, "--port-base", str(base),
-                  "--gcs", "none", "--radio-telemetry-hz", "0", "--quiet", *ls, *sim_args)
+                  "--gcs", "none", "--radio-telemetry-hz", "0", "--quiet", "--lockstep", *sim_args)
     gcs = Gcs(gport, base)
     nodes = None
     failed = False
     try:
         nodes = mfswarm("onboard", "--sim", str(n), "--port-base", str(base), "--speed",
-                        speed, *ls, *onboard_args)
+                        speed, "--lockstep", *onboard_args)
         gcs.processes = {"sim": sim, "onboard": nodes}
+        def nodes_heard() -> set[int]:
+            return {s for (s, c, t) in gcs.latest if c == ONBOARD and t == "HEARTBEAT"}
+
         try:
-            gcs.wait(lambda: len(gcs.vehicle_addr) == n
-                     and len({s for (s, c, t) in gcs.latest
-                              if c == ONBOARD and t == "HEARTBEAT"}) == n,
+            gcs.wait(lambda: len(gcs.vehicle_addr) == n and len(nodes_heard()) == n,
                      60, f"{n} vehicles and their onboard nodes on the swarm radio")
         except AssertionError:
-            heard = sorted(gcs.vehicle_addr)
-            nodes_heard = sorted({s for (s, c, t) in gcs.latest
-                                  if c == ONBOARD and t == "HEARTBEAT"})
-            print(f"swarm start-up: vehicles heard {heard}, onboard nodes heard {nodes_heard}; "
-                  f"sim exit {sim.poll()}, onboard exit {nodes.poll()}", file=sys.stderr)
+            print(f"swarm start-up: vehicles heard {sorted(gcs.vehicle_addr)}, onboard nodes "
+                  f"heard {sorted(nodes_heard())}; sim exit {sim.poll()}, onboard exit "
+                  f"{nodes.poll()}", file=sys.stderr)
             raise
         yield gcs, base
     except BaseException:
@@ -330,30 +326,6 @@ def takeoff_all(gcs: Gcs, n: int, altitude: float = 20.0, timeout: float = 60.0)
     gcs.wait(up, timeout, "all vehicles at altitude")
 
 
-def set_param_all(gcs: Gcs, n: int, name: str, value: float, timeout: float = 60.0,
-                  autopilot: str | None = None) -> None:
-    """PARAM_SET ``name`` = ``value`` (REAL32) on vehicles 1..n (only those whose autopilot is
-    ``autopilot``, e.g. ``px4``, if given) through the swarm, re-sent until every one echoes it
-    in PARAM_VALUE."""
-    end = time.time() + timeout
-    since = len(gcs.log)
-    targets = {s for s in range(1, n + 1)
-               if autopilot is None or getattr(autopilot_of(gcs, s), "key", None) == autopilot}
-    while True:
-        done = {m.get_srcSystem() for _, _, m in gcs.log[since:]
-                if m.get_type() == "PARAM_VALUE" and str(m.param_id).rstrip("\x00") == name
-                and abs(m.param_value - value) < 1e-6}
-        missing = targets - done
-        if not missing:
-            return
-        if time.time() > end:
-            raise AssertionError(f"vehicles {sorted(missing)} did not set {name}")
-        for s in missing:
-            gcs.send_swarm(M.MAVLink_param_set_message(s, AUTOPILOT, name.encode(), value,
-                                                       M.MAV_PARAM_TYPE_REAL32))
-        gcs.poll(0.5)
-
-
 def sweep(gcs: Gcs, n: int, command: int, *params: float, timeout: float = 60.0,
           since: int = 0) -> None:
     """Send ``command`` to every onboard node: broadcast, then re-send to each node that has not
@@ -401,13 +373,13 @@ def fly(n: int, speed: float | str, repertoire: str, primitive: str, *, seed: in
         emitter: int = 0, duration_s: float = 800.0, scenario: str | None = None,
         switch_to: str | None = None, switch_at_s: float | None = None,
         sim_args: tuple[str, ...] = (), onboard_args: tuple[str, ...] = (),
-        lockstep: bool = True, stall_s: float = 60.0) -> dict:
+        stall_s: float = 60.0) -> dict:
     """Fly ``primitive`` of ``repertoire`` with ``n`` simulated vehicles for ``duration_s``
     simulated seconds after every vehicle is in its companion mode (PX4 OFFBOARD, ArduPilot
     GUIDED: ``sim_args`` may hold ``--autopilot``), and return the record.
 
-    ``speed``: simulated seconds per wall second, with ``lockstep`` (default) a cap, ``"max"``
-    for none. The flight fails if simulated time stands still for ``stall_s`` wall seconds.
+    ``speed``: a cap on simulated seconds per wall second (lockstep), ``"max"`` for none. The
+    flight fails if simulated time stands still for ``stall_s`` wall seconds.
     Returns a dict with ``log`` (:class:`sim.flightlog.FlightLog`, the simulator's time [s] from
     the moment every vehicle was in OFFBOARD), ``acks`` and ``gcs`` (the :class:`Gcs`, closed).
     ``switch_at_s`` is on the same clock: the switch is sent when the ground station hears
@@ -424,14 +396,8 @@ def fly(n: int, speed: float | str, repertoire: str, primitive: str, *, seed: in
     extra = ("--scenario", scenario) if scenario else ()
     with swarm(n, speed, "--repertoire", repertoire, "--seed", str(seed), *extra, *onboard_args,
                sim_args=("--seed", str(seed), "--emitter", str(emitter), *extra,
-                         *sim_args), lockstep=lockstep) as (gcs, _):
+                         *sim_args)) as (gcs, _):
         takeoff_all(gcs, n)
-        if not lockstep:
-            # Free-running under time acceleration a busy host's scheduling jitter is magnified
-            # `speed` times; give PX4's offboard-loss failsafe the nodes' wall-clock slack
-            # (ArduPilot's GUID_TIMEOUT is 3 s already). In lockstep no slack is needed.
-            set_param_all(gcs, n, "COM_OF_LOSS_T", max(1.0, 0.5 * float(speed)),
-                          autopilot="px4")
         sweep(gcs, n, SELECT, flat, rep.repertoire_id, since=len(gcs.log))
         engage_all(gcs, n)
         gcs.wait(lambda: all(in_companion_mode(gcs, s) for s in range(1, n + 1)), 30,
