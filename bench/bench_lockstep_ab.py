@@ -22,14 +22,15 @@ import json
 import os
 import subprocess
 import sys
-import tarfile
 import tempfile
 from pathlib import Path
+from statistics import mean
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from mfbase.atomic import write_json_atomic  # noqa: E402
+from sim.bench import baseline_tree  # noqa: E402
 
 #: One flight, run with the tree as the working directory (its code first on sys.path).
 FLIGHT = """
@@ -53,18 +54,6 @@ print(json.dumps({"wall_s": round(wall, 2), "sim_time_s": st["sim_time_s"],
 """
 
 
-def export(rev: str, dest: Path) -> str:
-    """Write revision ``rev`` of this repository to ``dest``; return its commit hash."""
-    sha = subprocess.run(["git", "rev-parse", "--short", rev], cwd=ROOT, check=True,
-                         capture_output=True, text=True).stdout.strip()
-    with tempfile.TemporaryFile() as f:
-        subprocess.run(["git", "archive", "--format=tar", sha], cwd=ROOT, check=True, stdout=f)
-        f.seek(0)
-        with tarfile.open(fileobj=f) as tar:
-            tar.extractall(dest, filter="data")
-    return sha
-
-
 def run(tree: Path, duration_s: float) -> dict:
     """One flight from ``tree`` (module docstring); its figures."""
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tree / ".numba_cache")}
@@ -73,10 +62,6 @@ def run(tree: Path, duration_s: float) -> dict:
     if out.returncode != 0:
         raise SystemExit(f"bench_lockstep_ab: the flight from {tree} failed:\n{out.stderr}")
     return json.loads(out.stdout.strip().splitlines()[-1])
-
-
-def mean(xs: list[float]) -> float:
-    return sum(xs) / len(xs)
 
 
 def main() -> int:
@@ -92,8 +77,8 @@ def main() -> int:
     head = subprocess.run(["git", "describe", "--always", "--dirty"], cwd=ROOT, check=True,
                           capture_output=True, text=True).stdout.strip()
     with tempfile.TemporaryDirectory() as tmp:
-        base_tree = Path(tmp)
-        base_sha = export(a.base, base_tree)
+        base_tree = baseline_tree(a.base, ROOT, Path(tmp))  # sim.bench's git-archive export
+        base_sha = base_tree.name
         sides = {"base": base_tree, "new": ROOT}
         print(f"warming: base {base_sha}, new {head}", flush=True)
         for tree in sides.values():

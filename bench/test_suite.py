@@ -40,6 +40,28 @@ OUT = ROOT / "bench" / "results" / "test_suite.json"
 SUMMARY = re.compile(r"^=*\s*(\d+ passed.*?) in ([\d.]+)s")
 
 
+def _measure(label: str, cmd: list[str], cwd: Path, env: dict[str, str]) -> dict:
+    """Run ``cmd`` once and return what both measurements record: wall seconds, exit code,
+    pytest's closing line and its own seconds (``tests_s``), the load averages before and
+    after; prints one line headed ``label``."""
+    load0 = os.getloadavg()
+    t0 = time.monotonic()
+    res = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True)
+    wall = time.monotonic() - t0
+    load1 = os.getloadavg()
+    closing = next((m for line in reversed(res.stdout.splitlines())
+                    if (m := SUMMARY.search(line.strip(" ="))) is not None), None)
+    row = {"wall_s": round(wall, 1), "exit": res.returncode,
+           "pytest_line": closing.group(0).strip(" =") if closing else res.stdout[-300:],
+           "tests_s": float(closing.group(2)) if closing else None,
+           "load1_before": round(load0[0], 2), "load1_after": round(load1[0], 2),
+           "load5_after": round(load1[1], 2)}
+    print(f"{label}: {row['wall_s']} s wall, exit {res.returncode}, "
+          f"load {row['load1_before']} -> {row['load1_after']}: {row['pytest_line']}",
+          flush=True)
+    return row
+
+
 def run_suite(workers: int) -> dict:
     """One run of the suite with ``workers`` xdist workers (0: one process), cold cache."""
     cmd = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-n", str(workers)]
@@ -47,22 +69,8 @@ def run_suite(workers: int) -> dict:
         cmd += ["--dist", "loadgroup"]
     with tempfile.TemporaryDirectory(prefix="mfswarm-numba-") as cache:
         env = {**os.environ, "NUMBA_CACHE_DIR": cache}
-        load0 = os.getloadavg()
-        t0 = time.monotonic()
-        res = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
-        wall = time.monotonic() - t0
-        load1 = os.getloadavg()
-    closing = next((m for line in reversed(res.stdout.splitlines())
-                    if (m := SUMMARY.search(line.strip(" ="))) is not None), None)
-    row = {"workers": workers, "command": " ".join(["pytest", *cmd[3:]]),
-           "wall_s": round(wall, 1), "exit": res.returncode,
-           "pytest_line": closing.group(0).strip(" =") if closing else res.stdout[-300:],
-           "load1_before": round(load0[0], 2), "load1_after": round(load1[0], 2),
-           "load5_after": round(load1[1], 2)}
-    print(f"workers={workers}: {row['wall_s']} s wall, exit {res.returncode}, "
-          f"load {row['load1_before']} -> {row['load1_after']}: {row['pytest_line']}",
-          flush=True)
-    return row
+        return {"workers": workers, "command": " ".join(["pytest", *cmd[3:]]),
+                **_measure(f"workers={workers}", cmd, ROOT, env)}
 
 
 def run_fresh_clone() -> dict:
@@ -73,23 +81,8 @@ def run_fresh_clone() -> dict:
         subprocess.run(["git", "clone", "-q", str(ROOT), str(clone)], check=True)
         env = {k: v for k, v in os.environ.items()
                if k not in ("VIRTUAL_ENV", "NUMBA_CACHE_DIR", "PYTHONPATH")}
-        load0 = os.getloadavg()
-        t0 = time.monotonic()
-        res = subprocess.run([".ci/run"], cwd=clone, env=env, capture_output=True, text=True)
-        wall = time.monotonic() - t0
-        load1 = os.getloadavg()
-    closing = next((m for line in reversed(res.stdout.splitlines())
-                    if (m := SUMMARY.search(line.strip(" ="))) is not None), None)
-    row = {"command": ".ci/run (make test) on a fresh clone", "wall_s": round(wall, 1),
-           "exit": res.returncode,
-           "pytest_line": closing.group(0).strip(" =") if closing else res.stdout[-300:],
-           "tests_s": float(closing.group(2)) if closing else None,
-           "load1_before": round(load0[0], 2), "load1_after": round(load1[0], 2),
-           "load5_after": round(load1[1], 2)}
-    print(f"fresh clone: {row['wall_s']} s wall (installs included), exit {res.returncode}, "
-          f"load {row['load1_before']} -> {row['load1_after']}: {row['pytest_line']}",
-          flush=True)
-    return row
+        return {"command": ".ci/run (make test) on a fresh clone",
+                **_measure("fresh clone (installs included)", [".ci/run"], clone, env)}
 
 
 def main(argv: list[str] | None = None) -> int:
