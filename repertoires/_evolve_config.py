@@ -111,8 +111,9 @@ class EvolveConfig:
             raise EvolveError(f"--noise {self.noise}: parameters {missing} missing (use "
                               "make_config, which fills in the defaults)")
         if self.noise != "plain" and self.emitter not in ROBUST_VARIATIONS:
-            raise EvolveError(f"--noise {self.noise} breeds with the paper's operator or "
-                              f"iso_line; --emitter {self.emitter} works with --noise plain only")
+            raise EvolveError(f"--noise {self.noise} breeds with --emitter "
+                              f"{' or '.join(ROBUST_VARIATIONS)}; --emitter {self.emitter} works "
+                              "with --noise plain only")
 
     @property
     def simulations(self) -> int:

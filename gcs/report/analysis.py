@@ -323,14 +323,13 @@ def _sweeps(commands: list[tuple[float, Any]], acks: list[tuple[float, Any]],
                 int(getattr(m, "confirmation", 0))
             p1 = float(m.param1)
             target = int(m.target_system)
-        # by name and arguments, not only command id: ENGAGE and DISENGAGE (ARM and DISARM)
-        # are one command id with another param1, two selections another cell, and an operator
-        # may send one right after the other; a retry repeats its command's arguments
-        name = command_name(cmd, p1)
-        key = (cmd, comp, name, _command_args(m))
+        # by arguments too, not only command id: ENGAGE and DISENGAGE (ARM and DISARM) are one
+        # command id with another param1, two selections another cell, and an operator may
+        # send one right after the other; a retry repeats its command's arguments
+        key = (cmd, comp, _command_args(m))
         sw = current.get(key)
         if sw is None or (conf == 0 and t - last_first.get(key, -1e9) > SWEEP_JOIN_S):
-            sw = Sweep(t, name, cmd, comp, m.get_srcSystem())
+            sw = Sweep(t, command_name(cmd, p1), cmd, comp, m.get_srcSystem())
             sweeps.append(sw)
             current[key] = sw
         if conf == 0:
