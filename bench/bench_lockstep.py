@@ -92,11 +92,12 @@ def cpu_s(pid: int) -> float:
 
 def rate(n: int, duration_s: float, seed: int) -> dict:
     """Simulated seconds per wall second of a scripted lockstep flight of ``n`` vehicles."""
-    from sim.flighttest import HHH_CELL, free_port_block, mfswarm, stop
+    from sim.flighttest import HHH_CELL, mfswarm, stop
+    from sim.simprocess import draw_port_base
 
     with tempfile.TemporaryDirectory() as tmp:
         stats = Path(tmp) / "sim.json"
-        base = free_port_block(n + 1)
+        base = draw_port_base(n)
         load0 = os.getloadavg()
         sim = mfswarm("sim", "--vehicles", str(n), "--lockstep", "--speed", "max",
                       "--autostart", "20", "--seed", str(seed), "--port-base", str(base),

@@ -52,17 +52,17 @@ def main() -> int:
         Gcs,
         M,
         free_port,
-        free_port_block,
         in_companion_mode,
         mfswarm,
         stop,
         sweep,
     )
+    from sim.simprocess import draw_port_base
 
     n = a.nodes
     rep_path = str(ROOT / "repertoires/frontiers2020-published.npz")
     rep = read_flight_repertoire(rep_path)
-    base = free_port_block(n + 1)
+    base = draw_port_base(n)
     mport = free_port()
     group = "239.255.14.60"
     sim = mfswarm("sim", "--vehicles", str(n), "--port-base", str(base), "--gcs", "none",

@@ -30,6 +30,7 @@ from mfbase.mavlink import (
     FrameDecoder,
     multicast_socket,
 )
+from sim.simprocess import SimProcess
 
 ROOT = Path(__file__).resolve().parents[1]
 M = mavlink
@@ -70,30 +71,6 @@ def network_series(pos: np.ndarray, scn) -> np.ndarray:  # noqa: ANN001
 def mean_speed_mps(pos: np.ndarray) -> float:
     """Swarm mean speed [m/s] from positions sampled once a second: pos (T, n, 2) [m]."""
     return float(np.linalg.norm(np.diff(pos, axis=0), axis=2).mean())
-
-
-def free_port_block(n: int) -> int:
-    """A base port such that base..base+n are free UDP ports (best effort)."""
-    for _ in range(200):
-        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        s.bind(("127.0.0.1", 0))
-        base = s.getsockname()[1]
-        s.close()
-        if base + n >= 65000 or base < 20000:
-            continue
-        socks = []
-        try:
-            for p in range(base, base + n + 1):
-                t = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                t.bind(("127.0.0.1", p))
-                socks.append(t)
-            return base
-        except OSError:
-            continue
-        finally:
-            for t in socks:
-                t.close()
-    raise RuntimeError("no free port block")
 
 
 def free_port() -> int:
@@ -222,29 +199,43 @@ def swarm(n: int, speed: float | str, *onboard_args: str, sim_args: tuple[str, .
     The simulator gets no direct GCS link and puts no telemetry on the radio itself: everything
     the GCS hears comes through the onboard nodes' routing, as on real drones. The nodes are
     the simulator's lockstep participants and ``speed`` is a cap (``"max"``: none).
+
+    The simulator is started first, on a port base of :func:`sim.simprocess.draw_port_base`
+    (outside the ephemeral ports, retried if another session took it), and the nodes only once
+    it has bound its ports and said so: until 2026-12-25 the base was any free ephemeral port,
+    so a node's or the ground station's own ``udpout`` socket (bound to port 0) could take a
+    vehicle's port first; the simulator then exited ("cannot bind") and the flight waited
+    60 s for a swarm that was not there. Either process exiting during start-up now fails
+    at once, with its stderr.
     """
-    base = free_port_block(n + 1)
-    gport = free_port()
     speed = str(speed)
-    sim = mfswarm("sim", "--vehicles", str(n), "--speed", speed, "--port-base", str(base),
-                  "--gcs", "none", "--radio-telemetry-hz", "0", "--quiet", "--lockstep", *sim_args)
-    gcs = Gcs(gport, base)
+    sim = SimProcess("--speed", speed, "--radio-telemetry-hz", "0", "--lockstep", *sim_args,
+                     vehicles=n).start()
+    base = sim.base
+    gcs = Gcs(0, base)
     nodes = None
     failed = False
     try:
         nodes = mfswarm("onboard", "--sim", str(n), "--port-base", str(base), "--speed",
                         speed, "--lockstep", *onboard_args)
-        gcs.processes = {"sim": sim, "onboard": nodes}
+        gcs.processes = {"sim": sim.proc, "onboard": nodes}
+
         def nodes_heard() -> set[int]:
             return {s for (s, c, t) in gcs.latest if c == ONBOARD and t == "HEARTBEAT"}
 
+        def up() -> bool:
+            for name, code in (("sim", sim.returncode), ("onboard", nodes.poll())):
+                if code is not None:
+                    raise AssertionError(f"mfswarm {name} exited with code {code} during "
+                                         "start-up (its stderr follows)")
+            return len(gcs.vehicle_addr) == n and len(nodes_heard()) == n
+
         try:
-            gcs.wait(lambda: len(gcs.vehicle_addr) == n and len(nodes_heard()) == n,
-                     60, f"{n} vehicles and their onboard nodes on the swarm radio")
+            gcs.wait(up, 60, f"{n} vehicles and their onboard nodes on the swarm radio")
         except AssertionError:
-            print(f"swarm start-up: vehicles heard {sorted(gcs.vehicle_addr)}, onboard nodes "
-                  f"heard {sorted(nodes_heard())}; sim exit {sim.poll()}, onboard exit "
-                  f"{nodes.poll()}", file=sys.stderr)
+            print(f"swarm start-up on port base {base}: vehicles heard "
+                  f"{sorted(gcs.vehicle_addr)}, onboard nodes heard {sorted(nodes_heard())}; "
+                  f"sim exit {sim.returncode}, onboard exit {nodes.poll()}", file=sys.stderr)
             raise
         yield gcs, base
     except BaseException:
@@ -253,10 +244,10 @@ def swarm(n: int, speed: float | str, *onboard_args: str, sim_args: tuple[str, .
     finally:
         outs = []
         if nodes is not None:
-            outs.append(("onboard", *stop(nodes)))
-        outs.append(("sim", *stop(sim)))
+            outs.append(("onboard", stop(nodes)[1]))
+        outs.append(("sim", sim.stop(timeout_s=5.0)))
         gcs.close()
-        for name, _out, err in outs:
+        for name, err in outs:
             if failed or "Traceback" in (err or ""):  # a failed flight: what each process said
                 tail = "\n".join((err or "").splitlines()[-40:])
                 print(f"--- {name} stderr (last 40 lines) ---\n{tail}", file=sys.stderr)

@@ -15,6 +15,7 @@ import os
 import random
 import select
 import signal
+import socket
 import subprocess
 import sys
 import tempfile
@@ -22,9 +23,55 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-#: Port bases are drawn here: below Linux's ephemeral ports (32768-60999), so that a socket some
-#: other process bound to port 0 cannot take a vehicle's port; multiples of 256 (the port plan).
+#: Port bases are drawn here: below the ephemeral ports the kernel hands to sockets bound to
+#: port 0 (Linux 32768-60999, macOS and Windows 49152-65535), so that no such socket of any
+#: process (an onboard node's ``udpout`` link, a ground station's, another test's) can take a
+#: vehicle's port between the draw and the simulator's bind; multiples of 256, so that two bases'
+#: blocks (the port plan: base .. base + vehicles) never overlap for up to 255 vehicles.
 PORT_BASES = range(20000, 32000, 256)
+
+
+def port_bases() -> list[int]:
+    """The port bases this process may draw from: :data:`PORT_BASES`, split between the workers
+    of a pytest-xdist session (worker k of W takes every W-th base from the k-th), so that two
+    workers of one session never draw the same base. Outside xdist: all of them."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "")
+    count = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1") or 1)
+    if worker.startswith("gw") and worker[2:].isdigit() and count > 1:
+        return list(PORT_BASES)[int(worker[2:]) % count::count]
+    return list(PORT_BASES)
+
+
+def block_free(base: int, ports: int, host: str = "127.0.0.1") -> bool:
+    """Whether UDP ports ``base .. base + ports - 1`` on ``host`` can all be bound now."""
+    socks: list[socket.socket] = []
+    try:
+        for p in range(base, base + ports):
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            socks.append(s)
+            s.bind((host, p))
+        return True
+    except OSError:
+        return False
+    finally:
+        for s in socks:
+            s.close()
+
+
+def draw_port_base(vehicles: int, *, attempts: int = 50) -> int:
+    """A random base from :func:`port_bases` whose block (the swarm radio and ``vehicles``
+    autopilot ports) is free now. Another test session drawing from the same range can still
+    take it before the simulator binds: :class:`SimProcess` retries on a taken base. Raises
+    RuntimeError if ``attempts`` draws found none free."""
+    if not 0 < vehicles < 256:
+        raise ValueError(f"vehicles must be 1..255 for a 256-port block, got {vehicles}")
+    bases = port_bases()
+    for _ in range(attempts):
+        base = random.choice(bases)
+        if block_free(base, vehicles + 1):
+            return base
+    raise RuntimeError(f"no free block of {vehicles + 1} UDP ports among the port bases "
+                       f"{bases[0]}..{bases[-1]}: are many simulators running?")
 
 
 class SimProcess:
@@ -75,7 +122,7 @@ class SimProcess:
     def start(self) -> SimProcess:
         """Start the simulator and wait for its ready line (RuntimeError if it does not come)."""
         for _ in range(self.attempts):
-            self.base = random.choice(PORT_BASES)
+            self.base = draw_port_base(self.vehicles)
             if self.err is not None:
                 self.err.close()
             self.err = tempfile.TemporaryFile(mode="w+")

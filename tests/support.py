@@ -17,7 +17,6 @@ implementation, :mod:`sim.simprocess`, also used by ``bench/``; directly or thro
 from __future__ import annotations
 
 import asyncio
-import random
 import re
 import select
 import signal
@@ -35,7 +34,7 @@ from pymavlink.dialects.v20 import common as M
 
 from mfbase.mavlink import Encoder
 from sim.flighttest import free_port, mfswarm, stop
-from sim.simprocess import PORT_BASES, SimProcess
+from sim.simprocess import PORT_BASES, SimProcess, draw_port_base
 
 __all__ = ["PORT_BASES", "PUBLISHED", "ROOT", "Link", "LockstepStreamer", "Participant",
            "SimProcess", "children_alive", "demo_in_tmux", "demo_port_base", "end_demo_session",
@@ -272,8 +271,9 @@ async def poll_until(read: Callable[[], Awaitable[T]], ok: Callable[[T], bool], 
 
 
 def demo_port_base() -> int:
-    """A random port base for a demo (a multiple of 256; the demo checks its port plan)."""
-    return random.randrange(20000, 60000, 256)
+    """A random free port base for a demo (:func:`sim.simprocess.draw_port_base`: a multiple of
+    256 below the ephemeral ports, this xdist worker's share; the demo checks its port plan)."""
+    return draw_port_base(255)
 
 
 def children_alive(base: int) -> list[str]:

@@ -82,10 +82,11 @@ def test_lockstep_ardupilot_autostart_and_engage() -> None:
     """``sim --lockstep --autostart 20 --autopilot ardupilot`` + ``onboard --lockstep
     --primitive X --engage``: the autostart puts each vehicle in GUIDED before arming, the nodes
     engage on their own clock and the vehicles fly GUIDED on simulated time."""
-    from sim.flighttest import Gcs, free_port, free_port_block
+    from sim.flighttest import Gcs, free_port
+    from sim.simprocess import draw_port_base
 
     n = 3
-    base = free_port_block(n + 1)
+    base = draw_port_base(n)
     gport = free_port()
     sim = mfswarm("sim", "--vehicles", str(n), "--speed", "max", "--port-base", str(base),
                   "--gcs", f"udp:127.0.0.1:{gport}", "--quiet", "--lockstep", "--autostart",

@@ -23,7 +23,8 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import common as M
 
-from sim.flighttest import HHH_CELL, free_port, free_port_block
+from sim.flighttest import HHH_CELL, free_port
+from sim.simprocess import draw_port_base
 
 ROOT = Path(__file__).resolve().parents[1]
 REP = str(ROOT / "repertoires" / "frontiers2020-published.npz")
@@ -120,7 +121,7 @@ def scripted_flight(n: int, duration_s: float) -> tuple[dict, list, str]:
     """One lockstep flight scripted in simulated time: every vehicle armed and taking off at
     t = 0 (--autostart), each node engaging HHH once airborne (--engage); ``duration_s``
     simulated seconds at --speed max. Returns (positions, STATUSTEXTs, the sim's summary)."""
-    base = free_port_block(n + 1)
+    base = draw_port_base(n)
     rec = Recorder()
     sim, sim_out = start("sim", "--vehicles", str(n), "--lockstep", "--speed", "max",
                          "--autostart", "20", "--seed", "3", "--emitter", "3", "--port-base",
@@ -176,7 +177,7 @@ def test_killed_participant_is_dropped_the_others_fly_on(tmp_path: Path) -> None
     holding (PX4's offboard-loss failsafe, on simulated time), and the exit summary lists the
     dropped participant with the reason."""
     n, victim = 3, 2
-    base = free_port_block(n + 1)
+    base = draw_port_base(n)
     rec = Recorder()
     stats = tmp_path / "stats.json"
     sim, sim_out = start("sim", "--vehicles", str(n), "--lockstep", "--speed", "max",
@@ -222,3 +223,21 @@ def test_killed_participant_is_dropped_the_others_fly_on(tmp_path: Path) -> None
         (victim, f"{victim}/191", "no answer for 2 s")], left
     assert dropped[0]["at_s"] * 1000 >= t_kill - 1000
     assert json.loads(stats.read_text())["lockstep"]["left"] == left
+
+
+def test_flight_start_up_fails_at_once_with_what_the_exited_process_said(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A flight whose onboard nodes cannot start (here: their repertoire file is missing) fails
+    as soon as the process has exited, naming it, with its stderr, instead of waiting a minute
+    for a swarm that will never be heard (as the one unexplained closed-loop failure of
+    2026-12-25 did, with nothing printed)."""
+    from sim.flighttest import swarm
+
+    missing = tmp_path / "missing.npz"
+    with (pytest.raises(AssertionError, match="mfswarm onboard exited with code 2 during "
+                                              "start-up"),
+          swarm(2, "max", "--repertoire", str(missing))):
+        pass
+    err = capsys.readouterr().err
+    assert "--- onboard stderr" in err and f"repertoire file {missing}: cannot read it" in err
+    assert "onboard exit 2" in err

@@ -13,6 +13,8 @@ pymavlink client they share is :class:`support.Link`.
 from __future__ import annotations
 
 import math
+import socket
+from pathlib import Path
 
 import pytest
 from pymavlink.dialects.v20 import common as M
@@ -21,6 +23,7 @@ from support import Link, SimProcess, sim_refuses  # tests/ on sys.path
 from mfbase.ports import autopilot_port, check_plan, swarm_port
 from sim.mavsim import px4
 from sim.mavsim.config import parse_fault
+from sim.simprocess import PORT_BASES, block_free, draw_port_base, port_bases
 
 # ------------------------------------------------------------------------------------ unit tests
 
@@ -52,6 +55,59 @@ def test_port_plan_has_no_collisions_up_to_250() -> None:
         check_plan(14500, 250, [14550])
     with pytest.raises(ValueError):
         autopilot_port(251)
+
+
+def _ephemeral_low() -> int:
+    """The lowest port the kernel hands to a socket bound to port 0 (Linux's configured range;
+    elsewhere the IANA dynamic range, 49152, which macOS and Windows use)."""
+    try:
+        return int(Path("/proc/sys/net/ipv4/ip_local_port_range").read_text().split()[0])
+    except OSError:
+        return 49152
+
+
+def test_test_port_bases_lie_outside_the_ephemeral_ports_and_split_between_workers(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """The simulator's port blocks in tests and benches (sim.simprocess) never meet a port the
+    kernel gives to a socket bound to port 0: before 2026-12-25 the flight tests drew their base
+    from those ports, so an onboard node's own udpout socket could take a vehicle's port before
+    the simulator bound it, and the flight waited 60 s for a simulator that had exited. And the
+    workers of one xdist session draw from disjoint shares that together are all of them."""
+    low = _ephemeral_low()
+    assert all(b + 256 <= low for b in PORT_BASES), (PORT_BASES, low)
+    monkeypatch.setenv("PYTEST_XDIST_WORKER_COUNT", "2")
+    shares = []
+    for w in ("gw0", "gw1"):
+        monkeypatch.setenv("PYTEST_XDIST_WORKER", w)
+        shares.append(set(port_bases()))
+    assert shares[0].isdisjoint(shares[1]) and shares[0] | shares[1] == set(PORT_BASES)
+    monkeypatch.delenv("PYTEST_XDIST_WORKER")
+    assert port_bases() == list(PORT_BASES)
+
+
+def test_draw_port_base_skips_a_taken_block(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A block with one port taken (the last vehicle's) is never drawn; with no free block the
+    error says so. The two bases are above PORT_BASES' last block and below the ephemeral
+    ports, so no simulator of this session and no socket bound to port 0 is on them."""
+    import sim.simprocess as sp
+
+    taken, free = 32100, 32400
+    assert PORT_BASES[-1] + 256 <= taken and free + 11 <= _ephemeral_low()
+    busy = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        busy.bind(("127.0.0.1", taken + 10))
+    except OSError:
+        pytest.fail(f"port {taken + 10} is in use on this machine: choose other PORT_BASES")
+    try:
+        assert block_free(free, 11), f"port block {free}..{free + 10} is in use on this machine"
+        monkeypatch.setattr(sp, "port_bases", lambda: [taken, free])
+        assert {draw_port_base(10) for _ in range(20)} == {free}
+        assert draw_port_base(9) in (taken, free)  # the taken port is outside a 10-port block
+        monkeypatch.setattr(sp, "port_bases", lambda: [taken])
+        with pytest.raises(RuntimeError, match="no free block of 11 UDP ports"):
+            draw_port_base(10)
+    finally:
+        busy.close()
 
 
 def test_custom_mode_encoding_and_fault_spec() -> None:
