@@ -16,6 +16,19 @@ flights and the open band (q10 < x < q90, also reported) at most about 80 %; for
 one both are 80 % when the prediction is right. The goal is judged on the closed band, as the
 issue states it; ``distinct_fresh_values`` says how discrete each descriptor was.
 
+Two further checks say what a discrete descriptor's band can and does promise:
+
+* **quantiles calibrated** (``quantiles_ok``): the definition of a 10 % quantile, P(x < q10)
+  <= 10 % <= P(x <= q10), and likewise for q90, holds for the fresh runs within two standard
+  errors of both samples (the prediction's and the fresh runs'). For a continuous descriptor
+  this is the 70-90 % band test again; for a lattice-valued one it is what "q10-q90" can mean.
+  Four comparisons at two standard errors: a correct band fails one of them in about 9 % of
+  primitive-descriptor pairs with 400 prediction simulations and 11 % with 100 (a Monte Carlo
+  of normal samples, 20,000 trials, 200 fresh runs), so a few flags among 36 are expected.
+* **band goal reachable** (``band_goal_reachable``): whether *any* interval [a, b] holds 70-90 %
+  of the fresh runs. When no interval does (a primitive whose runs are 0 in 93 % of flights and
+  1/9 in the rest), no band of any definition can meet the goal as written.
+
 Also reported: the standard error of each mean difference (the prediction's 100 simulations
 and the fresh ones are both samples: a difference of 0.03 is within noise for a descriptor
 whose single-flight std is 0.2), and the *filed* (evolution) means against the same fresh
@@ -70,6 +83,28 @@ def labelled_predictions(rep, rows: np.ndarray, evals: int, seed: int):  # noqa:
     return summarize_predictions(np.concatenate(per), seed)
 
 
+def reachable_band(x: np.ndarray) -> list[float] | None:
+    """The interval [a, b] (a, b among the values of ``x``) whose share of ``x`` is in the band
+    goal's 70-90 % and nearest 80 %, as [a, b, share]; None when no interval's share is.
+
+    x: (runs,) float64, one descriptor's fresh single runs. A continuous sample always has one;
+    a lattice-valued one (exploration, multiples of 1/9) may not.
+    """
+    values, counts = np.unique(x, return_counts=True)
+    cum = np.concatenate(([0], np.cumsum(counts))) / x.size
+    best: list[float] | None = None
+    for i in range(values.size):
+        share = cum[i + 1:] - cum[i]  # [values[i], values[j]] for j >= i
+        ok = np.flatnonzero((share >= GOALS["inside_band_min"] - 1e-12)
+                            & (share <= GOALS["inside_band_max"] + 1e-12))
+        if ok.size:
+            j = ok[np.argmin(np.abs(share[ok] - 0.8))]
+            if best is None or abs(share[j] - 0.8) < abs(best[2] - 0.8):
+                best = [round(float(values[i]), 4), round(float(values[i + j]), 4),
+                        round(float(share[j]), 4)]
+    return best
+
+
 def run(path: Path, *, runs: int = 200, seed: int = 0, predict: bool = False,
         predict_evals: int = 100, predict_seed: int = 0,
         result: Path | None = ROOT / "bench" / "results" / "predictions.json") -> dict:
@@ -108,6 +143,15 @@ def run(path: Path, *, runs: int = 200, seed: int = 0, predict: bool = False,
         strict = ((x > p.q10[j]) & (x < p.q90[j])).mean(axis=0)
         diff = np.abs(p.mean[j] - fresh)
         se = sd * np.sqrt(1.0 / n_pred + 1.0 / runs)
+        tails = {"below_q10": (x < p.q10[j]).mean(axis=0),
+                 "at_or_below_q10": (x <= p.q10[j]).mean(axis=0),
+                 "above_q90": (x > p.q90[j]).mean(axis=0),
+                 "at_or_above_q90": (x >= p.q90[j]).mean(axis=0)}
+        tol = 2.0 * np.sqrt(0.1 * 0.9 * (1.0 / n_pred + 1.0 / runs))
+        quantiles_ok = ((tails["below_q10"] <= 0.1 + tol)
+                        & (tails["at_or_below_q10"] >= 0.1 - tol)
+                        & (tails["above_q90"] <= 0.1 + tol)
+                        & (tails["at_or_above_q90"] >= 0.1 - tol))
         out_rows.append({
             "label": name, "cell": list(cell), "flat_index": int(e.index[r]),
             "prediction_mean": p.mean[j].round(4).tolist(),
@@ -118,6 +162,10 @@ def run(path: Path, *, runs: int = 200, seed: int = 0, predict: bool = False,
             "inside_band": inside.round(4).tolist(),
             "inside_band_strict": strict.round(4).tolist(),
             "distinct_fresh_values": [int(np.unique(x[:, k]).size) for k in range(3)],
+            **{k: v.round(4).tolist() for k, v in tails.items()},
+            "quantile_tolerance": round(float(tol), 4),
+            "quantiles_ok": quantiles_ok.tolist(),
+            "band_goal_reachable": [reachable_band(x[:, k]) for k in range(3)],
             "filed_mean": e.descriptor[r].round(4).tolist(),
             "filed_abs_diff": np.abs(e.descriptor[r] - fresh).round(4).tolist(),
             "mean_ok": (diff <= GOALS["mean_abs_diff_max"]).tolist(),
@@ -156,6 +204,11 @@ def run(path: Path, *, runs: int = 200, seed: int = 0, predict: bool = False,
                                                  strict=True)),
         "filed_max_abs_diff_per_axis": dict(zip(AXES, filed.max(axis=0).round(4).tolist(),
                                                 strict=True)),
+        "quantiles_ok_per_axis": dict(zip(AXES, np.array(
+            [r_["quantiles_ok"] for r_ in out_rows]).sum(axis=0).tolist(), strict=True)),
+        "band_goal_reachable_per_axis": dict(zip(AXES, np.array(
+            [[b is not None for b in r_["band_goal_reachable"]] for r_ in out_rows]
+        ).sum(axis=0).tolist(), strict=True)),
         "inside_band_mean": round(float(inside.mean()), 4),
         "inside_band_range": [round(float(inside.min()), 4), round(float(inside.max()), 4)],
         "inside_band_mean_per_axis": dict(zip(AXES, inside.mean(axis=0).round(4).tolist(),
@@ -201,6 +254,10 @@ def _print(entry: dict) -> None:
           f"goal 70-90 % inside: {'met' if entry['goal_band_met'] else 'NOT met'} "
           f"({entry['band_goal_met_per_axis']}); differences beyond 2 standard errors: "
           f"{entry['diffs_beyond_2_standard_errors']} of {3 * entry['labelled_primitives']}")
+    print(f"quantiles calibrated (P(x < q10) <= 10 % <= P(x <= q10), same for q90, within 2 "
+          f"standard errors): {entry['quantiles_ok_per_axis']}; some interval holds 70-90 % "
+          f"of the fresh runs: {entry['band_goal_reachable_per_axis']} of "
+          f"{entry['labelled_primitives']}")
 
 
 def _write(result: Path, entry: dict) -> None:

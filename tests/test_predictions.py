@@ -408,5 +408,20 @@ def test_bench_checks_the_file_and_its_in_memory_predictions_are_the_files(
     np.testing.assert_allclose(r0["fresh_mean"], x.mean(axis=0).round(4))
     inside = ((x >= el.prediction.q10) & (x <= el.prediction.q90)).mean(axis=0)
     np.testing.assert_allclose(r0["inside_band"], inside.round(4))
+    np.testing.assert_allclose(r0["below_q10"], (x < el.prediction.q10).mean(axis=0).round(4))
+    np.testing.assert_allclose(r0["at_or_above_q90"],
+                               (x >= el.prediction.q90).mean(axis=0).round(4))
+    assert len(r0["quantiles_ok"]) == len(r0["band_goal_reachable"]) == 3
     with pytest.raises(SystemExit):
         bench.run(SCHEMA1, runs=2, result=None)  # no predictions, no --predict
+
+
+def test_bench_says_when_no_band_can_hold_70_to_90_percent() -> None:
+    """A lattice-valued descriptor: 93 % of runs at 0 and 7 % at 1/9 leave no interval with
+    70-90 % of the runs (any interval holds 0, 7, 93 or 100 %); with three values one can be
+    found, the one nearest 80 %; a continuous sample always has one."""
+    reachable = _bench().reachable_band
+    assert reachable(np.array([0.0] * 93 + [1 / 9] * 7)) is None
+    assert reachable(np.array([0.0] * 50 + [1 / 9] * 35 + [2 / 9] * 15)) == [0.0, 0.1111, 0.85]
+    a, b, share = reachable(np.random.default_rng(0).uniform(size=200))
+    assert a < b and share == 0.8
