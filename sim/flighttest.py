@@ -30,7 +30,7 @@ from mfbase.mavlink import (
     FrameDecoder,
     multicast_socket,
 )
-from sim.simprocess import SimProcess
+from sim.simprocess import SimProcess, free_port  # noqa: F401  (tests and benches import it here)
 
 ROOT = Path(__file__).resolve().parents[1]
 M = mavlink
@@ -71,14 +71,6 @@ def network_series(pos: np.ndarray, scn) -> np.ndarray:  # noqa: ANN001
 def mean_speed_mps(pos: np.ndarray) -> float:
     """Swarm mean speed [m/s] from positions sampled once a second: pos (T, n, 2) [m]."""
     return float(np.linalg.norm(np.diff(pos, axis=0), axis=2).mean())
-
-
-def free_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    p = s.getsockname()[1]
-    s.close()
-    return p
 
 
 def mfswarm(*args: str, output: int = subprocess.PIPE) -> subprocess.Popen:

@@ -28,18 +28,26 @@ ROOT = Path(__file__).resolve().parents[1]
 #: process (an onboard node's ``udpout`` link, a ground station's, another test's) can take a
 #: vehicle's port between the draw and the simulator's bind; multiples of 256, so that two bases'
 #: blocks (the port plan: base .. base + vehicles) never overlap for up to 255 vehicles.
-PORT_BASES = range(20000, 32000, 256)
+PORT_BASES = range(20000, 31000, 256)
+#: Single ports (a ground station's, a recorder's: :func:`free_port`) are drawn here, above the
+#: last base's block (30752 + 255) and below the ephemeral ports, for the same reason.
+SINGLE_PORTS = range(31100, 32700)
 
 
-def port_bases() -> list[int]:
-    """The port bases this process may draw from: :data:`PORT_BASES`, split between the workers
-    of a pytest-xdist session (worker k of W takes every W-th base from the k-th), so that two
-    workers of one session never draw the same base. Outside xdist: all of them."""
+def _worker_share(ports: range) -> list[int]:
+    """``ports`` split between the workers of a pytest-xdist session (worker k of W takes every
+    W-th from the k-th), so that two workers of one session never draw the same one; outside
+    xdist, all of them."""
     worker = os.environ.get("PYTEST_XDIST_WORKER", "")
     count = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1") or 1)
     if worker.startswith("gw") and worker[2:].isdigit() and count > 1:
-        return list(PORT_BASES)[int(worker[2:]) % count::count]
-    return list(PORT_BASES)
+        return list(ports)[int(worker[2:]) % count::count]
+    return list(ports)
+
+
+def port_bases() -> list[int]:
+    """The port bases this process may draw from: its worker's share of :data:`PORT_BASES`."""
+    return _worker_share(PORT_BASES)
 
 
 def block_free(base: int, ports: int, host: str = "127.0.0.1") -> bool:
@@ -72,6 +80,20 @@ def draw_port_base(vehicles: int, *, attempts: int = 50) -> int:
             return base
     raise RuntimeError(f"no free block of {vehicles + 1} UDP ports among the port bases "
                        f"{bases[0]}..{bases[-1]}: are many simulators running?")
+
+
+def free_port(*, attempts: int = 50) -> int:
+    """A UDP port on 127.0.0.1 that is free now, for a socket a test or bench binds itself or
+    hands to a child process (a ground station's port the simulator sends to): drawn from this
+    worker's share of :data:`SINGLE_PORTS`, outside the ephemeral ports, so that no socket
+    bound to port 0 (an onboard node's ``udpout`` link, say) can take it before its owner binds
+    it, seconds later. Raises RuntimeError if ``attempts`` draws found none free."""
+    ports = _worker_share(SINGLE_PORTS)
+    for _ in range(attempts):
+        port = random.choice(ports)
+        if block_free(port, 1):
+            return port
+    raise RuntimeError(f"no free UDP port among {ports[0]}..{ports[-1]}")
 
 
 class SimProcess:

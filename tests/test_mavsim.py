@@ -23,7 +23,14 @@ from support import Link, SimProcess, sim_refuses  # tests/ on sys.path
 from mfbase.ports import autopilot_port, check_plan, swarm_port
 from sim.mavsim import px4
 from sim.mavsim.config import parse_fault
-from sim.simprocess import PORT_BASES, block_free, draw_port_base, port_bases
+from sim.simprocess import (
+    PORT_BASES,
+    SINGLE_PORTS,
+    block_free,
+    draw_port_base,
+    free_port,
+    port_bases,
+)
 
 # ------------------------------------------------------------------------------------ unit tests
 
@@ -75,6 +82,8 @@ def test_test_port_bases_lie_outside_the_ephemeral_ports_and_split_between_worke
     workers of one xdist session draw from disjoint shares that together are all of them."""
     low = _ephemeral_low()
     assert all(b + 256 <= low for b in PORT_BASES), (PORT_BASES, low)
+    assert PORT_BASES[-1] + 256 <= SINGLE_PORTS[0] and SINGLE_PORTS[-1] < low
+    assert all(free_port() in SINGLE_PORTS for _ in range(20))
     monkeypatch.setenv("PYTEST_XDIST_WORKER_COUNT", "2")
     shares = []
     for w in ("gw0", "gw1"):
@@ -87,12 +96,12 @@ def test_test_port_bases_lie_outside_the_ephemeral_ports_and_split_between_worke
 
 def test_draw_port_base_skips_a_taken_block(monkeypatch: pytest.MonkeyPatch) -> None:
     """A block with one port taken (the last vehicle's) is never drawn; with no free block the
-    error says so. The two bases are above PORT_BASES' last block and below the ephemeral
-    ports, so no simulator of this session and no socket bound to port 0 is on them."""
+    error says so. The two bases are above the tests' ports (PORT_BASES' blocks, SINGLE_PORTS)
+    and below the ephemeral ones, so no test's socket and no socket bound to port 0 is on them."""
     import sim.simprocess as sp
 
-    taken, free = 32100, 32400
-    assert PORT_BASES[-1] + 256 <= taken and free + 11 <= _ephemeral_low()
+    taken, free = 32704, 32720
+    assert max(SINGLE_PORTS) < taken and free + 11 <= _ephemeral_low()
     busy = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
         busy.bind(("127.0.0.1", taken + 10))
