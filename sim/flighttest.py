@@ -194,11 +194,12 @@ def swarm(n: int, speed: float | str, *onboard_args: str, sim_args: tuple[str, .
 
     The simulator is started first, on a port base of :func:`sim.simprocess.draw_port_base`
     (outside the ephemeral ports, retried if another session took it), and the nodes only once
-    it has bound its ports and said so: until 2026-12-25 the base was any free ephemeral port,
-    so a node's or the ground station's own ``udpout`` socket (bound to port 0) could take a
-    vehicle's port first; the simulator then exited ("cannot bind") and the flight waited
-    60 s for a swarm that was not there. Either process exiting during start-up now fails
-    at once, with its stderr.
+    it has bound its ports and said so. Until 2026-12-25 the base was a free *ephemeral* port,
+    so in the second or two before the simulator bound its block any socket bound to port 0
+    (this ground station's radio socket, the other xdist worker's nodes and clients) could take
+    a vehicle's port; the simulator then exited ("cannot bind", no traceback) and the flight
+    waited 60 s for a swarm that was not there. Either process exiting during start-up now
+    fails the flight at once, with its stderr.
     """
     speed = str(speed)
     sim = SimProcess("--speed", speed, "--radio-telemetry-hz", "0", "--lockstep", *sim_args,

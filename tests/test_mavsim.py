@@ -75,11 +75,12 @@ def _ephemeral_low() -> int:
 
 def test_test_port_bases_lie_outside_the_ephemeral_ports_and_split_between_workers(
         monkeypatch: pytest.MonkeyPatch) -> None:
-    """The simulator's port blocks in tests and benches (sim.simprocess) never meet a port the
-    kernel gives to a socket bound to port 0: before 2026-12-25 the flight tests drew their base
-    from those ports, so an onboard node's own udpout socket could take a vehicle's port before
-    the simulator bound it, and the flight waited 60 s for a simulator that had exited. And the
-    workers of one xdist session draw from disjoint shares that together are all of them."""
+    """The simulator's port blocks and the single ports of tests and benches (sim.simprocess)
+    never meet a port the kernel gives to a socket bound to port 0: before 2026-12-25 the
+    flight tests drew their base from those ports, so any process's port-0 socket could take a
+    vehicle's port before the simulator bound it, and the flight waited 60 s for a simulator
+    that had exited. And the workers of one xdist session draw from disjoint shares that
+    together are all of them."""
     low = _ephemeral_low()
     assert all(b + 256 <= low for b in PORT_BASES), (PORT_BASES, low)
     assert PORT_BASES[-1] + 256 <= SINGLE_PORTS[0] and SINGLE_PORTS[-1] < low
