@@ -26,7 +26,7 @@ ROOT = Path(__file__).resolve().parents[1]
 #: Port bases are drawn here: below the ephemeral ports the kernel hands to sockets bound to
 #: port 0 (Linux 32768-60999, macOS and Windows 49152-65535), so that no such socket of any
 #: process (an onboard node's ``udpout`` link, a ground station's, another test's) can take a
-#: vehicle's port between the draw and the simulator's bind; multiples of 256, so that two bases'
+#: vehicle's port between the draw and the simulator's bind; 256 apart, so that two bases'
 #: blocks (the port plan: base .. base + vehicles) never overlap for up to 255 vehicles.
 PORT_BASES = range(20000, 31000, 256)
 #: Single ports (a ground station's, a recorder's: :func:`free_port`) are drawn here, above the

@@ -271,8 +271,8 @@ async def poll_until(read: Callable[[], Awaitable[T]], ok: Callable[[T], bool], 
 
 
 def demo_port_base() -> int:
-    """A random free port base for a demo (:func:`sim.simprocess.draw_port_base`: a multiple of
-    256 below the ephemeral ports, this xdist worker's share; the demo checks its port plan)."""
+    """A random free port base for a demo (:func:`sim.simprocess.draw_port_base`: bases 256
+    apart below the ephemeral ports, this xdist worker's share; the demo checks its port plan)."""
     return draw_port_base(255)
 
 
