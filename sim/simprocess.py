@@ -74,12 +74,9 @@ def draw_port_base(vehicles: int, *, attempts: int = 50) -> int:
     if not 0 < vehicles < 256:
         raise ValueError(f"vehicles must be 1..255 for a 256-port block, got {vehicles}")
     bases = port_bases()
-    for _ in range(attempts):
-        base = random.choice(bases)
-        if block_free(base, vehicles + 1):
-            return base
-    raise RuntimeError(f"no free block of {vehicles + 1} UDP ports among the port bases "
-                       f"{bases[0]}..{bases[-1]}: are many simulators running?")
+    return _draw_free(bases, vehicles + 1, attempts,
+                      f"no free block of {vehicles + 1} UDP ports among the port bases "
+                      f"{bases[0]}..{bases[-1]}: are many simulators running?")
 
 
 def free_port(*, attempts: int = 50) -> int:
@@ -89,11 +86,17 @@ def free_port(*, attempts: int = 50) -> int:
     bound to port 0 (an onboard node's ``udpout`` link, say) can take it before its owner binds
     it, seconds later. Raises RuntimeError if ``attempts`` draws found none free."""
     ports = _worker_share(SINGLE_PORTS)
+    return _draw_free(ports, 1, attempts, f"no free UDP port among {ports[0]}..{ports[-1]}")
+
+
+def _draw_free(starts: list[int], width: int, attempts: int, error: str) -> int:
+    """A random element of ``starts`` whose ``width`` ports from it are free now (up to
+    ``attempts`` draws); RuntimeError(``error``) if none was."""
     for _ in range(attempts):
-        port = random.choice(ports)
-        if block_free(port, 1):
-            return port
-    raise RuntimeError(f"no free UDP port among {ports[0]}..{ports[-1]}")
+        start = random.choice(starts)
+        if block_free(start, width):
+            return start
+    raise RuntimeError(error)
 
 
 class SimProcess:
