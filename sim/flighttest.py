@@ -205,10 +205,11 @@ def swarm(n: int, speed: float | str, *onboard_args: str, sim_args: tuple[str, .
     sim = SimProcess("--speed", speed, "--radio-telemetry-hz", "0", "--lockstep", *sim_args,
                      vehicles=n).start()
     base = sim.base
-    gcs = Gcs(0, base)
+    gcs = None
     nodes = None
     failed = False
     try:
+        gcs = Gcs(0, base)  # inside the try: a ground station that cannot bind stops the sim
         nodes = mfswarm("onboard", "--sim", str(n), "--port-base", str(base), "--speed",
                         speed, "--lockstep", *onboard_args)
         gcs.processes = {"sim": sim.proc, "onboard": nodes}
@@ -239,7 +240,8 @@ def swarm(n: int, speed: float | str, *onboard_args: str, sim_args: tuple[str, .
         if nodes is not None:
             outs.append(("onboard", stop(nodes)[1]))
         outs.append(("sim", sim.stop(timeout_s=5.0)))
-        gcs.close()
+        if gcs is not None:
+            gcs.close()
         for name, err in outs:
             if failed or "Traceback" in (err or ""):  # a failed flight: what each process said
                 tail = "\n".join((err or "").splitlines()[-40:])

@@ -2,10 +2,10 @@
 process on a random free port base, started once its ``ready`` line is out.
 
 The one implementation of "start the simulator and wait until it serves", for the tests
-(``tests/support.py``, ``tests/conftest.py``'s ``sim_process`` fixture) and the benchmarks
-(``bench/bench_gcs.py``, ``bench/bench_mavsim.py``, ``bench/fuzz_mavsim.py``). The flight tests'
-swarm (:func:`sim.flighttest.swarm`) starts the simulator with its onboard nodes instead and
-waits for their telemetry on the swarm radio.
+(``tests/support.py``, ``tests/conftest.py``'s ``sim_process`` fixture, the lockstep and
+ArduPilot flights), the flight tests' swarm (:func:`sim.flighttest.swarm`, which then starts the
+onboard nodes and waits for their telemetry on the swarm radio) and the benchmarks
+(``bench/bench_gcs.py``, ``bench/bench_mavsim.py``, ``bench/fuzz_mavsim.py``).
 """
 
 from __future__ import annotations

@@ -83,22 +83,22 @@ def test_lockstep_ardupilot_autostart_and_engage() -> None:
     --primitive X --engage``: the autostart puts each vehicle in GUIDED before arming, the nodes
     engage on their own clock and the vehicles fly GUIDED on simulated time."""
     from sim.flighttest import Gcs, free_port
-    from sim.simprocess import draw_port_base
+    from sim.simprocess import SimProcess
 
     n = 3
-    base = draw_port_base(n)
     gport = free_port()
-    sim = mfswarm("sim", "--vehicles", str(n), "--speed", "max", "--port-base", str(base),
-                  "--gcs", f"udp:127.0.0.1:{gport}", "--quiet", "--lockstep", "--autostart",
-                  "20", "--autopilot", "ardupilot", "--duration", "200")
-    nodes = mfswarm("onboard", "--sim", str(n), "--port-base", str(base), "--lockstep",
-                    "--repertoire", REP_PATH, "--primitive", HHH_CELL, "--engage")
-    gcs = Gcs(gport, base)
+    sim = SimProcess("--lockstep", "--autostart", "20", "--autopilot", "ardupilot",
+                     "--duration", "200", "--speed", "max", vehicles=n, gcs_port=gport).start()
+    base = sim.base
+    gcs = nodes = None
     try:
+        gcs = Gcs(gport, base)
+        nodes = mfswarm("onboard", "--sim", str(n), "--port-base", str(base), "--lockstep",
+                        "--repertoire", REP_PATH, "--primitive", HHH_CELL, "--engage")
         end = time.time() + 150
-        while time.time() < end and sim.poll() is None:
+        while time.time() < end and sim.returncode is None:
             gcs.poll(0.2)
-        assert sim.poll() is not None, "the 200 s lockstep flight did not end in 150 wall s"
+        assert sim.returncode is not None, "the 200 s lockstep flight did not end in 150 wall s"
         hb = {s: gcs.latest.get((s, 1, "HEARTBEAT")) for s in range(1, n + 1)}
         assert all(mavutil.mode_string_v10(h) == "GUIDED" for h in hb.values()), hb
         gpi = [m for _, _, m in gcs.log if m.get_type() == "GLOBAL_POSITION_INT"]
@@ -107,6 +107,8 @@ def test_lockstep_ardupilot_autostart_and_engage() -> None:
                  and abs(m.relative_alt - 20_000) < 2_000 and (m.vx ** 2 + m.vy ** 2) > 50 ** 2}
         assert moved == set(range(1, n + 1))  # flying the primitive at its altitude
     finally:
-        stop(nodes)
-        stop(sim)
-        gcs.close()
+        if nodes is not None:
+            stop(nodes)
+        sim.stop()
+        if gcs is not None:
+            gcs.close()

@@ -24,7 +24,7 @@ import pytest
 from pymavlink.dialects.v20 import common as M
 
 from sim.flighttest import HHH_CELL, free_port
-from sim.simprocess import draw_port_base
+from sim.simprocess import SimProcess
 
 ROOT = Path(__file__).resolve().parents[1]
 REP = str(ROOT / "repertoires" / "frontiers2020-published.npz")
@@ -121,19 +121,21 @@ def scripted_flight(n: int, duration_s: float) -> tuple[dict, list, str]:
     """One lockstep flight scripted in simulated time: every vehicle armed and taking off at
     t = 0 (--autostart), each node engaging HHH once airborne (--engage); ``duration_s``
     simulated seconds at --speed max. Returns (positions, STATUSTEXTs, the sim's summary)."""
-    base = draw_port_base(n)
     rec = Recorder()
-    sim, sim_out = start("sim", "--vehicles", str(n), "--lockstep", "--speed", "max",
-                         "--autostart", "20", "--seed", "3", "--emitter", "3", "--port-base",
-                         str(base), "--gcs", f"udp:127.0.0.1:{rec.port}", "--rate",
-                         "ATTITUDE=0", "--duration", str(duration_s), "--quiet")
-    nodes, nodes_out = start("onboard", "--sim", str(n), "--lockstep", "--port-base", str(base),
-                             "--repertoire", REP, "--primitive", HHH_CELL, "--engage", "--seed",
-                             "3")
     try:
-        sim.wait(240)  # --duration: it stops by itself
+        sim = SimProcess("--lockstep", "--speed", "max", "--autostart", "20", "--seed", "3",
+                         "--emitter", "3", "--rate", "ATTITUDE=0", "--duration",
+                         str(duration_s), vehicles=n, gcs_port=rec.port).start()
+    except BaseException:
+        rec.close()
+        raise
+    nodes, nodes_out = start("onboard", "--sim", str(n), "--lockstep", "--port-base",
+                             str(sim.base), "--repertoire", REP, "--primitive", HHH_CELL,
+                             "--engage", "--seed", "3")
+    try:
+        sim.proc.wait(240)  # --duration: it stops by itself
     finally:
-        text = finish(sim, sim_out)
+        text = sim.stop(signal.SIGINT, timeout_s=60)
         finish(nodes, nodes_out)
         rec.close()
     assert sim.returncode == 0, text
@@ -177,13 +179,16 @@ def test_killed_participant_is_dropped_the_others_fly_on(tmp_path: Path) -> None
     holding (PX4's offboard-loss failsafe, on simulated time), and the exit summary lists the
     dropped participant with the reason."""
     n, victim = 3, 2
-    base = draw_port_base(n)
     rec = Recorder()
     stats = tmp_path / "stats.json"
-    sim, sim_out = start("sim", "--vehicles", str(n), "--lockstep", "--speed", "max",
-                         "--lockstep-timeout", "2", "--autostart", "20", "--seed", "1",
-                         "--port-base", str(base), "--gcs", f"udp:127.0.0.1:{rec.port}",
-                         "--rate", "ATTITUDE=0", "--stats", str(stats), "--quiet")
+    try:
+        sim = SimProcess("--lockstep", "--speed", "max", "--lockstep-timeout", "2",
+                         "--autostart", "20", "--seed", "1", "--rate", "ATTITUDE=0",
+                         vehicles=n, gcs_port=rec.port, stats=stats).start()
+    except BaseException:
+        rec.close()
+        raise
+    base = sim.base
     nodes = [start("onboard", "--lockstep", "--sysid", str(s), "--autopilot",
                    f"udpout:127.0.0.1:{base + s}", "--swarm", f"udpout:127.0.0.1:{base}",
                    "--repertoire", REP, "--primitive", HHH_CELL, "--engage", "--seed", "1")
@@ -212,7 +217,7 @@ def test_killed_participant_is_dropped_the_others_fly_on(tmp_path: Path) -> None
         assert all(p.poll() is None for i, (p, _) in enumerate(nodes) if i != victim - 1)
     finally:
         outs = [finish(p, o) for p, o in nodes]
-        sim_text = finish(sim, sim_out)
+        sim_text = sim.stop(signal.SIGINT, timeout_s=60)
         rec.close()
     assert sim.returncode == 0, sim_text
     assert "Traceback" not in "".join(outs), outs
@@ -241,3 +246,28 @@ def test_flight_start_up_fails_at_once_with_what_the_exited_process_said(
     err = capsys.readouterr().err
     assert "--- onboard stderr" in err and f"repertoire file {missing}: cannot read it" in err
     assert "onboard exit 2" in err
+
+
+def test_flight_whose_ground_station_cannot_start_leaves_no_simulator_running(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """If the test's ground station cannot be built (its socket cannot bind, say) after the
+    simulator has started, ``swarm()`` raises that error and stops the simulator: no process
+    is left running for the rest of the session."""
+    import sim.flighttest as ft
+
+    started: list[ft.SimProcess] = []
+
+    class Recorded(ft.SimProcess):
+        def start(self) -> ft.SimProcess:
+            started.append(self)
+            return super().start()
+
+    def no_gcs(*args: object, **kwargs: object) -> None:
+        raise OSError("no socket for the ground station (test)")
+
+    monkeypatch.setattr(ft, "SimProcess", Recorded)
+    monkeypatch.setattr(ft, "Gcs", no_gcs)
+    with pytest.raises(OSError, match="no socket for the ground station"), ft.swarm(2, "max"):
+        pass
+    assert len(started) == 1 and started[0].proc is not None
+    assert started[0].returncode is not None  # stopped, not left running
