@@ -33,7 +33,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from mfbase.atomic import write_json_atomic  # noqa: E402
+from sim.bench import read_results, write_json_atomic  # noqa: E402
 
 REP = str(ROOT / "repertoires" / "frontiers2020-published.npz")
 PROBLEMS = ("LOST", "left OFFBOARD", "Failsafe", "Lockstep:")
@@ -148,7 +148,7 @@ def main() -> int:
     ap.add_argument("--primitive", default="5,82,6", help="the flight's primitive (HHH)")
     ap.add_argument("--out", type=Path, default=ROOT / "bench/results/lockstep.json")
     a = ap.parse_args()
-    res = json.loads(a.out.read_text()) if a.out.exists() else {}
+    res = read_results(a.out)
     res["cpus"] = os.cpu_count()
     if not a.skip_flight:
         f = flight(a.seed, 3, a.primitive)

@@ -319,6 +319,7 @@ def main(argv: list[str] | None = None) -> int:
     import numba
 
     from repertoires.repertoire import atomic_write
+    from sim.bench import read_results
 
     specs = _split_specs(a.strategies)
     work = Path(a.work) / f"{a.scenario}-{a.budget}-seed{a.seed}"
@@ -336,12 +337,7 @@ def main(argv: list[str] | None = None) -> int:
         if not a.quiet:
             print(format_table(rows[-1:]).splitlines()[-2], flush=True)
     result = Path(a.result)
-    old: dict[str, Any] = {}
-    if result.exists():
-        try:
-            old = json.loads(result.read_text())
-        except ValueError:
-            old = {}
+    old = read_results(result)
     key = f"{a.scenario}/{a.budget}/seed{a.seed}/refile{a.refile}_pred{a.refile_seed}"
     runs = dict(old.get("runs", {}))
     entries = {r["strategy"]: r for r in runs.get(key, {}).get("strategies", [])}

@@ -262,13 +262,9 @@ def _print(entry: dict) -> None:
 
 def _write(result: Path, entry: dict) -> None:
     from repertoires.repertoire import atomic_write
+    from sim.bench import read_results
 
-    data: dict = {}
-    if result.exists():
-        try:
-            data = json.loads(result.read_text())
-        except (OSError, json.JSONDecodeError):
-            data = {}
+    data = read_results(result)
     data.setdefault("repertoires", {})[Path(entry["repertoire"]).name] = entry
     text = json.dumps(data, indent=2, sort_keys=True) + "\n"
     result.parent.mkdir(parents=True, exist_ok=True)

@@ -12,7 +12,6 @@ bench/results/closed_loop.json, and the table to docs/closed_loop.md.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
@@ -22,7 +21,7 @@ sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 
-from sim.bench import write_json_atomic  # noqa: E402
+from sim.bench import read_results, write_json_atomic  # noqa: E402
 
 NAMES = ("exploration", "network", "localization")
 
@@ -42,7 +41,7 @@ def main() -> int:
     from sim.flighttest import fly
 
     rep = read_flight_repertoire(a.repertoire)
-    res = json.loads(a.out.read_text()) if a.out.exists() else {}
+    res = read_results(a.out)
     res.setdefault("flights", {})
     res.update({"repertoire": a.repertoire, "speed": a.speed, "vehicles": 10})
     for label in a.labels.split(","):

@@ -41,8 +41,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from mfbase.atomic import write_json_atomic  # noqa: E402
-from sim.bench import baseline_tree  # noqa: E402
+from sim.bench import baseline_tree, read_results, write_json_atomic  # noqa: E402
 
 #: One loop, run with the tree as the working directory (its code first on sys.path): one JSON
 #: line per start-up on stdout.
@@ -118,12 +117,7 @@ def main(argv: list[str] | None = None) -> int:
         trees.append((f"{a.base} ({base.name})", base, base / ".numba_cache"))
     here_cache = Path(os.environ.get("NUMBA_CACHE_DIR", ROOT / ".numba_cache"))
     trees.append((f"this tree ({_revision(ROOT)})", ROOT, here_cache))
-    data: dict = {}
-    if a.out.exists():
-        try:
-            data = json.loads(a.out.read_text())
-        except (OSError, json.JSONDecodeError):
-            data = {}
+    data = read_results(a.out)
     for label, tree, cache in trees:
         print(f"{label}: {a.loops} loops x {a.runs} start-ups ...", flush=True)
         r = measure(tree, a.runs, a.loops, cache)

@@ -21,7 +21,6 @@ and the load averages), so both measurements live side by side.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import re
 import subprocess
@@ -34,7 +33,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from mfbase.atomic import write_json_atomic  # noqa: E402
+from sim.bench import read_results, write_json_atomic  # noqa: E402
 
 OUT = ROOT / "bench" / "results" / "test_suite.json"
 SUMMARY = re.compile(r"^=*\s*(\d+ passed.*?) in ([\d.]+)s")
@@ -115,7 +114,7 @@ def main(argv: list[str] | None = None) -> int:
             "commit": commit, "started_utc": started, "cores": os.cpu_count(),
             "pairs": pairs,
             "goal": "make test on a fresh clone <= 6 min of tests on 2 cores (issue 12)"}
-    if a.out.exists() and "fresh_clone" in (old := json.loads(a.out.read_text())):
+    if "fresh_clone" in (old := read_results(a.out)):
         data["fresh_clone"] = old["fresh_clone"]
     write_json_atomic(a.out, data)
     print(f"wrote {a.out}")
@@ -126,7 +125,7 @@ def fresh_clone_main(a: argparse.Namespace, commit: str, started: str) -> int:
     """``--fresh-clone N``: N fresh-clone CI runs one after the other; the JSON's other
     entries are kept."""
     runs = [run_fresh_clone() for _ in range(a.fresh_clone)]
-    data = json.loads(a.out.read_text()) if a.out.exists() else {}
+    data = read_results(a.out)
     data["fresh_clone"] = {
         "what": "issue 12's figure: .ci/run (make test) on fresh clones of the commit, one "
                 "after the other; tests_s is pytest's own time (numba's compilation included), "

@@ -41,6 +41,46 @@ from mfbase.scenario import Scenario
 from sim.descriptors import network_percent
 from sim.kernel import P_PRED_CAND, P_PRED_EVERY, kernel_params, simulate_batch
 
+
+def read_results(path: str | Path) -> dict:
+    """The results JSON at ``path`` that a benchmark merges its new entry into; ``{}`` if there
+    is none yet.
+
+    A file that is not a JSON object (cut short by a full disk, edited by hand, another tool's)
+    is not overwritten and not silently dropped: it is renamed to ``<name>.corrupt-<UTC time>``
+    beside it, a warning on stderr names both, and ``{}`` is returned, so a new run never
+    discards earlier figures. The one reader for every ``bench/`` script that keeps entries of
+    earlier runs."""
+    from datetime import UTC, datetime
+
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        return {}
+    except (OSError, UnicodeDecodeError) as exc:
+        problem = f"cannot be read ({exc})"
+    else:
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as exc:
+            problem = f"is not JSON ({exc})"
+        else:
+            if isinstance(data, dict):
+                return data
+            problem = f"holds a JSON {type(data).__name__}, not an object"
+    kept = path.with_name(f"{path.name}.corrupt-{datetime.now(UTC):%Y%m%dT%H%M%S.%fZ}")
+    try:
+        os.replace(path, kept)
+    except OSError as exc:
+        raise MfswarmError(f"results file {path} {problem}, and it cannot be moved aside to "
+                           f"{kept.name} ({exc.strerror}): move or delete it and run again"
+                           ) from None
+    print(f"warning: results file {path} {problem}: kept as {kept.name}, starting a new one",
+          file=sys.stderr)
+    return {}
+
+
 #: The kernel before issue 13's speed-up: the baseline every speed-up is stated against.
 BASELINE_COMMIT = "3aeefc6"
 REPO_ROOT = Path(__file__).resolve().parents[1]

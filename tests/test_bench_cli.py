@@ -128,3 +128,29 @@ def test_side_by_side_alternates_two_kernels() -> None:
         assert len(x["old_wall_s"]) == len(x["new_wall_s"]) == len(x["ratio_per_pair"]) == 2
         assert all(t > 0 for t in x["old_wall_s"] + x["new_wall_s"])
     assert r["one_thread"]["simulations"] == 1 and r["all_threads"]["simulations"] == 4
+
+
+@pytest.mark.parametrize(("text", "problem"), [
+    ('{"runs": {"a": 1}', "is not JSON"),        # cut short
+    ('[1, 2, 3]\n', "holds a JSON list, not an object"),
+    (b"\xff\xfe\x00".decode("latin-1"), "cannot be read"),  # not UTF-8
+])
+def test_read_results_sets_a_corrupt_file_aside_instead_of_losing_it(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], text: str, problem: str) -> None:
+    """A results file that is not a JSON object is renamed beside itself, byte for byte, with
+    a warning naming it and the problem, and the benchmark starts a new one; a good file is
+    read, a missing one is an empty start."""
+    from sim.bench import read_results
+
+    good = tmp_path / "good.json"
+    good.write_text('{"flight": {"wall_s": 21.7}}\n')
+    assert read_results(good) == {"flight": {"wall_s": 21.7}}
+    assert read_results(tmp_path / "none.json") == {}
+    bad = tmp_path / "lockstep.json"
+    bad.write_bytes(text.encode("latin-1"))
+    assert read_results(bad) == {}
+    assert not bad.exists()
+    [kept] = tmp_path.glob("lockstep.json.corrupt-*")
+    assert kept.read_bytes() == text.encode("latin-1")
+    err = capsys.readouterr().err
+    assert f"results file {bad} {problem}" in err and kept.name in err
