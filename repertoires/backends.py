@@ -200,8 +200,11 @@ class DaskBackend:
         self._cluster: Any = None
         if address == "local":
             n = workers or os.cpu_count() or 1
+            # no dashboard; the scheduler's HTTP server (health, metrics) goes on a free
+            # loopback port instead of 8787, which a user's own Dask dashboard may hold
             self._cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                         dashboard_address=None)
+                                         dashboard_address=None,
+                                         scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})
             self._client = Client(self._cluster)
             where = f"Dask LocalCluster, {n} workers"
         else:

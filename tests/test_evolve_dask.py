@@ -67,6 +67,14 @@ def test_dask_local_cluster_run_equals_local(scn: Scenario, dask_backend: DaskBa
     same_repertoire(dask.repertoire, local.repertoire)
 
 
+def test_dask_local_cluster_leaves_port_8787_alone(dask_backend: DaskBackend) -> None:
+    """``--dask local`` starts no dashboard and puts the scheduler's HTTP server on a free
+    loopback port: 8787 (Dask's default) belongs to the user's own Dask dashboard, and a second
+    cluster on it only warned and moved."""
+    services = dask_backend.client.scheduler_info()["services"]
+    assert services.get("dashboard") not in (None, 8787), services
+
+
 @pytest.mark.parametrize(("noise", "emitter"), [("adaptive", "paper"), ("deep-grid", "paper"),
                                                ("archive-sampling", "paper"),
                                                ("archive-sampling", "iso_line")])
