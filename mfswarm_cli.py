@@ -11,6 +11,7 @@ import argparse
 import sys
 
 from mfbase.cliutil import register_modules, run_command
+from mfbase.version import software_version
 
 # Order is the order of --help. A module that is not there yet is skipped.
 _COMMAND_MODULES = ("gcs.cli", "sim.cli", "onboard.cli", "repertoires.cli")
@@ -22,6 +23,9 @@ def build_parser() -> argparse.ArgumentParser:
         description="Multi-function drone swarms: evolve behaviour repertoires, simulate them, "
         "fly them over MAVLink and pick them from a terminal ground station.",
     )
+    parser.add_argument("--version", action="version",
+                        version=f"mfswarm {software_version()}",
+                        help="print the installed mfswarm version and exit")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     register_modules(sub, _COMMAND_MODULES)
     return parser

@@ -7,6 +7,7 @@ Public names are re-exported here from private modules (pyribs style):
 * :class:`Scenario`, :class:`ScenarioError` and :func:`preset_path` (:mod:`mfbase.scenario`): the
   scenario schema, every constant of the model, with the shipped presets (``mfbase/scenarios/``);
 * :func:`atomic_write`, :func:`write_json_atomic` (:mod:`mfbase.atomic`): the one atomic write;
+* :func:`mfbase.version.software_version`, the installed version (``mfswarm --version``);
 * :mod:`mfbase.geo` (area frame <-> WGS84), :mod:`mfbase.ports` (the simulator's port plan) and
   :mod:`mfbase.cliutil` (the commands' shared helpers);
 * :mod:`mfbase.autopilots`, the autopilot personalities (PX4, ArduPilot Copter: mode names and

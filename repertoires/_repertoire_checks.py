@@ -17,6 +17,7 @@ import numpy as np
 from mfbase.atomic import atomic_write as _atomic_write
 from mfbase.errors import MfswarmError
 from mfbase.scenario import Scenario
+from mfbase.version import software_version  # noqa: F401  (re-exported: repertoire.py, records)
 
 #: Descriptor names in axis order.
 DESCRIPTOR_NAMES = ("exploration", "network", "localization")
@@ -35,15 +36,6 @@ class RepertoireError(MfswarmError, ValueError):
     """A repertoire file or CSV is unreadable or invalid, or a cell/label does not exist.
     The message names the file, the problem and what to do."""
 
-
-def software_version() -> str:
-    """The installed mfswarm version (``importlib.metadata``), ``"unknown"`` if not installed."""
-    try:
-        from importlib.metadata import PackageNotFoundError, version
-
-        return version("mfswarm")
-    except PackageNotFoundError:  # pragma: no cover - running from a bare checkout
-        return "unknown"
 
 
 
