@@ -21,7 +21,6 @@ from pathlib import Path
 from mfbase.autopilots import parse_autopilots
 from mfbase.cliutil import speed_text, stop_event_on_signals
 from mfbase.errors import MfswarmError
-from onboard.repfile import default_repertoire
 
 from .cli import ROOT, _check_numbers, _log_paths, _run_app, load_repertoire
 
@@ -159,8 +158,7 @@ def run_demo(args: argparse.Namespace) -> int:
             raise MfswarmError(f"--also-gcs {url!r}: expected udp:HOST:PORT of another ground "
                                f"station (not the demo's own --gcs {args.gcs})")
         also += ["--gcs", f"udp:{ep.host}:{ep.port}"]
-    rep, notice = load_repertoire(args.repertoire)
-    rep_path = args.repertoire or default_repertoire()[0]
+    rep, notice, rep_path = load_repertoire(args.repertoire)
     tlog, audit = _log_paths(args, "demo")
     # the simulator flies the world the repertoire was evolved in (its exact scenario)
     scenario_file = tlog.with_suffix(".scenario.yaml").resolve()
@@ -227,9 +225,10 @@ def run_demo(args: argparse.Namespace) -> int:
                   f"{'yes' if have_onboard else 'NO'}; logs {tlog.parent}", flush=True)
             if demo_notice:
                 print(f"mfswarm demo: {demo_notice}", flush=True)
-            return asyncio.run(_headless(endpoint, swarm, rep, tlog, audit, children))
+            return asyncio.run(_headless(endpoint, swarm, rep, tlog, audit, children,
+                                         rep_path))
         return _run_app(args, endpoint, swarm, rep, notice, tlog, audit, demo_notice,
-                        on_app=ui.append)
+                        on_app=ui.append, rep_path=rep_path)
     except KeyboardInterrupt:
         return 130
     finally:
@@ -239,7 +238,7 @@ def run_demo(args: argparse.Namespace) -> int:
 
 
 async def _headless(endpoint, swarm, rep, tlog: Path, audit: Path,  # noqa: ANN001
-                    children: Children) -> int:
+                    children: Children, rep_path: Path | None = None) -> int:
     """No UI: listen, record, print a status line every 2 s until Ctrl-C or a child dies."""
     from .commands import AuditLog
     from .fleet import Fleet
@@ -249,6 +248,7 @@ async def _headless(endpoint, swarm, rep, tlog: Path, audit: Path,  # noqa: ANN0
     fleet = Fleet((scn.area.origin_lat_deg, scn.area.origin_lon_deg))
     tl = TlogWriter(tlog)
     log = AuditLog(audit)
+    log.write_session(rep, rep_path)
     links = [MavLink(endpoint, lambda m, f, a: fleet.handle(m), tl, on_frame=fleet.track_seq),
              MavLink(swarm, lambda m, f, a: fleet.handle(m), tl, on_frame=fleet.track_seq,
                      name="swarm")]

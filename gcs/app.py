@@ -136,7 +136,8 @@ class GcsApp(CommandActions, ReplayControls, FleetViewControls, App[int]):
                  audit_path: str | Path | None = None, clock: Callable[[], float] = time.monotonic,
                  wallclock: Callable[[], float] = time.time, refresh_s: float = 0.5,
                  retry_s: float = 0.5, timeout_s: float = 5.0, takeoff_alt_m: float = 10.0,
-                 notice: str = "", live_timers: bool = True, replay: Any = None) -> None:
+                 notice: str = "", live_timers: bool = True, replay: Any = None,
+                 repertoire_path: str | Path | None = None) -> None:
         super().__init__()
         self.replay = replay
         self.endpoint = endpoint
@@ -160,6 +161,8 @@ class GcsApp(CommandActions, ReplayControls, FleetViewControls, App[int]):
         self.live = LiveDescriptors(scn)
         self.tlog = TlogWriter(tlog_path, wallclock) if tlog_path else None
         self.audit = cmd.AuditLog(audit_path, wallclock)
+        if replay is None:  # a live session: which software and repertoire it flies from
+            self.audit.write_session(repertoire, repertoire_path)
         self.link: MavLink | None = None
         self.dispatcher = cmd.Dispatcher(self._send, self.audit, clock, retry_s, timeout_s)
         self.fleet.on_ack = self.dispatcher.on_ack

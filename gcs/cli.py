@@ -57,7 +57,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument("tlog", type=Path, metavar="FLIGHT.tlog", help="the telemetry log")
     r.add_argument("--repertoire", type=Path, default=None, metavar="FILE",
                    help="the repertoire flown (its area, descriptor rules and predictions; "
-                   "default: repertoires/default.npz)")
+                   "default: the file the audit log's session line names, else "
+                   "repertoires/default.npz). A log whose accepted selections name another "
+                   "repertoire id is reported without labels, descriptors or predictions")
     r.add_argument("--out", type=Path, default=None, metavar="DIR",
                    help="output directory (default: FLIGHT.report/ beside the log)")
     r.add_argument("--audit", type=Path, default=None, metavar="FILE",
@@ -119,8 +121,9 @@ def _common(p: argparse.ArgumentParser) -> None:
                    help="resend to vehicles that have not acknowledged every S seconds (0.5)")
 
 
-def load_repertoire(path: Path | None) -> tuple[object, str]:
-    """(Repertoire, notice). The default falls back to the published repertoire with a notice.
+def load_repertoire(path: Path | None) -> tuple[object, str, Path]:
+    """(Repertoire, notice, its file). Without ``path``, :func:`onboard.repfile.default_repertoire`
+    (the shipped default, else the published repertoire with a notice).
 
     Raises:
         MfswarmError: the file given is missing or corrupt (the message names it and what to do).
@@ -134,7 +137,7 @@ def load_repertoire(path: Path | None) -> tuple[object, str]:
         rep = Repertoire.load(path)
     except RepertoireError as exc:
         raise MfswarmError(f"--repertoire: {exc}") from None
-    return rep, notice
+    return rep, notice, Path(path)
 
 
 def _log_paths(args: argparse.Namespace, prefix: str) -> tuple[Path, Path]:
@@ -168,9 +171,9 @@ def run_gcs(args: argparse.Namespace) -> int:
         return _run_replay(args)
     endpoint = parse_url(args.connect)
     swarm = parse_url(args.swarm, "--swarm") if args.swarm else None
-    rep, notice = load_repertoire(args.repertoire)
+    rep, notice, rep_path = load_repertoire(args.repertoire)
     tlog, audit = _log_paths(args, "gcs")
-    return _run_app(args, endpoint, swarm, rep, notice, tlog, audit, "")
+    return _run_app(args, endpoint, swarm, rep, notice, tlog, audit, "", rep_path=rep_path)
 
 
 def _run_replay(args: argparse.Namespace) -> int:
@@ -186,7 +189,7 @@ def _run_replay(args: argparse.Namespace) -> int:
     tlog = read_tlog(args.replay)
     for w in tlog.warnings:
         print(f"mfswarm gcs --replay: warning: {w}", file=sys.stderr)
-    rep, notice = load_repertoire(args.repertoire)
+    rep, notice, _ = load_repertoire(args.repertoire)
     replay = Replay(tlog, args.rate)
     app = GcsApp(repertoire=rep, repertoire_notice=notice, clock=replay.clock, replay=replay)
     try:
@@ -196,6 +199,37 @@ def _run_replay(args: argparse.Namespace) -> int:
     return int(app.return_code or 0)
 
 
+def _flown_repertoire(given: Path | None, audit: Path | None) -> Path | None:
+    """The repertoire file a report reads: ``given`` (``--repertoire``) if any; else the file
+    the audit log's session line names, if it is still there and still holds the repertoire
+    flown (same id); else None (the default). A session file that is gone or changed is said
+    on stderr."""
+    from .report.analysis import audit_session
+
+    if given is not None or audit is None:
+        return given
+    session = audit_session(audit)
+    if not session or not session.get("repertoire"):
+        return None
+    flown = Path(session["repertoire"])
+    if not flown.exists():
+        print(f"mfswarm report: warning: the audit log's session flew {flown}, which is not "
+              "there any more: reading the default repertoire (give --repertoire the file "
+              "flown)", file=sys.stderr)
+        return None
+    from repertoires.repertoire import Repertoire, RepertoireError
+
+    try:
+        now = Repertoire.load(flown).repertoire_id
+    except RepertoireError as exc:
+        raise MfswarmError(f"the repertoire the audit log names: {exc}") from None
+    if now != session.get("repertoire_id"):
+        print(f"mfswarm report: warning: {flown} has changed since the flight (repertoire "
+              f"0x{now:06x}, the session flew {session.get('repertoire_id')!r}): reading it "
+              "all the same; give --repertoire the file flown", file=sys.stderr)
+    return flown
+
+
 def run_report(args: argparse.Namespace) -> int:
     """Entry point of ``mfswarm report``."""
     from .report import make_report
@@ -203,15 +237,14 @@ def run_report(args: argparse.Namespace) -> int:
     tlog = args.tlog
     if not tlog.exists():
         raise MfswarmError(f"{tlog}: no such file")
-    rep, notice = load_repertoire(args.repertoire)
     audit = args.audit
     if audit is None:
         guess = tlog.with_suffix(".audit.jsonl")
         audit = guess if guess.exists() else None
     elif not audit.exists():
         raise MfswarmError(f"--audit {audit}: no such file")
+    rep, notice, path = load_repertoire(_flown_repertoire(args.repertoire, audit))
     out = args.out or tlog.with_suffix(".report")
-    path = args.repertoire or default_repertoire()[0]
     text = f"{path.name} 0x{rep.repertoire_id:06x} ({len(rep)} elites)" + \
         (f"; {notice}" if notice else "")
     page, flight = make_report(tlog, out, repertoire=rep, repertoire_text=text,
@@ -225,9 +258,11 @@ def run_report(args: argparse.Namespace) -> int:
 
 
 def _run_app(args: argparse.Namespace, endpoint, swarm, rep, notice: str, tlog: Path,  # noqa: ANN001
-             audit: Path, demo_notice: str, on_app=None) -> int:  # noqa: ANN001
+             audit: Path, demo_notice: str, on_app=None,  # noqa: ANN001
+             rep_path: Path | None = None) -> int:
     """Run the terminal UI until it exits; ``on_app(app)`` is called with the app before it
-    runs (the demo keeps it so that a SIGHUP/SIGTERM can ask it to exit)."""
+    runs (the demo keeps it so that a SIGHUP/SIGTERM can ask it to exit). ``rep_path``, the
+    repertoire's file, goes into the audit log's session line."""
     from .app import GcsApp
     from .link import preflight
 
@@ -237,7 +272,8 @@ def _run_app(args: argparse.Namespace, endpoint, swarm, rep, notice: str, tlog: 
     app = GcsApp(endpoint=endpoint, swarm_endpoint=swarm, repertoire=rep,
                  repertoire_notice=notice, tlog_path=tlog, audit_path=audit,
                  retry_s=args.retry, timeout_s=args.ack_timeout,
-                 takeoff_alt_m=args.takeoff_alt, notice=demo_notice)
+                 takeoff_alt_m=args.takeoff_alt, notice=demo_notice,
+                 repertoire_path=rep_path)
     if on_app is not None:
         on_app(app)
     try:

@@ -158,6 +158,22 @@ class AuditLog:
             self._f.flush()
         return rec
 
+    def write_session(self, repertoire: Any = None,
+                      repertoire_path: str | os.PathLike[str] | None = None) -> dict[str, Any]:
+        """The line an audit log starts with: the software (``mfswarm --version``) and the
+        repertoire the operator picks from (its file, absolute, its id and size), so that
+        ``mfswarm report`` reads the flight against the repertoire that was flown rather than
+        whatever file is the default on the day of the analysis."""
+        from mfbase.version import software_version
+
+        rep: dict[str, Any] = {"repertoire": None}
+        if repertoire is not None:
+            rep = {"repertoire": (str(Path(repertoire_path).resolve())
+                                  if repertoire_path is not None else None),
+                   "repertoire_id": int(repertoire.repertoire_id),
+                   "elites": len(repertoire)}
+        return self.write("session", software=f"mfswarm {software_version()}", **rep)
+
     def close(self) -> None:
         if self._f is not None:
             self._f.close()

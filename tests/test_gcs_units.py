@@ -226,3 +226,24 @@ def test_band_against_live_values() -> None:
     assert Band(0.53).text() == "filed 0.53"
     assert [compact(x) for x in (0.0, 0.364, 0.999, 1.0, 1.234)] == \
         [".00", ".36", "1.0", "1.0", "1.2"]
+
+
+def test_a_live_ground_station_starts_its_audit_log_with_the_session_line(
+        tmp_path: Path) -> None:
+    """The first line of a live session's audit log names the software and the repertoire the
+    operator picks from (file, id, size), for the post-flight report."""
+    from support import PUBLISHED
+
+    from gcs.app import GcsApp
+    from mfbase.version import software_version
+    from repertoires.repertoire import Repertoire
+
+    rep = Repertoire.load(PUBLISHED)
+    audit = tmp_path / "gcs.audit.jsonl"
+    app = GcsApp(repertoire=rep, audit_path=audit, repertoire_path=PUBLISHED)
+    app.audit.close()
+    first = json.loads(audit.read_text().splitlines()[0])
+    assert first["event"] == "session"
+    assert first["software"] == f"mfswarm {software_version()}"
+    assert (first["repertoire"], first["repertoire_id"], first["elites"]) == (
+        str(PUBLISHED.resolve()), rep.repertoire_id, len(rep))

@@ -185,6 +185,7 @@ def test_analysis_of_a_known_flight(synthetic: Path, rep: Repertoire) -> None:
     f = analyse(read_tlog(synthetic), rep)
     assert sorted(f.tracks) == [1, 2, 3] and f.ground == [255]
     assert f.frame == "area" and f.clock_rate == 1.0
+    assert not any("repertoire" in w for w in f.warnings + f.notes)  # flown from this one
     assert abs(f.duration_s - 99.8) < 1e-6
     # commands: one SELECT sweep (broadcast + 2 retries to 3), one ENGAGE sweep (3 sends at
     # once, a retry to 3)
@@ -376,3 +377,85 @@ def test_the_ground_station_does_not_import_matplotlib() -> None:
                         "mfbase.mavlink; print('matplotlib' in sys.modules)"], cwd=ROOT,
                        capture_output=True, text=True, timeout=120)
     assert r.stdout.strip() == "False", r.stdout + r.stderr
+
+
+# ------------------------------------------------------------------------------ which repertoire
+
+def test_a_flight_from_another_repertoire_is_not_read_against_the_one_given(
+        tmp_path: Path, rep: Repertoire) -> None:
+    """The log's accepted selections carry the repertoire id they were made from: a report
+    given another file says so and draws no labels, descriptors or predictions from it
+    (they would describe other controllers), while the flight itself is still reported."""
+    p = tmp_path / "other.tlog"
+    other_id = (rep.repertoire_id + 1) % (1 << 24)
+    synthetic_flight(p, int(rep.elites.index[0]), other_id)
+    f = analyse(read_tlog(p), rep)
+    assert any(f"selected from repertoire 0x{other_id:06x}, not from the one given "
+               f"(0x{rep.repertoire_id:06x})" in w for w in f.warnings), f.warnings
+    (sw,) = f.swarm_segments
+    assert sw.label == "" and sw.band is None and len(sw.tau) == 0 and sw.final is None
+    assert "another repertoire" in sw.note
+    assert [s.name for s in f.sweeps] == ["SELECT_PRIMITIVE", "ENGAGE"]  # the flight is there
+
+
+def test_only_accepted_selections_name_the_repertoire_flown() -> None:
+    """A selection every node DENIED (another repertoire's id), or that nobody answered, does
+    not say what was flown; an ACCEPTED one (from compid 191, before the next selection)
+    does."""
+    from gcs.report.analysis import flown_repertoire_ids
+
+    def sel(rid: int) -> M.MAVLink_command_long_message:
+        return M.MAVLink_command_long_message(0, 191, 31010, 0, 5, rid, 0, 0, 0, 0, 0)
+
+    def ack(result: int, comp: int = 191) -> M.MAVLink_command_ack_message:
+        a = M.MAVLink_command_ack_message(31010, result, 0, 0, 255, 190)
+        a.pack(M.MAVLink(None, 1, comp))  # sets the source (system 1, component comp)
+        return a
+
+    commands = [(1.0, sel(0xAAAAAA)), (5.0, sel(0xBBBBBB)), (9.0, sel(0xCCCCCC)),
+                (30.0, sel(0xDDDDDD))]
+    acks = [(1.1, ack(M.MAV_RESULT_DENIED)),       # AAAAAA refused
+            (5.1, ack(M.MAV_RESULT_ACCEPTED)),     # BBBBBB flown
+            (9.1, ack(M.MAV_RESULT_ACCEPTED, 1)),  # an autopilot's ack: not the node's
+            (45.0, ack(M.MAV_RESULT_ACCEPTED))]    # DDDDDD: too late (over 10 s)
+    assert flown_repertoire_ids(commands, acks) == {0xBBBBBB}
+
+
+def test_a_log_without_selections_says_the_repertoire_is_unchecked(rep: Repertoire) -> None:
+    f = analyse(read_tlog(MAVPROXY), rep)
+    assert any("cannot check that the repertoire given is the one flown" in n
+               for n in f.notes), f.notes
+
+
+def test_report_reads_the_repertoire_the_audit_session_names(tmp_path: Path,
+                                                             rep: Repertoire) -> None:
+    """Without --repertoire, ``mfswarm report`` reads the file the ground station's audit log
+    says the operator flew (its session line), not the default of the day; a session file that
+    is gone is said on stderr, and the default is then read (and found not to be the one
+    flown)."""
+    import json
+
+    from gcs.commands import AuditLog
+
+    flight = tmp_path / "f.tlog"
+    synthetic_flight(flight, int(rep.elites.index[0]), rep.repertoire_id)
+    audit = tmp_path / "f.audit.jsonl"
+    log = AuditLog(audit)
+    rec = log.write_session(rep, PUBLISHED)
+    log.close()
+    assert rec["repertoire"] == str(PUBLISHED.resolve())
+    assert rec["repertoire_id"] == rep.repertoire_id and rec["software"].startswith("mfswarm ")
+    r = _cli("report", str(flight), "--out", str(tmp_path / "a"))
+    assert r.returncode == 0, r.stderr
+    assert "selected from repertoire" not in r.stderr, r.stderr
+    html = (tmp_path / "a" / "report.html").read_text()
+    assert f"{PUBLISHED.name} 0x{rep.repertoire_id:06x}" in html
+    # the session's file is gone: said, and the default (another repertoire) is not used
+    gone = dict(json.loads(audit.read_text().splitlines()[0]), repertoire=str(tmp_path / "x.npz"))
+    audit.write_text(json.dumps(gone) + "\n")
+    r = _cli("report", str(flight), "--out", str(tmp_path / "b"))
+    assert r.returncode == 0, r.stderr
+    assert f"session flew {tmp_path / 'x.npz'}, which is not there any more" in r.stderr
+    default_id = Repertoire.load(ROOT / "repertoires" / "default.npz").repertoire_id
+    assert default_id != rep.repertoire_id
+    assert f"not from the one given (0x{default_id:06x})" in r.stderr, r.stderr

@@ -45,6 +45,8 @@ AXES = ("exploration", "network", "localization")
 LOSS_WINDOW_S = 10.0
 #: A first transmission (confirmation 0) this long after the previous one starts a new sweep [s].
 SWEEP_JOIN_S = 1.0
+#: A selection counts as accepted if an onboard node's ACCEPTED ack comes this soon [s].
+SELECT_ACK_WINDOW_S = 10.0
 #: A swarm segment shorter than this is not analysed [s of vehicle time].
 MIN_SEGMENT_S = 20.0
 #: STATUSTEXT words that mark a failsafe.
@@ -269,26 +271,74 @@ def analyse(tlog: Tlog, repertoire: Any = None, audit_path: Path | None = None) 
         v.segments = segs
 
     sweeps = _sweeps(commands, acks, tracks)
+    warnings = list(tlog.warnings)
+    flown = flown_repertoire_ids(commands, acks)
+    other_repertoire = False
+    if repertoire is not None:
+        given = int(repertoire.repertoire_id)
+        names = ", ".join(f"0x{i:06x}" for i in sorted(flown))
+        if not flown:
+            notes.append("no primitive selection was accepted in this log, so the report cannot "
+                         "check that the repertoire given is the one flown")
+        elif given not in flown:
+            other_repertoire = True
+            warnings.append(f"the primitives were selected from repertoire {names}, not from the "
+                            f"one given (0x{given:06x}): labels, descriptors and predictions are "
+                            "left out; give --repertoire the file that was flown")
+        elif len(flown) > 1:
+            warnings.append(f"primitives were selected from several repertoires ({names}); "
+                            f"labels and predictions are those of the one given (0x{given:06x})")
     for e in events:
         low = e.text.lower()
         e.failsafe = e.severity <= M.MAV_SEVERITY_CRITICAL or any(w in low for w in
                                                                   FAILSAFE_WORDS)
     swarm = _swarm_segments(tracks, duration)
     label_of = {}
-    if repertoire is not None:
+    if repertoire is not None and not other_repertoire:
         e = repertoire.elites
         label_of = {int(e.index[i]): str(e.label[i]) for i in range(len(e)) if e.label[i]}
     for seg in swarm:
         seg.label = label_of.get(seg.cell, "")
-        if scn is not None and frame == "area":
+        if other_repertoire:
+            seg.note = "flown from another repertoire than the one given: not analysed"
+        elif scn is not None and frame == "area":
             _descriptors(seg, tracks, preds, repertoire, rate)
         elif scn is None:
             seg.note = "no repertoire: descriptors not computed (give --repertoire)"
         else:
             seg.note = "the flight is outside the repertoire's area: descriptors not computed"
     audit = _read_audit(audit_path) if audit_path is not None else []
-    return Flight(tlog.path, start, duration, len(msgs), list(tlog.warnings), tracks, sweeps,
+    return Flight(tlog.path, start, duration, len(msgs), warnings, tracks, sweeps,
                   events, swarm, ground, rate, frame, area, audit, types, notes)
+
+
+def flown_repertoire_ids(commands: list[tuple[float, Any]],
+                         acks: list[tuple[float, Any]]) -> set[int]:
+    """The repertoire ids (param2 of ``MAV_CMD_USER_1``, docs/onboard.md) of the primitive
+    selections that an onboard node accepted: a ``COMMAND_ACK`` ACCEPTED for the command from
+    compid 191 within :data:`SELECT_ACK_WINDOW_S` log seconds and before the next selection.
+
+    Args:
+        commands: (log time [s], COMMAND_LONG / COMMAND_INT / SET_MODE) the ground sent.
+        acks: (log time [s], COMMAND_ACK) the vehicles and nodes sent.
+    """
+    sel = [(t, m) for t, m in commands if m.get_type() in ("COMMAND_LONG", "COMMAND_INT")
+           and m.command == MAV_CMD_SELECT_PRIMITIVE and math.isfinite(m.param2)]
+    ok = [t for t, a in acks if a.command == MAV_CMD_SELECT_PRIMITIVE
+          and a.result == M.MAV_RESULT_ACCEPTED and a.get_srcComponent() == ONBOARD_COMPID]
+    ids = set()
+    for i, (t, m) in enumerate(sel):
+        until = min(sel[i + 1][0] if i + 1 < len(sel) else math.inf, t + SELECT_ACK_WINDOW_S)
+        if any(t <= ta < until for ta in ok):
+            ids.add(int(round(m.param2)))
+    return ids
+
+
+def audit_session(path: Path) -> dict[str, Any] | None:
+    """The session line (``"event": "session"``) of a ground station's audit log: the software
+    and the repertoire file and id the operator flew from; None if it has none (an audit log of
+    before 2026-12-25, or another tool's)."""
+    return next((r for r in _read_audit(path) if r.get("event") == "session"), None)
 
 
 def _event(t: float, src: int, comp: int, m: Any) -> Event:
