@@ -144,3 +144,16 @@ def test_onboard_refuses_genomes_outside_its_scenario_bounds(
                             sim=1, autopilot=None, swarm=None, port_base=47100,
                             host="127.0.0.1")
     assert len(build_nodes(ns)) == 1
+
+
+def test_version_flag_prints_the_installed_version(capsys: pytest.CaptureFixture[str]) -> None:
+    """``mfswarm --version``: the version pip installed (what a bug report and the ground
+    station's audit log name), exit 0."""
+    from importlib.metadata import version
+
+    import mfswarm_cli
+
+    with pytest.raises(SystemExit) as exc:
+        mfswarm_cli.main(["--version"])
+    assert exc.value.code == 0
+    assert capsys.readouterr().out.strip() == f"mfswarm {version('mfswarm')}"
