@@ -12,7 +12,7 @@ from collections import Counter
 from textual.widgets import Input
 
 from ._layout import LAYOUT_MODES, fleet_layout
-from .live import bands_of
+from .live import AXES, bands_of
 from .widgets.fleet_board import FleetBoard, board_height
 from .widgets.fleet_table import COMPACT_WIDTH, FULL_WIDTH, FleetFilter, FleetTable
 from .widgets.panels import DescriptorPanel
@@ -105,11 +105,18 @@ class FleetViewControls:
                 vs = "1-flight band" if el.prediction is not None else "filed mean"
                 title = (f"{el.label + ' ' if el.label else ''}#{cell} ({c}) {n_on} flying, "
                          f"live vs {vs}")
+                if n_on:  # how far the flight is: the descriptors are final at the end
+                    lv = self.live
+                    title += (f", final at {lv.end_s:.0f} s" if lv.final is not None else
+                              f", t {lv.elapsed_s:.0f}/{lv.end_s:.0f} s")
             else:
                 title = (f"primitive {cell} is EMPTY in repertoire 0x{rep.repertoire_id:06x}: "
                          "the drones fly another repertoire?")
         lv = self.live
+        final = None if lv.final is None else dict(zip(AXES, map(float, lv.final),
+                                                       strict=True))
         self._q(DescriptorPanel).show(
             title, {"exploration": list(lv.exploration), "network": list(lv.network),
-                    "localization": list(lv.localization)}, pred)
+                    "localization": list(lv.localization)}, pred,
+            growing=("exploration",) if final is None else (), final=final)
 

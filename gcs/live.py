@@ -62,12 +62,16 @@ class Band:
     wide: bool = False
     predicted: bool = False
 
-    def where(self, x: float | None) -> str:
+    def where(self, x: float | None, *, growing: bool = False) -> str:
         """``"lo"`` / ``"in"`` / ``"hi"``: a live value against the band; ``""`` without a band
-        or a value."""
+        or a value. ``growing``: ``x`` is a running value that only grows until the flight's
+        end snapshot (exploration): below the band it is not low yet but on its way, ``".."``;
+        above it, it is high for good."""
         if x is None or self.lo is None or self.hi is None:
             return ""
-        return "lo" if x < self.lo else "hi" if x > self.hi else "in"
+        if x < self.lo:
+            return ".." if growing else "lo"
+        return "hi" if x > self.hi else "in"
 
     def text(self) -> str:
         """``.25-.47 mean .36 !`` (the single-flight band q10-q90 and mean; ``!``: a wide
@@ -120,6 +124,7 @@ class LiveDescriptors:
         None)."""
         self.flight = FlightDescriptors(self.scenario)
         self.t0 = t0
+        self.elapsed_s = 0.0  # vehicle seconds of the flight at the latest sample
         self.exploration.clear()
         self.network.clear()
         self.localization.clear()
@@ -149,12 +154,21 @@ class LiveDescriptors:
         Returns:
             (exploration, network, localization or None before any prediction).
         """
-        e, n, loc = self.flight.now(self._t(t))
+        self.elapsed_s = self._t(t)
+        e, n, loc = self.flight.now(self.elapsed_s)
         self.exploration.append(e)
         self.network.append(n)
         if loc is not None:
             self.localization.append(loc)
         return e, n, loc
+
+    @property
+    def end_s(self) -> float:
+        """When the flight's descriptors are final: the scenario's end snapshot [s] (800 s in
+        the shipped presets). Before it exploration is still growing; after it the live values
+        go on (the swarm flies on) but the flight's descriptors are :attr:`final`."""
+        t = self.scenario.time
+        return (t.n_snapshots - 1) * t.snapshot_period_s
 
     @property
     def final(self) -> np.ndarray | None:

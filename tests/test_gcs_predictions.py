@@ -183,3 +183,39 @@ def test_band_of_an_elite(predicted: Repertoire, plain: Repertoire) -> None:
     assert isinstance(b, Band) and np.isnan(b.std)  # the published file has no stds
     f = bands_of(plain.flat(int(plain.elites.index[0])))
     assert not f["network"].predicted and f["network"].lo is None
+
+
+async def test_live_panel_judges_exploration_by_the_flight_not_by_its_first_minutes(
+        predicted: Repertoire) -> None:
+    """Mid-flight, an exploration below its band is shown as on its way (``..``) and the title
+    says how far the flight is; once the end snapshot is taken the flight's own descriptors
+    are shown and judged (``lo`` / ``in`` / ``hi``), not the live values, which go on growing
+    while the swarm flies on."""
+    app = GcsApp(repertoire=predicted, clock=lambda: 0.0, live_timers=False)
+    async with app.run_test(size=(100, 24)) as pilot:
+        el = next(e for e in map(predicted.__getitem__, predicted.labels)
+                  if bands_of(e)["exploration"].lo > 0.0)  # a band a flight can fall below
+        b = bands_of(el)["exploration"]
+        app.chosen_cell = el.index
+        app.fleet._vehicle(1, 0.0).active_cell = el.index  # one vehicle flying it
+        app.live.elapsed_s = 120.0
+        app.live.exploration.append(0.0)
+        app.refresh_view()
+        await pilot.pause()
+        panel = app.query_one(DescriptorPanel)
+
+        def row(name: str) -> str:
+            return str(panel.query_one(f"#d-{name}", DescriptorRow).query_one(
+                ".dvalue", Label).render())
+
+        assert row("exploration") == f" 0.00 .. | {b.text()}"
+        title = str(panel.query_one("#dtitle", Label).render())
+        assert f"t 120/{app.live.end_s:.0f} s" in title
+        # the end snapshot is taken: the flight's descriptors, judged for good
+        app.live.flight.final = np.array([b.lo / 2, 0.5, 0.5])
+        app.live.exploration.append(0.99)  # the live count goes on
+        app.refresh_view()
+        await pilot.pause()
+        assert row("exploration") == f" {b.lo / 2:.2f} lo | {b.text()}"
+        assert f"final at {app.live.end_s:.0f} s" in str(panel.query_one("#dtitle",
+                                                                           Label).render())

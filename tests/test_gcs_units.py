@@ -247,3 +247,14 @@ def test_a_live_ground_station_starts_its_audit_log_with_the_session_line(
     assert first["software"] == f"mfswarm {software_version()}"
     assert (first["repertoire"], first["repertoire_id"], first["elites"]) == (
         str(PUBLISHED.resolve()), rep.repertoire_id, len(rep))
+
+
+def test_a_growing_descriptor_below_its_band_is_on_its_way_not_low() -> None:
+    """Exploration only grows until the end snapshot: below the band mid-flight it reads
+    ``..`` (not the yellow ``lo`` an operator would take for a failing primitive); above it, it
+    is ``hi`` for good."""
+    from gcs.live import Band
+
+    b = Band(0.36, 0.25, 0.47, predicted=True)
+    assert [b.where(x, growing=True) for x in (0.1, 0.3, 0.9, None)] == ["..", "in", "hi", ""]
+    assert b.where(0.1) == "lo"

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 
 from rich.text import Text
 from textual.app import ComposeResult
@@ -53,18 +53,24 @@ class DescriptorRow(Horizontal):
         yield Sparkline([], summary_function=max, classes="dspark")
         yield Label("", classes="dvalue")
 
-    def show(self, values: Sequence[float], predicted: Band | None) -> None:
+    def show(self, values: Sequence[float], predicted: Band | None, *,
+             growing: bool = False, final: float | None = None) -> None:
         """The live series and, if a primitive is active, its band: ``0.55 in | .25-.47 mean
         .36`` (the latest live value; ``lo`` / ``in`` / ``hi``: it against the single-flight
-        band q10-q90; ``!``: a band wider than a third of the axis)."""
+        band q10-q90; ``!``: a band wider than a third of the axis). ``growing``: the value is
+        still accumulating (exploration before the end snapshot), so below the band reads
+        ``..``, not ``lo``. ``final``: the flight's descriptor, once the end snapshot is
+        taken: it is shown and judged instead of the live value."""
         spark = self.query_one(Sparkline)
         spark.data = list(values)
         last = values[-1] if len(values) else None
+        if final is not None:
+            last, growing = final, False
         live = f"{last:.2f}" if last is not None else " -- "
         if predicted is None:
             text = Text(f" {live}    | rep  --")
         else:
-            where = predicted.where(last)
+            where = predicted.where(last, growing=growing)
             text = Text(f" {live} ")
             text.append(f"{where or '  '}", style="bold yellow" if where in ("lo", "hi") else "")
             text.append(" | ")
@@ -82,8 +88,12 @@ class DescriptorPanel(Vertical):
             yield DescriptorRow(name, id=f"d-{name}")
 
     def show(self, title: str, series: dict[str, Sequence[float]],
-             predicted: dict[str, Band] | None) -> None:
+             predicted: dict[str, Band] | None, *, growing: Collection[str] = (),
+             final: dict[str, float] | None = None) -> None:
+        """``growing``: the descriptors still accumulating; ``final``: the flight's descriptors
+        once its end snapshot is taken (see :meth:`DescriptorRow.show`)."""
         self.query_one("#dtitle", Label).update(title)
         for name in ("exploration", "network", "localization"):
             self.query_one(f"#d-{name}", DescriptorRow).show(
-                series.get(name, []), predicted.get(name) if predicted else None)
+                series.get(name, []), predicted.get(name) if predicted else None,
+                growing=name in growing, final=final.get(name) if final else None)
