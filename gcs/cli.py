@@ -177,7 +177,9 @@ def run_gcs(args: argparse.Namespace) -> int:
 
 
 def _run_replay(args: argparse.Namespace) -> int:
-    """``mfswarm gcs --replay FILE.tlog [--rate X]``: the ground station on a recorded flight."""
+    """``mfswarm gcs --replay FILE.tlog [--rate X]``: the ground station on a recorded flight,
+    with the repertoire it was flown from (:func:`_flown_repertoire`: ``--repertoire``, else the
+    one the audit log beside the tlog names, else the default)."""
     from mfbase.mavlink import read_tlog
 
     from .app import GcsApp
@@ -189,7 +191,9 @@ def _run_replay(args: argparse.Namespace) -> int:
     tlog = read_tlog(args.replay)
     for w in tlog.warnings:
         print(f"mfswarm gcs --replay: warning: {w}", file=sys.stderr)
-    rep, notice, _ = load_repertoire(args.repertoire)
+    beside = args.replay.with_suffix(".audit.jsonl")  # the flight's own audit log, if there
+    rep, notice, _ = load_repertoire(
+        _flown_repertoire(args.repertoire, beside if beside.exists() else None))
     replay = Replay(tlog, args.rate)
     app = GcsApp(repertoire=rep, repertoire_notice=notice, clock=replay.clock, replay=replay)
     try:
@@ -200,10 +204,10 @@ def _run_replay(args: argparse.Namespace) -> int:
 
 
 def _flown_repertoire(given: Path | None, audit: Path | None) -> Path | None:
-    """The repertoire file a report reads: ``given`` (``--repertoire``) if any; else the file
-    the audit log's session line names, if it is still there and still holds the repertoire
-    flown (same id); else None (the default). A session file that is gone or changed is said
-    on stderr."""
+    """The repertoire file a report or a replay reads: ``given`` (``--repertoire``) if any;
+    else the file the audit log's session line names, if it is still there (a warning if it
+    now holds another repertoire id than the one flown); else None (the default). A session
+    file that is gone is said on stderr."""
     from .report.analysis import audit_session
 
     if given is not None or audit is None:
@@ -213,7 +217,7 @@ def _flown_repertoire(given: Path | None, audit: Path | None) -> Path | None:
         return None
     flown = Path(session["repertoire"])
     if not flown.exists():
-        print(f"mfswarm report: warning: the audit log's session flew {flown}, which is not "
+        print(f"mfswarm: warning: the audit log's session flew {flown}, which is not "
               "there any more: reading the default repertoire (give --repertoire the file "
               "flown)", file=sys.stderr)
         return None
@@ -224,7 +228,7 @@ def _flown_repertoire(given: Path | None, audit: Path | None) -> Path | None:
     except RepertoireError as exc:
         raise MfswarmError(f"the repertoire the audit log names: {exc}") from None
     if now != session.get("repertoire_id"):
-        print(f"mfswarm report: warning: {flown} has changed since the flight (repertoire "
+        print(f"mfswarm: warning: {flown} has changed since the flight (repertoire "
               f"0x{now:06x}, the session flew {session.get('repertoire_id')!r}): reading it "
               "all the same; give --repertoire the file flown", file=sys.stderr)
     return flown

@@ -459,3 +459,30 @@ def test_report_reads_the_repertoire_the_audit_session_names(tmp_path: Path,
     default_id = Repertoire.load(ROOT / "repertoires" / "default.npz").repertoire_id
     assert default_id != rep.repertoire_id
     assert f"not from the one given (0x{default_id:06x})" in r.stderr, r.stderr
+
+
+def test_flown_repertoire_for_the_report_and_the_replay(tmp_path: Path, rep: Repertoire,
+                                                       capsys: pytest.CaptureFixture[str]
+                                                       ) -> None:
+    """``--repertoire`` wins; else the audit session's file (the replay reads the audit log
+    beside its tlog the same way); else None, the default. A session file whose id changed
+    since the flight is read all the same, with a warning saying so."""
+    import json
+
+    from gcs.cli import _flown_repertoire
+    from gcs.commands import AuditLog
+
+    audit = tmp_path / "f.audit.jsonl"
+    log = AuditLog(audit)
+    log.write_session(rep, PUBLISHED)
+    log.close()
+    mine = tmp_path / "mine.npz"
+    assert _flown_repertoire(mine, audit) == mine
+    assert _flown_repertoire(None, audit) == PUBLISHED.resolve()
+    assert _flown_repertoire(None, None) is None
+    changed = dict(json.loads(audit.read_text()), repertoire_id=1)
+    audit.write_text(json.dumps(changed) + "\n")
+    assert _flown_repertoire(None, audit) == PUBLISHED.resolve()
+    assert "has changed since the flight" in capsys.readouterr().err
+    audit.write_text('{"t": 1, "event": "link"}\n')  # an audit log of before the session line
+    assert _flown_repertoire(None, audit) is None
