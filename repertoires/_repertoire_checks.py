@@ -37,8 +37,6 @@ class RepertoireError(MfswarmError, ValueError):
     The message names the file, the problem and what to do."""
 
 
-
-
 def check_row_lengths(rows: list[list[str]], width: int, where: str) -> None:
     """Every CSV data row has the header's number of fields (an extra or missing field is a
     shifted or truncated row, never silently ignored)."""
