@@ -96,7 +96,15 @@ class FleetViewControls:
         cell = active.most_common(1)[0][0] if active else self.chosen_cell
         pred = None
         title = "live descriptors vs the repertoire's prediction: no primitive active"
-        if cell is not None and rep is not None:
+        foreign = sorted({v.repertoire_id for v in self.fleet.vehicles.values()
+                          if v.active_cell == cell and v.repertoire_id is not None
+                          and rep is not None and v.repertoire_id != rep.repertoire_id})
+        if cell is not None and rep is not None and foreign:
+            # the cell index names another file's controller: no label, no band of ours
+            title = (f"#{cell}: the nodes fly repertoire "
+                     f"{', '.join(f'0x{i:06x}' for i in foreign)}, not this one "
+                     f"(0x{rep.repertoire_id:06x}): no prediction")
+        elif cell is not None and rep is not None:
             if rep.has_cell(int(cell)):
                 el = rep.flat(int(cell))
                 pred = bands_of(el)

@@ -389,7 +389,8 @@ class GcsApp(CommandActions, ReplayControls, FleetViewControls, App[int]):
             for v in fleet.vehicles.values():
                 if v.age(now) > 2.5:
                     dirty.add(v.sysid)
-            table.sync(fleet, dirty, now, sel, self._label_of)
+            table.sync(fleet, dirty, now, sel, self._label_of,
+                       self.repertoire.repertoire_id if self.repertoire is not None else None)
         buckets = fleet.buckets(now)
         extra = alarm = ""
         if self.link is not None:

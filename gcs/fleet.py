@@ -19,6 +19,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from mfbase.autopilots import PX4, Autopilot, of_heartbeat
 from mfbase.geo import latlon_to_area
+from onboard.node import REPERTOIRE_ID_NAME
 
 M = mavlink
 ONBOARD_COMPID = M.MAV_COMP_ID_ONBOARD_COMPUTER
@@ -119,6 +120,8 @@ class VehicleState:
     time_boot_s: float | None = None
     onboard_last: float | None = None
     active_cell: int | None = None
+    #: the repertoire its onboard node carries (NAMED_VALUE_INT ``REP_ID``); None until heard
+    repertoire_id: int | None = None
     engaged: bool | None = None
     emit_xy: tuple[float, float] | None = None
     ack: AckState | None = None
@@ -305,8 +308,12 @@ class Fleet:
         elif t == "COMMAND_ACK":
             if self.on_ack is not None:
                 self.on_ack(v.sysid, ONBOARD_COMPID, msg)
+        elif t == "NAMED_VALUE_INT" and char_field(msg.name) == REPERTOIRE_ID_NAME:
+            if v.repertoire_id != int(msg.value):
+                v.repertoire_id = int(msg.value)
+                self.dirty.add(v.sysid)
         elif t == "DEBUG_VECT":
-            name = _name(msg.name)
+            name = char_field(msg.name)
             if name == "EMIT" and math.isfinite(msg.x) and math.isfinite(msg.y):
                 # x = north, y = east (area frame) -> (east, north)
                 v.emit_xy = (float(msg.y), float(msg.x))
@@ -365,7 +372,7 @@ class Fleet:
             self.on_ack(v.sysid, msg.get_srcComponent(), msg)
 
     def _on_STATUSTEXT(self, v: VehicleState, msg: Any, compid: int | None = None) -> None:
-        text = _name(msg.text)
+        text = char_field(msg.text)
         v.statustext = text
         v.statustext_severity = int(msg.severity)
         if self.on_statustext is not None:
@@ -381,7 +388,8 @@ class Fleet:
                 self.dirty.add(s)
 
 
-def _name(raw: Any) -> str:
+def char_field(raw: Any) -> str:
+    """A MAVLink char[] field as text: pymavlink gives str or bytes, NUL-padded."""
     if isinstance(raw, bytes):
         raw = raw.decode("utf-8", errors="replace")
     return str(raw).split("\x00", 1)[0]

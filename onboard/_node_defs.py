@@ -21,6 +21,13 @@ ONBOARD_COMPID = M.MAV_COMP_ID_ONBOARD_COMPUTER
 GCS_SYSID = 255
 CMD_SELECT = M.MAV_CMD_USER_1
 CMD_ENGAGE = M.MAV_CMD_USER_2
+#: The node says which repertoire it carries (its 24-bit content id, the one MAV_CMD_USER_1's
+#: param2 must match) on the swarm as NAMED_VALUE_INT of this name, every
+#: :data:`REPERTOIRE_ID_EVERY` heartbeats (the first at once): a cell index means nothing
+#: without it, and a ground station holding another file would show another controller's
+#: label and band for the cell a node reports.
+REPERTOIRE_ID_NAME = "REP_ID"
+REPERTOIRE_ID_EVERY = 5
 #: ignore position, acceleration, yaw, yaw rate (3527): a velocity setpoint
 TYPE_MASK_VELOCITY = (
     M.POSITION_TARGET_TYPEMASK_X_IGNORE | M.POSITION_TARGET_TYPEMASK_Y_IGNORE

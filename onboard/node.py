@@ -36,7 +36,8 @@ fixed order, after reading what the swarm radio delivered for that step) and ech
 link health) then run on simulated time alone, except the ground station's silence, which is
 judged on both clocks because a ground station lives in wall time.
 Emitter predictions are shared on the swarm as DEBUG_VECT ``EMIT`` (x = north, y = east [m]);
-the number of other vehicles the node hears as NAMED_VALUE_INT ``NBRS`` (1 Hz).
+the number of other vehicles the node hears as NAMED_VALUE_INT ``NBRS`` (1 Hz), and the
+repertoire it carries as NAMED_VALUE_INT ``REP_ID`` (its id, every 5th heartbeat).
 
 Layout: this module holds :class:`OnboardNode`'s state, clock, lifecycle, lockstep and sending,
 and :func:`run_nodes`; the node is assembled from mixins in private modules of at most 250 lines
@@ -66,6 +67,8 @@ from onboard._node_defs import CMD_SELECT as CMD_SELECT
 from onboard._node_defs import FORWARD_HZ as FORWARD_HZ
 from onboard._node_defs import GCS_SYSID as GCS_SYSID
 from onboard._node_defs import ONBOARD_COMPID as ONBOARD_COMPID
+from onboard._node_defs import REPERTOIRE_ID_EVERY as REPERTOIRE_ID_EVERY
+from onboard._node_defs import REPERTOIRE_ID_NAME as REPERTOIRE_ID_NAME
 from onboard._node_defs import SWARM_IGNORED as SWARM_IGNORED
 from onboard._node_defs import TYPE_MASK_VELOCITY as TYPE_MASK_VELOCITY
 from onboard._node_defs import M as M
@@ -125,6 +128,7 @@ class OnboardNode(RoutingMixin, ControlMixin):
             # goes out coalesced: the swarm's first, then the autopilot's ending with the echo
             self.autopilot.batch = (self.swarm, self.autopilot)
         self.sysid: int | None = self.cfg.sysid
+        self._beats = 0  # heartbeats sent (the repertoire id goes with every 5th)
         self.enc: Encoder | None = Encoder(self.sysid, ONBOARD_COMPID) if self.sysid else None
         self.status = NodeStatus()
         nx, ny = scenario.grid_shape
@@ -317,8 +321,12 @@ class OnboardNode(RoutingMixin, ControlMixin):
         self._send(self.autopilot, hb)
         # how many other vehicles this node hears (its neighbour inputs come from these)
         nbrs = sum(1 for s in self.tracks if s != self.sysid)
-        self._send(self.swarm, M.MAVLink_named_value_int_message(
-            int(self.now() * 1000) & 0xFFFFFFFF, b"NBRS", nbrs))
+        t_ms = int(self.now() * 1000) & 0xFFFFFFFF
+        self._send(self.swarm, M.MAVLink_named_value_int_message(t_ms, b"NBRS", nbrs))
+        if self.rep is not None and self._beats % REPERTOIRE_ID_EVERY == 0:
+            self._send(self.swarm, M.MAVLink_named_value_int_message(
+                t_ms, REPERTOIRE_ID_NAME.encode(), int(self.rep.repertoire_id)))
+        self._beats += 1
 
 
 def warm_up(scenario: Scenario) -> None:

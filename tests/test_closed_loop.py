@@ -137,8 +137,19 @@ def test_lossy_slow_radio_and_a_dead_vehicle():
         gcs.wait(lambda: sum((getattr(gcs.latest.get((s, 1, "HEARTBEAT")), "custom_mode", 0)
                               >> 16) & 0xFF == 6 for s in range(1, n + 1)) == n, 60,
                  "all vehicles in OFFBOARD")
-        gcs.wait(lambda: all(getattr(gcs.latest.get((s, 191, "NAMED_VALUE_INT")), "value", 0)
-                             == n - 1 for s in range(1, n + 1)), 30, "every node hears all")
+
+        def heard(since: int) -> dict[int, int]:
+            """Each node's latest NBRS (how many others it hears) in the log from ``since``."""
+            latest = {}
+            for _, _, m in gcs.log[since:]:
+                if m.get_type() == "NAMED_VALUE_INT" and m.get_srcComponent() == 191 \
+                        and m.name.split("\x00", 1)[0] == "NBRS":
+                    latest[m.get_srcSystem()] = m.value
+            return latest
+
+        since = len(gcs.log)
+        gcs.wait(lambda: all(heard(since).get(s) == n - 1 for s in range(1, n + 1)), 30,
+                 "every node hears all")
         p0 = {s: gcs.latest[(s, 1, "GLOBAL_POSITION_INT")] for s in range(1, n + 1)}
         for _ in range(10):  # the kill may be lost on the radio: repeat it
             gcs.command_vehicle(3, M.MAV_CMD_INJECT_FAILURE, M.FAILURE_UNIT_SYSTEM_MOTOR,
@@ -147,10 +158,7 @@ def test_lossy_slow_radio_and_a_dead_vehicle():
         mark = len(gcs.log)
 
         def dropped() -> bool:
-            latest = {}
-            for _, _, m in gcs.log[mark:]:
-                if m.get_type() == "NAMED_VALUE_INT" and m.get_srcComponent() == 191:
-                    latest[m.get_srcSystem()] = m.value
+            latest = heard(mark)
             return all(latest.get(s) == n - 2 for s in range(1, n + 1) if s != 3)
 
         gcs.wait(dropped, 60, "the dead vehicle dropped by every other node")

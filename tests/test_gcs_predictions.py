@@ -219,3 +219,28 @@ async def test_live_panel_judges_exploration_by_the_flight_not_by_its_first_minu
         assert row("exploration") == f" {b.lo / 2:.2f} lo | {b.text()}"
         assert f"final at {app.live.end_s:.0f} s" in str(panel.query_one("#dtitle",
                                                                            Label).render())
+
+
+async def test_live_panel_shows_no_band_for_a_cell_of_another_repertoire(
+        predicted: Repertoire) -> None:
+    """Nodes that say they carry another repertoire (``REP_ID``) fly another file's controller
+    under the same cell index: the panel names their repertoire and shows no band of ours."""
+    app = GcsApp(repertoire=predicted, clock=lambda: 0.0, live_timers=False)
+    async with app.run_test(size=(120, 24)) as pilot:
+        el = predicted[next(iter(predicted.labels))]
+        other = (predicted.repertoire_id + 1) % (1 << 24)
+        v = app.fleet._vehicle(1, 0.0)
+        v.active_cell, v.repertoire_id = el.index, other
+        app.live.network.append(0.5)
+        app.refresh_view()
+        await pilot.pause()
+        panel = app.query_one(DescriptorPanel)
+        title = str(panel.query_one("#dtitle", Label).render())
+        assert f"the nodes fly repertoire 0x{other:06x}, not this one" in title
+        row = str(panel.query_one("#d-network", DescriptorRow).query_one(".dvalue",
+                                                                         Label).render())
+        assert row == " 0.50    | rep  --"
+        v.repertoire_id = predicted.repertoire_id  # ours after all: the band is back
+        app.refresh_view()
+        await pilot.pause()
+        assert "live vs 1-flight band" in str(panel.query_one("#dtitle", Label).render())

@@ -258,3 +258,21 @@ def test_a_growing_descriptor_below_its_band_is_on_its_way_not_low() -> None:
     b = Band(0.36, 0.25, 0.47, predicted=True)
     assert [b.where(x, growing=True) for x in (0.1, 0.3, 0.9, None)] == ["..", "in", "hi", ""]
     assert b.where(0.1) == "lo"
+
+
+def test_a_node_carrying_another_repertoire_is_shown_as_such() -> None:
+    """An onboard node's ``REP_ID`` is kept per vehicle; the fleet table shows ``other`` for a
+    node flying a cell of another repertoire (its label here would name another controller),
+    the cell's label for a node carrying ours."""
+    from gcs.widgets.fleet_table import COLUMNS, row_values
+
+    fleet = Fleet(clock=lambda: 0.0)
+    for sysid, rid in ((1, 0xA4CF6B), (2, 0x123456)):
+        node = M.MAVLink(None, sysid, 191)
+        fleet.handle(_decoded(node, M.MAVLink_heartbeat_message(
+            M.MAV_TYPE_ONBOARD_CONTROLLER, M.MAV_AUTOPILOT_INVALID, 0, 4895, 4, 3)))
+        fleet.handle(_decoded(node, M.MAVLink_named_value_int_message(0, b"REP_ID", rid)))
+    assert (fleet.get(1).repertoire_id, fleet.get(2).repertoire_id) == (0xA4CF6B, 0x123456)
+    prim = [c[0] for c in COLUMNS].index("prim")
+    assert row_values(fleet.get(1), 0.0, False, {4895: "HHH"}, 0xA4CF6B)[prim] == "HHH"
+    assert row_values(fleet.get(2), 0.0, False, {4895: "HHH"}, 0xA4CF6B)[prim] == "other"

@@ -363,3 +363,17 @@ async def test_lockstep_node_runs_on_the_ticks_and_answers_each():
         await node.stop()
     await asyncio.sleep(0.1)
     assert [(m.time_unix_usec, m.time_boot_ms) for m in ap.of("SYSTEM_TIME")][-1] == (0, 0)
+
+
+async def test_the_node_says_which_repertoire_it_carries(rig):
+    """NAMED_VALUE_INT ``REP_ID`` = the repertoire id on the swarm, with every 5th heartbeat
+    (a ground station holding another file must not read the node's cell index as its own)."""
+    node, ap, sw = rig
+
+    def named(name: str) -> list:
+        return [m for m in sw.of("NAMED_VALUE_INT") if m.get_srcComponent() == 191
+                and m.name.split("\x00", 1)[0] == name]
+
+    await wait(lambda: len(named("REP_ID")) >= 2, timeout=15)
+    assert {m.value for m in named("REP_ID")} == {REP.repertoire_id}
+    assert len(named("NBRS")) >= 4 * (len(named("REP_ID")) - 1)

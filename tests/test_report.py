@@ -390,7 +390,7 @@ def test_a_flight_from_another_repertoire_is_not_read_against_the_one_given(
     other_id = (rep.repertoire_id + 1) % (1 << 24)
     synthetic_flight(p, int(rep.elites.index[0]), other_id)
     f = analyse(read_tlog(p), rep)
-    assert any(f"selected from repertoire 0x{other_id:06x}, not from the one given "
+    assert any(f"the onboard nodes flew repertoire 0x{other_id:06x}, not the one given "
                f"(0x{rep.repertoire_id:06x})" in w for w in f.warnings), f.warnings
     (sw,) = f.swarm_segments
     assert sw.label == "" and sw.band is None and len(sw.tau) == 0 and sw.final is None
@@ -447,7 +447,7 @@ def test_report_reads_the_repertoire_the_audit_session_names(tmp_path: Path,
     assert rec["repertoire_id"] == rep.repertoire_id and rec["software"].startswith("mfswarm ")
     r = _cli("report", str(flight), "--out", str(tmp_path / "a"))
     assert r.returncode == 0, r.stderr
-    assert "selected from repertoire" not in r.stderr, r.stderr
+    assert "not the one given" not in r.stderr, r.stderr
     html = (tmp_path / "a" / "report.html").read_text()
     assert f"{PUBLISHED.name} 0x{rep.repertoire_id:06x}" in html
     # the session's file is gone: said, and the default (another repertoire) is not used
@@ -458,7 +458,7 @@ def test_report_reads_the_repertoire_the_audit_session_names(tmp_path: Path,
     assert f"session flew {tmp_path / 'x.npz'}, which is not there any more" in r.stderr
     default_id = Repertoire.load(ROOT / "repertoires" / "default.npz").repertoire_id
     assert default_id != rep.repertoire_id
-    assert f"not from the one given (0x{default_id:06x})" in r.stderr, r.stderr
+    assert f"not the one given (0x{default_id:06x})" in r.stderr, r.stderr
 
 
 def test_flown_repertoire_for_the_report_and_the_replay(tmp_path: Path, rep: Repertoire,
@@ -486,3 +486,21 @@ def test_flown_repertoire_for_the_report_and_the_replay(tmp_path: Path, rep: Rep
     assert "has changed since the flight" in capsys.readouterr().err
     audit.write_text('{"t": 1, "event": "link"}\n')  # an audit log of before the session line
     assert _flown_repertoire(None, audit) is None
+
+
+def test_the_nodes_own_repertoire_id_names_the_repertoire_flown(tmp_path: Path,
+                                                                rep: Repertoire) -> None:
+    """A log with the nodes' ``REP_ID`` but no selection (they were started with
+    ``--primitive``, or another ground station selected) is still checked against the file
+    given."""
+    p = tmp_path / "repid.tlog"
+    other = (rep.repertoire_id + 1) % (1 << 24)
+    w = Writer(p)
+    for k in range(20):
+        w.put(float(k), 1, 191, M.MAVLink_named_value_int_message(k * 1000, b"REP_ID", other))
+        w.put(float(k), 1, 1, M.MAVLink_heartbeat_message(
+            M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, ARMED, HOLD, 4, 3))
+    w.close()
+    f = analyse(read_tlog(p), rep)
+    assert any(f"the onboard nodes flew repertoire 0x{other:06x}, not the one given" in x
+               for x in f.warnings), f.warnings

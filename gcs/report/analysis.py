@@ -29,7 +29,15 @@ from mfbase.mavlink import Tlog
 from sim.flightlog import FlightLog, descriptor_series, flight_descriptors
 
 from ..commands import MAV_CMD_ENGAGE, MAV_CMD_SELECT_PRIMITIVE, RESULT_NAMES
-from ..fleet import LOST_S, NO_PRIMITIVE, ONBOARD_COMPID, STALE_S, Fleet
+from ..fleet import (
+    LOST_S,
+    NO_PRIMITIVE,
+    ONBOARD_COMPID,
+    REPERTOIRE_ID_NAME,
+    STALE_S,
+    Fleet,
+    char_field,
+)
 from ._flight import (  # noqa: F401  (re-exported)
     Event,
     Flight,
@@ -114,6 +122,7 @@ def analyse(tlog: Tlog, repertoire: Any = None, audit_path: Path | None = None) 
     onboard_state: dict[int, list[tuple[float, int | None, bool]]] = defaultdict(list)
     preds: dict[int, list[tuple[float, float, float]]] = defaultdict(list)
     events: list[Event] = []
+    carried: set[int] = set()  # repertoire ids the onboard nodes said they carry (REP_ID)
     commands: list[tuple[float, Any]] = []
     acks: list[tuple[float, Any]] = []
     fleet = Fleet()  # its sequence tracking gives the link loss (the GCS's own rule)
@@ -169,6 +178,8 @@ def analyse(tlog: Tlog, repertoire: Any = None, audit_path: Path | None = None) 
                 onboard_state[src].append((t, None if cm == NO_PRIMITIVE else cm,
                                            m.system_status in (M.MAV_STATE_ACTIVE,
                                                                M.MAV_STATE_CRITICAL)))
+            elif typ == "NAMED_VALUE_INT" and char_field(m.name) == REPERTOIRE_ID_NAME:
+                carried.add(int(m.value))  # the repertoire this node carries
             elif typ == "DEBUG_VECT" and str(m.name).rstrip("\x00") == "EMIT":
                 if math.isfinite(m.x) and math.isfinite(m.y):
                     preds[src].append((t, float(m.y), float(m.x)))  # (east, north)
@@ -272,22 +283,23 @@ def analyse(tlog: Tlog, repertoire: Any = None, audit_path: Path | None = None) 
 
     sweeps = _sweeps(commands, acks, tracks)
     warnings = list(tlog.warnings)
-    flown = flown_repertoire_ids(commands, acks)
+    flown = flown_repertoire_ids(commands, acks) | carried
     other_repertoire = False
     if repertoire is not None:
         given = int(repertoire.repertoire_id)
         names = ", ".join(f"0x{i:06x}" for i in sorted(flown))
         if not flown:
-            notes.append("no primitive selection was accepted in this log, so the report cannot "
-                         "check that the repertoire given is the one flown")
+            notes.append("the log names no repertoire (no onboard node's REP_ID, no accepted "
+                         "primitive selection), so the report cannot check that the repertoire "
+                         "given is the one flown")
         elif given not in flown:
             other_repertoire = True
-            warnings.append(f"the primitives were selected from repertoire {names}, not from the "
-                            f"one given (0x{given:06x}): labels, descriptors and predictions are "
-                            "left out; give --repertoire the file that was flown")
+            warnings.append(f"the onboard nodes flew repertoire {names}, not the one given "
+                            f"(0x{given:06x}): labels, descriptors and predictions are left out; "
+                            "give --repertoire the file that was flown")
         elif len(flown) > 1:
-            warnings.append(f"primitives were selected from several repertoires ({names}); "
-                            f"labels and predictions are those of the one given (0x{given:06x})")
+            warnings.append(f"the onboard nodes flew several repertoires ({names}); labels and "
+                            f"predictions are those of the one given (0x{given:06x})")
     for e in events:
         low = e.text.lower()
         e.failsafe = e.severity <= M.MAV_SEVERITY_CRITICAL or any(w in low for w in

@@ -49,8 +49,11 @@ def row_matches(sysid: int, values: tuple[str, ...], terms: list[tuple[int, int]
 
 
 def row_values(v: VehicleState, now: float, selected: bool,
-               label_of: dict[int, str] | None = None) -> tuple[str, ...]:
-    """The row's plain cell texts (monochrome-safe; colour is added by :func:`styled`)."""
+               label_of: dict[int, str] | None = None,
+               repertoire_id: int | None = None) -> tuple[str, ...]:
+    """The row's plain cell texts (monochrome-safe; colour is added by :func:`styled`).
+    ``repertoire_id``: the ground station's; a node that carries another reads ``other`` in
+    the prim column (its cell index names another file's controller)."""
     def num(x: float | None, fmt: str) -> str:
         return "-" if x is None else format(x, fmt)
 
@@ -61,6 +64,9 @@ def row_values(v: VehicleState, now: float, selected: bool,
         gps = f"{gps}{min(v.satellites, 99)}"
     if v.active_cell is None:
         prim = "-" if v.onboard_last is None else "none"
+    elif v.repertoire_id is not None and repertoire_id is not None \
+            and v.repertoire_id != repertoire_id:
+        prim = "other"
     else:
         prim = (label_of or {}).get(v.active_cell) or str(v.active_cell)
     age = v.age(now)
@@ -165,8 +171,9 @@ class FleetTable(DataTable):
         self.post_message(self.FilterRequested())
 
     def sync(self, fleet: Fleet, sysids: set[int] | list[int], now: float, selected: set[int],
-             label_of: dict[int, str] | None = None) -> int:
-        """Bring the rows of ``sysids`` up to date; returns the number of cells written."""
+             label_of: dict[int, str] | None = None, repertoire_id: int | None = None) -> int:
+        """Bring the rows of ``sysids`` up to date (``label_of``, ``repertoire_id``: the ground
+        station's repertoire, see :func:`row_values`); returns the number of cells written."""
         written = 0
         added = False
         idx = [k for k, c in enumerate(COLUMNS) if c in self._columns]
@@ -174,7 +181,7 @@ class FleetTable(DataTable):
             v = fleet.get(s)
             if v is None:
                 continue
-            vals = row_values(v, now, s in selected, label_of)
+            vals = row_values(v, now, s in selected, label_of, repertoire_id)
             if self._terms and not row_matches(s, vals, self._terms):
                 if s in self._cache:
                     self.remove_row(str(s))
