@@ -23,12 +23,14 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from mfbase.autopilots import Autopilot
 from mfbase.errors import MfswarmError
+from onboard.node import CMD_ENGAGE, CMD_SELECT
 
 from .fleet import ONBOARD_COMPID, AckState
 
 M = mavlink
-MAV_CMD_SELECT_PRIMITIVE = M.MAV_CMD_USER_1
-MAV_CMD_ENGAGE = M.MAV_CMD_USER_2
+#: The onboard node's commands (docs/onboard.md), as the node defines them.
+MAV_CMD_SELECT_PRIMITIVE = CMD_SELECT
+MAV_CMD_ENGAGE = CMD_ENGAGE
 AUTOPILOT_COMPID = M.MAV_COMP_ID_AUTOPILOT1
 NAN = float("nan")
 

@@ -19,11 +19,12 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from mfbase.autopilots import PX4, Autopilot, of_heartbeat
 from mfbase.geo import latlon_to_area
-from onboard.node import REPERTOIRE_ID_NAME
+
+# the onboard node's protocol constants (the GCS's modules import them from here)
+from onboard.node import ONBOARD_COMPID, REPERTOIRE_ID_NAME
+from onboard.repfile import NO_PRIMITIVE
 
 M = mavlink
-ONBOARD_COMPID = M.MAV_COMP_ID_ONBOARD_COMPUTER
-NO_PRIMITIVE = 0xFFFFFFFF
 #: Seconds of silence after which a vehicle is shown stale (dimmed), then lost.
 STALE_S = 3.0
 LOST_S = 10.0
