@@ -177,6 +177,7 @@ class GcsApp(CommandActions, ReplayControls, FleetViewControls, App[int]):
         self._label_of = ({int(k): v for k, v in self._labels_by_flat().items()}
                           if repertoire is not None else {})
         self._started = clock()
+        self._foreign_warned: set[int] = set()  # vehicles warned of carrying another repertoire
         self._alerts: list[str] = []
         self._main: Screen | None = None
         self.layout_mode = "auto"
@@ -391,6 +392,7 @@ class GcsApp(CommandActions, ReplayControls, FleetViewControls, App[int]):
                     dirty.add(v.sysid)
             table.sync(fleet, dirty, now, sel, self._label_of,
                        self.repertoire.repertoire_id if self.repertoire is not None else None)
+        self._warn_foreign_repertoires()
         buckets = fleet.buckets(now)
         extra = alarm = ""
         if self.link is not None:
@@ -423,6 +425,30 @@ class GcsApp(CommandActions, ReplayControls, FleetViewControls, App[int]):
         self.refresh_ms.append((time.perf_counter() - t0) * 1000.0)
         self.refresh_cpu_ms.append((time.thread_time() - c0) * 1000.0)
         del self.refresh_ms[:-1000], self.refresh_cpu_ms[:-1000]
+
+    def _warn_foreign_repertoires(self) -> None:
+        """Once per vehicle, a warning (and an audit line) when its onboard node says it
+        carries another repertoire than this ground station's (``REP_ID``): its cells are
+        another file's controllers and a selection from here would be refused, so the operator
+        hears of it before trying, not after."""
+        rep = self.repertoire
+        if rep is None:
+            return
+        new = sorted(v.sysid for v in self.fleet.vehicles.values()
+                     if v.repertoire_id is not None and v.repertoire_id != rep.repertoire_id
+                     and v.sysid not in self._foreign_warned)
+        if not new:
+            return
+        self._foreign_warned.update(new)
+        ids = sorted({self.fleet.vehicles[s].repertoire_id for s in new})
+        shown = ",".join(map(str, new[:8])) + ("..." if len(new) > 8 else "")
+        self.notify(f"vehicle(s) {shown} carry repertoire "
+                    f"{', '.join(f'0x{i:06x}' for i in ids)}, not this one "
+                    f"(0x{rep.repertoire_id:06x}): selections from here will be refused; run "
+                    "the ground station with --repertoire set to the nodes' file",
+                    severity="warning", timeout=15)
+        self.audit.write("repertoire_mismatch", vehicles=new, repertoire_ids=ids,
+                         ours=int(rep.repertoire_id))
 
     def _labels_by_flat(self) -> dict[int, str]:
         rep = self.repertoire

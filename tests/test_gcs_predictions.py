@@ -244,3 +244,32 @@ async def test_live_panel_shows_no_band_for_a_cell_of_another_repertoire(
         app.refresh_view()
         await pilot.pause()
         assert "live vs 1-flight band" in str(panel.query_one("#dtitle", Label).render())
+
+
+async def test_operator_is_warned_once_of_nodes_carrying_another_repertoire(
+        predicted: Repertoire, tmp_path) -> None:  # noqa: ANN001
+    """Before any selection: the ground station hears the nodes' REP_ID, warns once (a
+    notification naming the vehicles and both repertoires, and an audit line), and not again
+    on every refresh."""
+    import json
+
+    audit = tmp_path / "gcs.audit.jsonl"
+    app = GcsApp(repertoire=predicted, clock=lambda: 0.0, live_timers=False, audit_path=audit)
+    async with app.run_test(size=(120, 24)) as pilot:
+        other = (predicted.repertoire_id + 1) % (1 << 24)
+        for s in (2, 3):
+            app.fleet._vehicle(s, 0.0).repertoire_id = other
+        app.fleet._vehicle(4, 0.0).repertoire_id = predicted.repertoire_id
+        for _ in range(3):
+            app.refresh_view()
+            await pilot.pause()
+        warned = [str(n.message) for n in app._notifications
+                  if "carry repertoire" in str(n.message)]
+        assert warned == [f"vehicle(s) 2,3 carry repertoire 0x{other:06x}, not this one "
+                          f"(0x{predicted.repertoire_id:06x}): selections from here will be "
+                          "refused; run the ground station with --repertoire set to the "
+                          "nodes' file"]
+    app.audit.close()
+    rec = [json.loads(x) for x in audit.read_text().splitlines()]
+    assert [(r["vehicles"], r["repertoire_ids"]) for r in rec
+            if r["event"] == "repertoire_mismatch"] == [([2, 3], [other])]
