@@ -126,5 +126,5 @@ class FleetViewControls:
         self._q(DescriptorPanel).show(
             title, {"exploration": list(lv.exploration), "network": list(lv.network),
                     "localization": list(lv.localization)}, pred,
-            growing=("exploration",) if final is None else (), final=final)
+            growing=("exploration",), final=final)
 

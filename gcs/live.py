@@ -62,16 +62,20 @@ class Band:
     wide: bool = False
     predicted: bool = False
 
-    def where(self, x: float | None, *, growing: bool = False) -> str:
-        """``"lo"`` / ``"in"`` / ``"hi"``: a live value against the band; ``""`` without a band
-        or a value. ``growing``: ``x`` is a running value that only grows until the flight's
-        end snapshot (exploration): below the band it is not low yet but on its way, ``".."``;
-        above it, it is high for good."""
+    def where(self, x: float | None, *, pending: bool = False, growing: bool = False) -> str:
+        """``"lo"`` / ``"in"`` / ``"hi"``: a flight's descriptor against the band; ``""``
+        without a band or a value.
+
+        ``pending``: ``x`` is a live value before the flight's end snapshot, when its
+        descriptor does not exist yet (the band is for the whole flight: a swarm that has not
+        spread out yet has a low network coverage, an exploration count has not had the time
+        to grow), so there is no verdict, ``".."``; except that a ``growing`` value (the
+        exploration count, which only grows) above the band is ``"hi"`` for good."""
         if x is None or self.lo is None or self.hi is None:
             return ""
-        if x < self.lo:
-            return ".." if growing else "lo"
-        return "hi" if x > self.hi else "in"
+        if pending:
+            return "hi" if growing and x > self.hi else ".."
+        return "lo" if x < self.lo else "hi" if x > self.hi else "in"
 
     def text(self) -> str:
         """``.25-.47 mean .36 !`` (the single-flight band q10-q90 and mean; ``!``: a wide

@@ -132,10 +132,16 @@ async def test_live_panel_shows_the_band(predicted: Repertoire) -> None:
         row = str(panel.query_one("#d-network", DescriptorRow).query_one(".dvalue",
                                                                          Label).render())
         b = bands_of(el)["network"]
-        assert row == f" 0.99 hi | {b.text()}"
+        assert row == f" 0.99 .. | {b.text()}"  # the flight's descriptor is not there yet
         loc = str(panel.query_one("#d-localization", DescriptorRow).query_one(
             ".dvalue", Label).render())
         assert loc.startswith("  --     | .")  # no live value: no lo/in/hi
+        app.live.flight.final = np.array([0.0, 0.99, 0.5])  # the end snapshot is taken
+        app.refresh_view()
+        await pilot.pause()
+        row = str(panel.query_one("#d-network", DescriptorRow).query_one(".dvalue",
+                                                                         Label).render())
+        assert row == f" 0.99 hi | {b.text()}"
 
 
 async def test_without_predictions_it_says_so(plain: Repertoire) -> None:
@@ -187,10 +193,10 @@ def test_band_of_an_elite(predicted: Repertoire, plain: Repertoire) -> None:
 
 async def test_live_panel_judges_exploration_by_the_flight_not_by_its_first_minutes(
         predicted: Repertoire) -> None:
-    """Mid-flight, an exploration below its band is shown as on its way (``..``) and the title
-    says how far the flight is; once the end snapshot is taken the flight's own descriptors
-    are shown and judged (``lo`` / ``in`` / ``hi``), not the live values, which go on growing
-    while the swarm flies on."""
+    """Mid-flight no verdict (``..``; the early swarm has a low exploration count and has not
+    spread out) and the title says how far the flight is; once the end snapshot is taken the
+    flight's own descriptors are shown and judged (``lo`` / ``in`` / ``hi``), not the live
+    values, which go on growing while the swarm flies on."""
     app = GcsApp(repertoire=predicted, clock=lambda: 0.0, live_timers=False)
     async with app.run_test(size=(100, 24)) as pilot:
         el = next(e for e in map(predicted.__getitem__, predicted.labels)
@@ -200,6 +206,7 @@ async def test_live_panel_judges_exploration_by_the_flight_not_by_its_first_minu
         app.fleet._vehicle(1, 0.0).active_cell = el.index  # one vehicle flying it
         app.live.elapsed_s = 120.0
         app.live.exploration.append(0.0)
+        app.live.network.append(0.0)
         app.refresh_view()
         await pilot.pause()
         panel = app.query_one(DescriptorPanel)
@@ -209,6 +216,7 @@ async def test_live_panel_judges_exploration_by_the_flight_not_by_its_first_minu
                 ".dvalue", Label).render())
 
         assert row("exploration") == f" 0.00 .. | {b.text()}"
+        assert row("network") == f" 0.00 .. | {bands_of(el)['network'].text()}"
         title = str(panel.query_one("#dtitle", Label).render())
         assert f"t 120/{app.live.end_s:.0f} s" in title
         # the end snapshot is taken: the flight's descriptors, judged for good

@@ -249,15 +249,18 @@ def test_a_live_ground_station_starts_its_audit_log_with_the_session_line(
         str(PUBLISHED.resolve()), rep.repertoire_id, len(rep))
 
 
-def test_a_growing_descriptor_below_its_band_is_on_its_way_not_low() -> None:
-    """Exploration only grows until the end snapshot: below the band mid-flight it reads
-    ``..`` (not the yellow ``lo`` an operator would take for a failing primitive); above it, it
-    is ``hi`` for good."""
+def test_no_verdict_on_a_flight_before_its_descriptors_exist() -> None:
+    """Before the end snapshot a live value gets no lo / in / hi (``..``: the band is for the
+    flight's descriptor, which does not exist yet; a yellow ``lo`` an operator takes for a
+    failing primitive is a false alarm), except a growing value (exploration) already above the
+    band, which is ``hi`` for good; the flight's descriptor is judged as before."""
     from gcs.live import Band
 
     b = Band(0.36, 0.25, 0.47, predicted=True)
-    assert [b.where(x, growing=True) for x in (0.1, 0.3, 0.9, None)] == ["..", "in", "hi", ""]
-    assert b.where(0.1) == "lo"
+    assert [b.where(x, pending=True) for x in (0.1, 0.3, 0.9, None)] == ["..", "..", "..", ""]
+    assert [b.where(x, pending=True, growing=True) for x in (0.1, 0.3, 0.9)] == \
+        ["..", "..", "hi"]
+    assert [b.where(x) for x in (0.1, 0.3, 0.9)] == ["lo", "in", "hi"]
 
 
 def test_a_node_carrying_another_repertoire_is_shown_as_such() -> None:

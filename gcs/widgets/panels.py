@@ -57,20 +57,20 @@ class DescriptorRow(Horizontal):
              growing: bool = False, final: float | None = None) -> None:
         """The live series and, if a primitive is active, its band: ``0.55 in | .25-.47 mean
         .36`` (the latest live value; ``lo`` / ``in`` / ``hi``: it against the single-flight
-        band q10-q90; ``!``: a band wider than a third of the axis). ``growing``: the value is
-        still accumulating (exploration before the end snapshot), so below the band reads
-        ``..``, not ``lo``. ``final``: the flight's descriptor, once the end snapshot is
-        taken: it is shown and judged instead of the live value."""
+        band q10-q90; ``!``: a band wider than a third of the axis). ``final``: the flight's
+        descriptor, once its end snapshot is taken: it is shown and judged instead of the live
+        value. Before that the verdict is pending, ``..`` (:meth:`Band.where`), except for a
+        ``growing`` value (exploration) already above the band."""
         spark = self.query_one(Sparkline)
         spark.data = list(values)
         last = values[-1] if len(values) else None
         if final is not None:
-            last, growing = final, False
+            last = final
         live = f"{last:.2f}" if last is not None else " -- "
         if predicted is None:
             text = Text(f" {live}    | rep  --")
         else:
-            where = predicted.where(last, growing=growing)
+            where = predicted.where(last, pending=final is None, growing=growing)
             text = Text(f" {live} ")
             text.append(f"{where or '  '}", style="bold yellow" if where in ("lo", "hi") else "")
             text.append(" | ")
@@ -90,8 +90,9 @@ class DescriptorPanel(Vertical):
     def show(self, title: str, series: dict[str, Sequence[float]],
              predicted: dict[str, Band] | None, *, growing: Collection[str] = (),
              final: dict[str, float] | None = None) -> None:
-        """``growing``: the descriptors still accumulating; ``final``: the flight's descriptors
-        once its end snapshot is taken (see :meth:`DescriptorRow.show`)."""
+        """``growing``: the descriptors that only grow during a flight (exploration);
+        ``final``: the flight's descriptors once its end snapshot is taken, None before (see
+        :meth:`DescriptorRow.show`)."""
         self.query_one("#dtitle", Label).update(title)
         for name in ("exploration", "network", "localization"):
             self.query_one(f"#d-{name}", DescriptorRow).show(
