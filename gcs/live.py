@@ -171,8 +171,7 @@ class LiveDescriptors:
         """When the flight's descriptors are final: the scenario's end snapshot [s] (800 s in
         the shipped presets). Before it exploration is still growing; after it the live values
         go on (the swarm flies on) but the flight's descriptors are :attr:`final`."""
-        t = self.scenario.time
-        return (t.n_snapshots - 1) * t.snapshot_period_s
+        return self.scenario.time.end_snapshot_s
 
     @property
     def final(self) -> np.ndarray | None:

@@ -146,6 +146,12 @@ class Time:
         """Snapshots taken at t = 0, P, 2P, ... strictly before ``duration_s`` (MODEL 1.3)."""
         return (self.steps - 1) // self.snapshot_every + 1
 
+    @property
+    def end_snapshot_s(self) -> float:
+        """Time of the last snapshot [s]: when a flight's descriptors are final (800 s in the
+        shipped presets)."""
+        return (self.n_snapshots - 1) * self.snapshot_period_s
+
 
 @dataclass(frozen=True)
 class Vehicle:

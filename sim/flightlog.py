@@ -248,8 +248,7 @@ def flight_descriptors(log: FlightLog, scn: Scenario) -> np.ndarray:
     fd = FlightDescriptors(scn)
     for e in _events(log):
         _feed(fd, e)
-    t = scn.time
-    fd.advance((t.n_snapshots - 1) * t.snapshot_period_s)
+    fd.advance(scn.time.end_snapshot_s)
     assert fd.final is not None
     return fd.final
 

@@ -42,7 +42,7 @@ def make_report(tlog_path: str | os.PathLike[str], out_dir: str | os.PathLike[st
         raise MfswarmError(f"--out {out}: cannot create it ({exc.strerror})") from None
     flight = analyse(tlog, repertoire, Path(audit_path) if audit_path else None)
     scn = repertoire.scenario if repertoire is not None else None
-    end_t = ((scn.time.n_snapshots - 1) * scn.time.snapshot_period_s) if scn else None
+    end_t = scn.time.end_snapshot_s if scn else None
     figs = {"trajectories.png": fig.trajectories(flight), "timeline.png": fig.timeline(flight),
             "link.png": fig.link_loss(flight)}
     for k, seg in enumerate(flight.swarm_segments):

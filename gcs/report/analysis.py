@@ -479,7 +479,7 @@ def _descriptors(seg: SwarmSegment, tracks: dict[int, Track],
     if not log.positions or length < MIN_SEGMENT_S:
         seg.note = f"{length:.0f} s long: too short for descriptors"
         return
-    end_t = (scn.time.n_snapshots - 1) * scn.time.snapshot_period_s
+    end_t = scn.time.end_snapshot_s
     seg.tau = np.arange(10.0, min(length, end_t) + 1e-9, 10.0)
     seg.series = descriptor_series(log, scn, seg.tau)
     if length >= end_t:
