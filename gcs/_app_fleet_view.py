@@ -96,9 +96,9 @@ class FleetViewControls:
         cell = active.most_common(1)[0][0] if active else self.chosen_cell
         pred = None
         title = "live descriptors vs the repertoire's prediction: no primitive active"
+        ours = rep.repertoire_id if rep is not None else None
         foreign = sorted({v.repertoire_id for v in self.fleet.vehicles.values()
-                          if v.active_cell == cell and v.repertoire_id is not None
-                          and rep is not None and v.repertoire_id != rep.repertoire_id})
+                          if v.active_cell == cell and v.carries_other_repertoire(ours)})
         if cell is not None and rep is not None and foreign:
             # the cell index names another file's controller: no label, no band of ours
             title = (f"#{cell}: the nodes fly repertoire "

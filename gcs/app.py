@@ -435,7 +435,7 @@ class GcsApp(CommandActions, ReplayControls, FleetViewControls, App[int]):
         if rep is None:
             return
         new = sorted(v.sysid for v in self.fleet.vehicles.values()
-                     if v.repertoire_id is not None and v.repertoire_id != rep.repertoire_id
+                     if v.carries_other_repertoire(rep.repertoire_id)
                      and v.sysid not in self._foreign_warned)
         if not new:
             return

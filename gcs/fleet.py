@@ -136,6 +136,11 @@ class VehicleState:
     _win_lost: int = 0
     loss_pct: float = 0.0
 
+    def carries_other_repertoire(self, ours: int | None) -> bool:
+        """Whether its onboard node said (``REP_ID``) it carries a repertoire other than
+        ``ours`` (the ground station's id; None: no repertoire here, nothing to compare)."""
+        return None not in (self.repertoire_id, ours) and self.repertoire_id != ours
+
     def age(self, now: float) -> float:
         """Seconds since its autopilot was last heard (on any link)."""
         return now - self.last_heard

@@ -64,8 +64,7 @@ def row_values(v: VehicleState, now: float, selected: bool,
         gps = f"{gps}{min(v.satellites, 99)}"
     if v.active_cell is None:
         prim = "-" if v.onboard_last is None else "none"
-    elif v.repertoire_id is not None and repertoire_id is not None \
-            and v.repertoire_id != repertoire_id:
+    elif v.carries_other_repertoire(repertoire_id):
         prim = "other"
     else:
         prim = (label_of or {}).get(v.active_cell) or str(v.active_cell)
